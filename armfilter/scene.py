@@ -1,0 +1,190 @@
+"""Scenes of primitive obstacles in the robot base frame: the paper's generator, JSON, MoveIt YAML."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .geometry import boxes_overlap
+from .io import write_json
+
+KINDS = {"box": 3, "sphere": 1, "cylinder": 2}
+"""Obstacle kinds and the length of their `size`: box full extents (x, y, z), sphere (radius,),
+cylinder (radius, height) with its axis along the obstacle's z."""
+
+PAPER_WORKSPACE = ((-1.3, -1.3, 0.0), (1.3, 1.3, 1.5))
+"""Where `Scene.random` places obstacle centres (metres, base frame): a box around the arm's
+reach (the Panda reaches about 0.86 m from its shoulder at z = 0.33)."""
+
+BASE_KEEP_OUT = ((-0.15, -0.15, 0.0), (0.15, 0.15, 0.4))
+"""A box around the base column that random obstacles may not intersect, so that no scene
+buries the first joints (a scene in which every state collides teaches nothing)."""
+
+
+class SceneFormatError(ValueError):
+    """A scene or request file, or scene dictionary, that cannot be read; names file and field."""
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static primitive: `kind` in KINDS, `size` as KINDS documents, pose in the base frame."""
+
+    kind: str
+    size: tuple[float, ...]
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)  # x, y, z, w
+    name: str = ""
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise SceneFormatError(f"obstacle {self.name!r}: kind {self.kind!r} is not one of {sorted(KINDS)}")
+        for attr, length in (("size", KINDS[self.kind]), ("position", 3), ("orientation", 4)):
+            value = tuple(float(v) for v in getattr(self, attr))
+            if len(value) != length or not all(math.isfinite(v) for v in value):
+                raise SceneFormatError(
+                    f"obstacle {self.name!r}: {attr} must be {length} finite numbers, got {getattr(self, attr)!r}"
+                )
+            object.__setattr__(self, attr, value)
+        if min(self.size) <= 0:
+            raise SceneFormatError(f"obstacle {self.name!r}: size must be positive, got {self.size}")
+        norm = math.sqrt(sum(v * v for v in self.orientation))
+        if abs(norm - 1.0) > 1e-6:
+            raise SceneFormatError(f"obstacle {self.name!r}: orientation is not a unit quaternion (norm {norm:.6g})")
+
+    def rotation(self) -> np.ndarray:
+        """The 3x3 rotation matrix of `orientation`."""
+        return quaternion_to_matrix(np.asarray(self.orientation))
+
+    def half_extents(self) -> np.ndarray:
+        """Half sizes of the obstacle's bounding box in its own frame."""
+        if self.kind == "box":
+            return np.asarray(self.size) / 2
+        if self.kind == "sphere":
+            return np.full(3, self.size[0])
+        return np.array([self.size[0], self.size[0], self.size[1] / 2])
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Obstacles, the workspace box, and link pairs the scene allows to touch (a MoveIt ACM)."""
+
+    obstacles: tuple[Obstacle, ...]
+    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] = PAPER_WORKSPACE
+    allowed_pairs: frozenset[frozenset[str]] = field(default_factory=frozenset)
+    name: str = ""
+
+    # ------------------------------------------------------------------ generation
+    @classmethod
+    def random(cls, seed: int, workspace=PAPER_WORKSPACE, keep_out=BASE_KEEP_OUT) -> Scene:
+        """The paper's generator: 8 boxes, 6 spheres and 3 walls, deterministic in `seed`.
+
+        Boxes: sides uniform in [0.01, 0.5] m, uniformly random orientation. Spheres: radius
+        uniform in [0.01, 0.3] m. Walls: 1.6 x 1.6 m, thickness uniform in [0.01, 0.12] m,
+        random yaw, standing on the floor z = 0. Centres uniform in `workspace`; an obstacle
+        that intersects the `keep_out` box (None: no keep-out) is drawn again.
+        """
+        rng = np.random.default_rng(seed)
+        lo, hi = np.asarray(workspace[0], float), np.asarray(workspace[1], float)
+
+        def draw(make):
+            for _ in range(10_000):
+                ob = make()
+                if keep_out is None or not obstacle_overlaps_box(ob, *keep_out):
+                    return ob
+            raise ValueError(f"could not place an obstacle outside the keep-out box {keep_out}")
+
+        def box():
+            return Obstacle("box", tuple(rng.uniform(0.01, 0.5, 3)), tuple(rng.uniform(lo, hi)),
+                            tuple(random_quaternion(rng)))
+
+        def sphere():
+            return Obstacle("sphere", (rng.uniform(0.01, 0.3),), tuple(rng.uniform(lo, hi)))
+
+        def wall():
+            thickness, yaw = rng.uniform(0.01, 0.12), rng.uniform(0.0, math.pi)
+            xy = rng.uniform(lo[:2], hi[:2])
+            return Obstacle("box", (thickness, 1.6, 1.6), (xy[0], xy[1], 0.8),
+                            (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+
+        obstacles = [draw(box) for _ in range(8)] + [draw(sphere) for _ in range(6)] + [draw(wall) for _ in range(3)]
+        names = [f"box{i}" for i in range(8)] + [f"sphere{i}" for i in range(6)] + [f"wall{i}" for i in range(3)]
+        obstacles = tuple(Obstacle(o.kind, o.size, o.position, o.orientation, n) for o, n in zip(obstacles, names))
+        return cls(obstacles, (tuple(lo.tolist()), tuple(hi.tolist())), name=f"random-{seed}")
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "workspace": [list(self.workspace[0]), list(self.workspace[1])],
+            "allowed_pairs": sorted(sorted(p) for p in self.allowed_pairs),
+            "obstacles": [{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(o).items()}
+                          for o in self.obstacles],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "scene") -> Scene:
+        try:
+            obstacles = tuple(Obstacle(**o) for o in data["obstacles"])
+            ws = data.get("workspace", PAPER_WORKSPACE)
+            workspace = (tuple(float(v) for v in ws[0]), tuple(float(v) for v in ws[1]))
+            pairs = frozenset(frozenset(p) for p in data.get("allowed_pairs", []))
+        except KeyError as e:
+            raise SceneFormatError(f"{source}: missing field {e.args[0]!r}") from None
+        except (TypeError, IndexError) as e:
+            raise SceneFormatError(f"{source}: malformed scene: {e}") from None
+        if any(len(p) != 2 for p in pairs):
+            raise SceneFormatError(f"{source}: allowed_pairs must hold pairs of two different links")
+        return cls(obstacles, workspace, pairs, str(data.get("name", "")))
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write as JSON (to a temporary name, then renamed)."""
+        write_json(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Scene:
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as e:
+            raise SceneFormatError(f"{path}: not valid JSON: {e}") from None
+        return cls.from_dict(data, str(path))
+
+    # ------------------------------------------------------------------ MoveIt
+    @classmethod
+    def from_moveit(cls, scene_yaml: str | os.PathLike) -> Scene:
+        """A MoveIt planning-scene YAML (boxes, spheres, cylinders and its allowed collision matrix)."""
+        from .moveit import read_scene
+
+        return read_scene(Path(scene_yaml))
+
+
+def random_quaternion(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly distributed unit quaternion (x, y, z, w) with w >= 0 (Shoemake)."""
+    u1, u2, u3 = rng.uniform(0.0, 1.0, 3)
+    a, b = math.sqrt(1 - u1), math.sqrt(u1)
+    q = np.array([a * math.sin(2 * math.pi * u2), a * math.cos(2 * math.pi * u2),
+                  b * math.sin(2 * math.pi * u3), b * math.cos(2 * math.pi * u3)])
+    return -q if q[3] < 0 else q
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def obstacle_overlaps_box(ob: Obstacle, lo, hi) -> bool:
+    """Whether an obstacle intersects the axis-aligned box [lo, hi] (cylinders by their bounding box)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    centre = np.asarray(ob.position)
+    if ob.kind == "sphere":
+        nearest = np.clip(centre, lo, hi)
+        return float(np.linalg.norm(centre - nearest)) < ob.size[0]
+    box_centre, box_half = (lo + hi) / 2, (hi - lo) / 2
+    return bool(boxes_overlap(centre, ob.rotation(), ob.half_extents(), box_centre, np.eye(3), box_half))
