@@ -1,0 +1,234 @@
+"""The exact per-body collision depth of an arm in a scene, computed with pybullet.
+
+Convention (the paper's): every object is inflated by 0.005 m and 0.01 m is subtracted from
+the penetration depth, which equals depth = max(-0.01, -signed_distance). A body free by 1 cm
+or more reads -0.01, a near miss reads in (-0.01, 0), a penetrating body reads > 0.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+import torch
+
+from .robot import Robot
+from .geometry import boxes_overlap
+from .scene import Obstacle, Scene
+
+FREE_DEPTH = -0.01
+"""The depth of a body that is at least 1 cm away from everything."""
+
+
+class PybulletWorld:
+    """A pybullet DIRECT client holding one robot (fixed base) and a scene's obstacles."""
+
+    def __init__(self, robot: Robot, scene: Scene, contact_threshold: float = -FREE_DEPTH):
+        self.robot, self.scene = robot, scene
+        self.client = pb.connect(pb.DIRECT)
+        cid = self.client
+        pb.setPhysicsEngineParameter(contactBreakingThreshold=contact_threshold, physicsClientId=cid)
+        flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        self.robot_id = pb.loadURDF(str(robot.urdf_path), useFixedBase=True, flags=flags, physicsClientId=cid)
+        self.link_index = {pb.getBodyInfo(self.robot_id, physicsClientId=cid)[0].decode(): -1}
+        joint_index = {}
+        for j in range(pb.getNumJoints(self.robot_id, physicsClientId=cid)):
+            info = pb.getJointInfo(self.robot_id, j, physicsClientId=cid)
+            joint_index[info[1].decode()] = j
+            self.link_index[info[12].decode()] = j
+        self.arm_joints = [joint_index[name] for name in robot.joint_names]
+        for name, value in robot.fixed_joint_values.items():
+            pb.resetJointState(self.robot_id, joint_index[name], value, physicsClientId=cid)
+        self.obstacle_ids = [self._add_obstacle(o) for o in scene.obstacles]
+        self.named = {name: (self.robot_id, idx) for name, idx in self.link_index.items()}
+        self.named.update({o.name: (oid, -1) for o, oid in zip(scene.obstacles, self.obstacle_ids) if o.name})
+        for pair in robot.allowed_pairs | scene.allowed_pairs:
+            a, b = sorted(pair)
+            if a in self.named and b in self.named:
+                pb.setCollisionFilterPair(*self.named[a][:1], *self.named[b][:1], self.named[a][1], self.named[b][1],
+                                          enableCollision=0, physicsClientId=cid)
+
+    def _add_obstacle(self, ob: Obstacle) -> int:
+        cid = self.client
+        if ob.kind == "box":
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[s / 2 for s in ob.size], physicsClientId=cid)
+        elif ob.kind == "sphere":
+            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=ob.size[0], physicsClientId=cid)
+        else:
+            shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=ob.size[0], height=ob.size[1], physicsClientId=cid)
+        return pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape, basePosition=ob.position,
+                                  baseOrientation=ob.orientation, physicsClientId=cid)
+
+    def set_state(self, q) -> None:
+        pb.resetJointStatesMultiDof(self.robot_id, self.arm_joints, [[v] for v in q], physicsClientId=self.client)
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may already be gone
+            pass
+
+
+CANDIDATE_PAD = 0.02
+"""Metres by which bounding boxes are grown before pairs are sent to the exact distance query:
+the 0.01 m reporting distance plus pybullet's collision margins plus slack. Larger only costs
+time; every pair closer than 0.01 m is always among the candidates."""
+
+
+def _overlap(lo_a, hi_a, lo_b, hi_b, pad: float) -> np.ndarray:
+    return np.all((lo_a <= hi_b + pad) & (lo_b <= hi_a + pad), axis=-1)
+
+
+class ExactChecker:
+    """Exact per-body depths and validity of joint states of `robot` in `scene`.
+
+    Each checker owns its pybullet DIRECT client; several can live in one process. Self-collision
+    counts, except for the robot's and the scene's allowed pairs. `depths` is stateless: bounding
+    boxes from batched FK select candidate pairs, and pybullet's closest-point query measures
+    each of them afresh (pybullet's cached contact manifolds can report stale depths and miss
+    near misses against small shapes, so they are not used there).
+    """
+
+    def __init__(self, robot: Robot, scene: Scene):
+        self.robot, self.scene = robot, scene
+        self.world = w = PybulletWorld(robot, scene)
+        cid, rid = w.client, w.robot_id
+        n_links = max(w.link_index.values()) + 2
+        self._body_of_link = [-1] * n_links  # pybullet link index + 1 -> body index (-1: none)
+        self._body_links = body_links = [[w.link_index[n] for n in body.links] for body in robot.bodies]
+        for b, links in enumerate(body_links):
+            for idx in links:
+                self._body_of_link[idx + 1] = b
+        allowed = robot.allowed_pairs | scene.allowed_pairs
+        name_of = {idx: name for name, idx in w.link_index.items()}
+        has_geometry = {idx for idx in name_of if pb.getCollisionShapeData(rid, idx, physicsClientId=cid)}
+
+        def checked(la, lb):
+            return (la in has_geometry and lb in has_geometry
+                    and frozenset((name_of[la], name_of[lb])) not in allowed)
+
+        n_bodies = len(robot.bodies)
+        self._self_pairs = {
+            (a, b): [(la, lb) for la in body_links[a] for lb in body_links[b] if checked(la, lb)]
+            for a in range(n_bodies) for b in range(a + 1, n_bodies)
+        }
+        self._self_pairs = {k: v for k, v in self._self_pairs.items() if v}
+        self._self_keys = list(self._self_pairs)
+        base_idx = [w.link_index[n] for n in robot.base_links]
+        self._base_pairs = [[(la, lb) for la in body_links[b] for lb in base_idx if checked(la, lb)]
+                            for b in range(n_bodies)]
+        obs = scene.obstacles
+        ob_c = np.array([o.position for o in obs]).reshape(-1, 3)
+        ob_r = np.array([o.rotation() for o in obs]).reshape(-1, 3, 3)
+        ob_h = np.array([o.half_extents() for o in obs]).reshape(-1, 3)
+        reach = (np.abs(ob_r) @ ob_h[..., None])[..., 0]
+        self._obstacle_obbs = (ob_c, ob_r, ob_h, ob_c - reach, ob_c + reach)
+        self._half = np.array([b.extent for b in robot.bodies]) / 2
+        self._offset = torch.as_tensor(np.array([b.reference_offset for b in robot.bodies]))
+        self.checks = 0
+        """Number of states checked so far."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        self.world.close()
+
+    def _candidates(self, qs: np.ndarray):
+        """Per state: near (body, obstacle), near body pairs, bodies near the base (bool masks).
+
+        A cheap axis-aligned test first, then the oriented-box test on what it kept.
+        """
+        pad = CANDIDATE_PAD
+        pos, rot = self.robot.frames(torch.as_tensor(qs))
+        centre = (pos + (rot @ self._offset[..., None])[..., 0]).numpy()
+        rot = rot.numpy()
+        half = self._half
+        reach = (np.abs(rot) @ half[..., None])[..., 0]
+        lo, hi = centre - reach, centre + reach
+
+        ob_c, ob_r, ob_h, ob_lo, ob_hi = self._obstacle_obbs
+        near_obstacle = _overlap(lo[:, :, None], hi[:, :, None], ob_lo, ob_hi, pad)
+        n, b, m = np.nonzero(near_obstacle)
+        near_obstacle[n, b, m] = boxes_overlap(centre[n, b], rot[n, b], half[b], ob_c[m], ob_r[m], ob_h[m], pad)
+        near_self = np.zeros((len(qs), len(self._self_keys)), dtype=bool)
+        for i, (a, b) in enumerate(self._self_keys):
+            n = np.flatnonzero(_overlap(lo[:, a], hi[:, a], lo[:, b], hi[:, b], pad))
+            near_self[n, i] = boxes_overlap(centre[n, a], rot[n, a], half[a], centre[n, b], rot[n, b], half[b], pad)
+        near_base = np.zeros(lo.shape[:2], dtype=bool)
+        if self.robot.base_box is not None:
+            b_lo, b_hi = self.robot.base_box
+            n, b = np.nonzero(_overlap(lo, hi, b_lo, b_hi, pad))
+            near_base[n, b] = boxes_overlap(centre[n, b], rot[n, b], half[b], (b_lo + b_hi) / 2, np.eye(3),
+                                            (b_hi - b_lo) / 2, pad)
+        return near_obstacle, near_self, near_base
+
+    def depths(self, q, check_limits: bool = True) -> np.ndarray:
+        """(N, n_bodies) float32 depths for joint states q of shape (N, dof) or (dof,).
+
+        States outside the joint limits are an error unless check_limits=False.
+        """
+        qs = self.robot.validate(q, check_limits)
+        out = np.full((len(qs), len(self.robot.bodies)), FREE_DEPTH, dtype=np.float64)
+        for start in range(0, len(qs), 4096):
+            self._depths_chunk(qs[start:start + 4096], out[start:start + 4096])
+        self.checks += len(qs)
+        return out.astype(np.float32)
+
+    def _depths_chunk(self, qs: np.ndarray, out: np.ndarray) -> None:
+        world = self.world
+        cid, rid, body_of_link = world.client, world.robot_id, self._body_of_link
+        near_obstacle, near_self, near_base = self._candidates(qs)
+        busy = near_obstacle.any((1, 2)) | near_self.any(1) | near_base.any(1)
+        obstacle_ids, body_links, self_keys = world.obstacle_ids, self._body_links, self._self_keys
+
+        def take(k, contacts, both):
+            depth = out[k]
+            for c in contacts:
+                d = -c[8]
+                b = body_of_link[c[3] + 1]
+                if b >= 0 and d > depth[b]:
+                    depth[b] = d
+                if both:
+                    b = body_of_link[c[4] + 1]
+                    if b >= 0 and d > depth[b]:
+                        depth[b] = d
+
+        for k in np.flatnonzero(busy):
+            world.set_state(qs[k].tolist())
+            for b, m in np.argwhere(near_obstacle[k]):
+                for la in body_links[b]:
+                    take(k, pb.getClosestPoints(rid, obstacle_ids[m], -FREE_DEPTH, linkIndexA=la,
+                                                physicsClientId=cid), False)
+            pairs = [p for i in np.flatnonzero(near_self[k]) for p in self._self_pairs[self_keys[i]]]
+            pairs += [p for b in np.flatnonzero(near_base[k]) for p in self._base_pairs[b]]
+            for la, lb in pairs:
+                take(k, pb.getClosestPoints(rid, rid, -FREE_DEPTH, linkIndexA=la, linkIndexB=lb,
+                                            physicsClientId=cid), True)
+
+    def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
+        """(N,) bool: True where no body penetrates anything (every depth <= 0)."""
+        return self.depths(q, check_limits).max(axis=1) <= 0.0
+
+    def state_is_valid(self, values) -> bool:
+        """One state, as a sequence of dof floats, for planner callbacks.
+
+        Not validated (the planner's state space keeps states within the joint limits). Uses
+        pybullet's collision pass, whose penetrating contacts are found afresh on every call.
+        """
+        world = self.world
+        world.set_state(values)
+        pb.performCollisionDetection(physicsClientId=world.client)
+        self.checks += 1
+        body_of_link, rid = self._body_of_link, world.robot_id
+        for c in pb.getContactPoints(bodyA=rid, physicsClientId=world.client):
+            if c[8] < 0 and ((c[1] == rid and body_of_link[c[3] + 1] >= 0) or
+                             (c[2] == rid and body_of_link[c[4] + 1] >= 0)):
+                return False
+        return True
