@@ -1,0 +1,116 @@
+"""The `armfilter` command line."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def cmd_robots(args) -> int:
+    from .builtin_robots import MissingExtraError
+    from .robot import Robot
+
+    for name in Robot.builtin_names():
+        try:
+            robot = Robot.load(name)
+        except MissingExtraError as e:
+            print(f"{name}: not available ({e})")
+            continue
+        print(f"{name}: {robot.dof} joints, {len(robot.bodies)} bodies, base {', '.join(robot.base_links)}")
+        print(f"  urdf: {robot.urdf_path}")
+        for j, lo, hi in zip(robot.joint_names, robot.lower, robot.upper):
+            print(f"  joint {j:24s} [{lo:+.4f}, {hi:+.4f}] rad")
+        for b in robot.bodies:
+            size = " x ".join(f"{v:.3f}" for v in b.extent)
+            print(f"  body  {b.name:24s} links {', '.join(b.links)}; box {size} m")
+    return 0
+
+
+def load_scene(spec: str | None, seed: int):
+    """A scene from a file (.json, or MoveIt .yaml) or, without one, the paper's generator."""
+    from .scene import Scene
+
+    if spec is None:
+        return Scene.random(seed)
+    path = Path(spec)
+    if path.suffix in (".yaml", ".yml"):
+        return Scene.from_moveit(path)
+    return Scene.load(path)
+
+
+def cmd_check(args) -> int:
+    from .exact import ExactChecker
+    from .robot import Robot
+    from .timing import median_seconds
+
+    robot = Robot.load(args.robot)
+    scene = load_scene(args.scene, args.seed)
+    q = robot.sample(args.states, np.random.default_rng([args.seed, 1]))
+    fk_s = median_seconds(lambda: robot.fk(q))
+    with ExactChecker(robot, scene) as checker:
+        t0 = time.perf_counter()
+        depths = checker.depths(q)
+        check_s = time.perf_counter() - t0
+    colliding = depths > 0
+    report = {
+        "robot": robot.name,
+        "scene": scene.name,
+        "obstacles": len(scene.obstacles),
+        "states": int(len(q)),
+        "seed": args.seed,
+        "colliding_state_fraction": float(colliding.any(axis=1).mean()),
+        "colliding_body_fraction": {b: float(f) for b, f in zip(robot.body_names, colliding.mean(axis=0))},
+        "near_miss_body_fraction": float(((depths > -0.01) & (depths <= 0)).mean()),
+        "exact_us_per_state": check_s / len(q) * 1e6,
+        "fk_us_per_state": fk_s / len(q) * 1e6,
+        "fk_timing": "median of 5 warm runs over the whole batch",
+        "machine": {"cpus": os.cpu_count(), "torch_threads": __import__("torch").get_num_threads()},
+    }
+    print(f"{robot.name} in scene {scene.name!r} ({len(scene.obstacles)} obstacles), {len(q)} uniform states:")
+    print(f"  colliding states: {report['colliding_state_fraction']:.1%}")
+    for b, f in report["colliding_body_fraction"].items():
+        print(f"    {b:16s} {f:6.1%}")
+    print(f"  exact check: {report['exact_us_per_state']:.1f} us/state; "
+          f"batched FK: {report['fk_us_per_state']:.2f} us/state (batch {len(q)})")
+    if args.json:
+        from .io import write_json
+
+        write_json(args.json, report)
+        print(f"  wrote {args.json}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="armfilter", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("robots", help="list the built-in robots and their bodies")
+    p.set_defaults(func=cmd_robots)
+    p = sub.add_parser("check", help="check random states exactly in a scene and time it")
+    p.add_argument("--robot", default="panda")
+    p.add_argument("--seed", type=int, default=0, help="scene and state seed")
+    p.add_argument("--states", type=int, default=4096)
+    p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
+    p.add_argument("--json", help="write the report to this JSON file")
+    p.set_defaults(func=cmd_check)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "states", 1) <= 0:
+        print("armfilter: error: --states must be positive", file=sys.stderr)
+        return 2
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, ImportError) as e:
+        print(f"armfilter: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

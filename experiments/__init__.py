@@ -1,0 +1,1 @@
+"""Benchmark scripts that call armfilter and write JSON and figures."""
