@@ -1,0 +1,46 @@
+import json
+import subprocess
+import sys
+
+from armfilter.cli import main
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "armfilter.cli", *args], capture_output=True, text=True)
+
+
+def test_robots_lists_builtins_and_bodies():
+    out = run("robots")
+    assert out.returncode == 0, out.stderr
+    assert "panda: 7 joints, 8 bodies" in out.stdout
+    assert "body  tool" in out.stdout and "panda_leftfinger" in out.stdout
+    assert "xarm7" in out.stdout
+
+
+def test_check_reports_and_writes_json(tmp_path):
+    path = tmp_path / "report.json"
+    out = run("check", "--states", "64", "--seed", "3", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    report = json.loads(path.read_text())
+    assert report["states"] == 64 and report["obstacles"] == 17
+    assert 0 <= report["colliding_state_fraction"] <= 1
+    assert set(report["colliding_body_fraction"]) >= {"tool", "panda_link1"}
+    assert report["exact_us_per_state"] > 0
+    assert "colliding states" in out.stdout
+
+
+def test_check_on_a_scene_file(tmp_path):
+    from armfilter.scene import Scene
+
+    scene_path = tmp_path / "s.json"
+    Scene(()).save(scene_path)
+    path = tmp_path / "r.json"
+    assert main(["check", "--states", "32", "--scene", str(scene_path), "--json", str(path)]) == 0
+    assert json.loads(path.read_text())["obstacles"] == 0
+
+
+def test_errors_are_reported_with_exit_code_2(capsys):
+    assert main(["check", "--robot", "ur5"]) == 2
+    assert "built-in robots: panda, xarm7" in capsys.readouterr().err
+    assert main(["check", "--states", "0"]) == 2
+    assert main(["check", "--scene", "missing.json"]) == 2
