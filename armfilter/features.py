@@ -1,0 +1,145 @@
+"""The network input: per body its reference pose, its patch origin and a local voxel patch.
+
+For a state and body i with patch size S_i: [x, y, z, qx, qy, qz, qw] of the body's reference
+point (qw >= 0), [x_g, y_g, z_g] the centre of the patch's first voxel, then the S_i^3 voxel
+values of the cube centred on the voxel that holds the reference point, flattened x-major
+(x outermost, z innermost); bodies concatenated in the robot's body order. For the Panda and
+the xArm7 that is 8 x (7 + 3) + 27 + 3 x 125 + 4 x 343 = 1854 values.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numba
+import numpy as np
+import torch
+
+from .robot import Robot
+from .voxels import VoxelGrid
+
+LAYOUT_VERSION = 1
+PATCH_SIZES = (3, 5, 7)
+POSE_DIM, ORIGIN_DIM = 7, 3  # _assemble writes these two blocks
+
+
+class LayoutMismatchError(ValueError):
+    """Features, data or a model made for another robot or input layout."""
+
+
+def default_patch_sizes(robot: Robot) -> tuple[int, ...]:
+    """Patch sizes from the bodies' physical size: the diagonal of each body's bounding box.
+
+    The smallest eighth of the bodies get 3, the next three eighths 5, the largest half 7
+    (for 8 bodies: one 3, three 5, four 7, the paper's split).
+    """
+    diag = np.array([np.linalg.norm(b.extent) for b in robot.bodies])
+    n = len(diag)
+    rank = np.empty(n, dtype=int)
+    rank[np.argsort(diag, kind="stable")] = np.arange(n)
+    n3, n5 = max(1, round(n / 8)), round(3 * n / 8)
+    return tuple(3 if r < n3 else 5 if r < n3 + n5 else 7 for r in rank)
+
+
+@dataclass(frozen=True)
+class FeatureLayout:
+    """What an input vector means; stored with datasets and models, compared on load."""
+
+    robot: str
+    robot_fingerprint: str
+    bodies: tuple[str, ...]
+    patch_sizes: tuple[int, ...]
+    resolution: float
+    probe: str
+    probe_radius: float
+    max_index: int
+    version: int = LAYOUT_VERSION
+
+    @classmethod
+    def for_grid(cls, robot: Robot, grid: VoxelGrid, patch_sizes: tuple[int, ...] | None = None) -> FeatureLayout:
+        sizes = tuple(patch_sizes) if patch_sizes is not None else default_patch_sizes(robot)
+        if len(sizes) != len(robot.bodies) or any(s not in PATCH_SIZES for s in sizes):
+            raise ValueError(f"patch_sizes must give one of {PATCH_SIZES} for each of {len(robot.bodies)} bodies, "
+                             f"got {sizes}")
+        return cls(robot.name, robot.fingerprint, robot.body_names, sizes, grid.resolution, "sphere",
+                   grid.probe_radius, grid.max_index)
+
+    @property
+    def body_dims(self) -> tuple[int, ...]:
+        return tuple(POSE_DIM + ORIGIN_DIM + s**3 for s in self.patch_sizes)
+
+    @property
+    def offsets(self) -> tuple[int, ...]:
+        """Where each body's block starts in the input vector."""
+        return tuple(int(v) for v in np.concatenate([[0], np.cumsum(self.body_dims)[:-1]]))
+
+    @property
+    def dim(self) -> int:
+        return sum(self.body_dims)
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> FeatureLayout:
+        try:
+            return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+        except TypeError as e:
+            raise LayoutMismatchError(f"not a feature layout: {e}") from None
+
+    def require(self, other: FeatureLayout, what: str = "data") -> None:
+        """Raise LayoutMismatchError naming every field in which `other` differs."""
+        diffs = [f"{k}: {getattr(other, k)!r} != expected {getattr(self, k)!r}"
+                 for k in asdict(self) if getattr(self, k) != getattr(other, k)]
+        if diffs:
+            raise LayoutMismatchError(f"{what} was made for another input layout: " + "; ".join(diffs))
+
+
+class FeatureBuilder:
+    """`builder(q)` -> (N, layout.dim) float32 inputs: batched FK, index arithmetic, patch gathers."""
+
+    def __init__(self, robot: Robot, grid: VoxelGrid, patch_sizes: tuple[int, ...] | None = None):
+        if grid.robot is not robot and grid.robot.fingerprint != robot.fingerprint:
+            raise LayoutMismatchError("the voxel grid was made for another robot")
+        self.robot, self.grid = robot, grid
+        self.layout = FeatureLayout.for_grid(robot, grid, patch_sizes)
+
+    def __call__(self, q, out: np.ndarray | None = None):
+        """numpy q (N, dof) -> numpy; torch q -> torch on q's device. q is validated.
+
+        out: an (N, dim) float32 C-contiguous array to fill (saves allocating ~7 KB a state).
+        """
+        is_tensor = torch.is_tensor(q)
+        qs = self.robot.validate(q)
+        poses = self.robot.fk(qs)  # (N, B, 7) float64
+        layout, grid = self.layout, self.grid
+        corners = np.empty((len(qs), len(layout.patch_sizes), 3), dtype=np.int64)
+        for b, size in enumerate(layout.patch_sizes):
+            corner = grid.index_of(poses[:, b, :3]) - (size - 1) // 2
+            corners[:, b] = grid.prepare_blocks(corner, size)
+        if out is None:
+            out = np.empty((len(qs), layout.dim), dtype=np.float32)
+        elif out.shape != (len(qs), layout.dim) or out.dtype != np.float32 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float32 array of shape {(len(qs), layout.dim)}")
+        _assemble(poses, corners, grid.array, np.array(layout.patch_sizes), np.array(layout.offsets),
+                  grid.max_index, grid.resolution, out)
+        return torch.from_numpy(out).to(q.device) if is_tensor else out
+
+
+@numba.njit(parallel=True, cache=True)
+def _assemble(poses, corners, values, sizes, offsets, max_index, resolution, out):
+    """Write each state's row: per body its pose, its patch origin and its patch (x-major)."""
+    for k in numba.prange(poses.shape[0]):
+        for b in range(sizes.shape[0]):
+            s, c = sizes[b], offsets[b]
+            for i in range(7):
+                out[k, c + i] = poses[k, b, i]
+            x0, y0, z0 = corners[k, b, 0], corners[k, b, 1], corners[k, b, 2]
+            out[k, c + 7] = (x0 - max_index) * resolution
+            out[k, c + 8] = (y0 - max_index) * resolution
+            out[k, c + 9] = (z0 - max_index) * resolution
+            c += 10
+            for i in range(s):
+                for j in range(s):
+                    for m in range(s):
+                        out[k, c] = values[x0 + i, y0 + j, z0 + m]
+                        c += 1
