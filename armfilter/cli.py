@@ -85,6 +85,34 @@ def cmd_check(args) -> int:
     return 0
 
 
+def cmd_show_voxels(args) -> int:
+    from .features import FeatureBuilder
+    from .figures import show_voxels
+    from .robot import Robot
+    from .voxels import VoxelGrid
+
+    robot = Robot.load(args.robot)
+    if args.body not in robot.body_names:
+        raise ValueError(f"unknown body {args.body!r}; {robot.name} has {', '.join(robot.body_names)}")
+    b = robot.body_names.index(args.body)
+    scene = load_scene(args.scene, args.seed)
+    builder = FeatureBuilder(robot, VoxelGrid(robot, scene))
+    layout = builder.layout
+    size, start = layout.patch_sizes[b], layout.offsets[b]
+    q = robot.sample(512, np.random.default_rng([args.seed, 3]))
+    x = builder(q)
+    patches = x[:, start + 10:start + 10 + size**3]
+    # The sampled state whose patch is closest to half colliding shows an obstacle's boundary.
+    k = int(np.argmin(np.abs((patches > 0).sum(axis=1) - size**3 / 2)))
+    frames = robot.fk(q[k:k + 1], reference=False)[0, :, :3]
+    skeleton = np.concatenate([np.zeros((1, 3)), frames])
+    title = f"{robot.name}, scene {scene.name}, body {args.body}, state {np.round(q[k], 2).tolist()}"
+    show_voxels(scene, skeleton, x[k, start + 7:start + 10], patches[k].reshape((size,) * 3),
+                layout.resolution, title, args.out)
+    print(f"state {k} of seed {args.seed}: {int((patches[k] > 0).sum())} colliding voxels of {size**3}; wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="armfilter", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -97,6 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--json", help="write the report to this JSON file")
     p.set_defaults(func=cmd_check)
+    p = sub.add_parser("show-voxels", help="draw one body's voxel patch in a scene (the paper's Fig. 2) to a PNG")
+    p.add_argument("--robot", default="panda")
+    p.add_argument("--seed", type=int, default=0, help="scene and state seed")
+    p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
+    p.add_argument("--body", default="tool")
+    p.add_argument("--out", default="voxels.png")
+    p.set_defaults(func=cmd_show_voxels)
     return parser
 
 

@@ -1,0 +1,98 @@
+"""Figures rendered headless to PNG with matplotlib."""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .io import write_atomic
+from .scene import Obstacle, Scene
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | Path) -> None:
+    """Save a matplotlib figure as PNG through a temporary name."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    write_atomic(path, buf.getvalue())
+    _pyplot().close(fig)
+
+
+def _cube_faces(centre: np.ndarray, side: float) -> list[np.ndarray]:
+    h = side / 2
+    corners = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)]) + centre
+    quads = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
+    return [corners[list(q)] for q in quads]
+
+
+def _draw_obstacle(ax, ob: Obstacle, alpha: float) -> None:
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    rot, centre = ob.rotation(), np.asarray(ob.position)
+    if ob.kind == "box":
+        faces = [(f * np.asarray(ob.size)) @ rot.T + centre for f in _cube_faces(np.zeros(3), 1.0)]
+        ax.add_collection3d(Poly3DCollection(faces, facecolor="tab:blue", edgecolor="navy", linewidth=0.2, alpha=alpha))
+        return
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
+    if ob.kind == "sphere":
+        pts = ob.size[0] * np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
+    else:
+        r, h = ob.size
+        pts = np.stack([r * np.cos(u), r * np.sin(u), (v / np.pi - 0.5) * h], axis=-1)
+    pts = pts @ rot.T + centre
+    ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], color="tab:blue", alpha=alpha, linewidth=0)
+
+
+def show_voxels(scene: Scene, skeleton: np.ndarray, patch_origin: np.ndarray, patch: np.ndarray,
+                resolution: float, title: str, path: str | Path) -> None:
+    """The paper's Fig. 2: a body's patch, its colliding voxels as red cubes whose side is
+    their depth, inside the scene (left) and close up (right).
+
+    skeleton: (K, 3) points along the arm; patch: (S, S, S) values; patch_origin: first voxel.
+    """
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(12, 6))
+    size = patch.shape[0]
+    lo = patch_origin - resolution / 2
+    hi = lo + size * resolution
+    index = np.argwhere(patch > 0)
+    cubes = [face for i, j, k in index
+             for face in _cube_faces(patch_origin + np.array([i, j, k]) * resolution, float(patch[i, j, k]))]
+    for n, zoom in enumerate((False, True)):
+        ax = fig.add_subplot(1, 2, n + 1, projection="3d")
+        for ob in scene.obstacles:
+            _draw_obstacle(ax, ob, alpha=0.12 if zoom else 0.25)
+        ax.plot(*skeleton.T, "-o", color="dimgray", markersize=3, linewidth=2, label="arm (link frames)")
+        patch_faces = _cube_faces((lo + hi) / 2, size * resolution)
+        ax.add_collection3d(Poly3DCollection(patch_faces, facecolor=(0, 0, 0, 0), edgecolor="green", linewidth=1))
+        if cubes:
+            ax.add_collection3d(Poly3DCollection(cubes, facecolor="red", edgecolor="darkred", linewidth=0.3))
+        if zoom:
+            margin = 0.05
+            ax.set_xlim(lo[0] - margin, hi[0] + margin)
+            ax.set_ylim(lo[1] - margin, hi[1] + margin)
+            ax.set_zlim(lo[2] - margin, hi[2] + margin)
+            ax.set_title(f"close up: {len(index)} of {size**3} voxels collide (cube side = depth)")
+        else:
+            ws_lo, ws_hi = np.asarray(scene.workspace[0]), np.asarray(scene.workspace[1])
+            ax.set_xlim(ws_lo[0], ws_hi[0])
+            ax.set_ylim(ws_lo[1], ws_hi[1])
+            ax.set_zlim(min(ws_lo[2], -0.2), ws_hi[2])
+            ax.set_title("scene, arm and patch (green)")
+        ax.set_box_aspect((1, 1, 1) if zoom else tuple(np.ptp([ax.get_xlim(), ax.get_ylim(), ax.get_zlim()], axis=1)))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+    fig.suptitle(title)
+    save_figure(fig, path)
