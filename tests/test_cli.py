@@ -44,3 +44,10 @@ def test_errors_are_reported_with_exit_code_2(capsys):
     assert "built-in robots: panda, xarm7" in capsys.readouterr().err
     assert main(["check", "--states", "0"]) == 2
     assert main(["check", "--scene", "missing.json"]) == 2
+
+
+def test_show_voxels_writes_a_png(tmp_path):
+    path = tmp_path / "fig.png"
+    assert main(["show-voxels", "--seed", "1", "--body", "tool", "--out", str(path)]) == 0
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 20_000
+    assert main(["show-voxels", "--body", "elbow", "--out", str(path)]) == 2
