@@ -22,7 +22,7 @@ class PybulletWorld:
     """A pybullet DIRECT client holding one robot (fixed base) and a scene's obstacles."""
 
     def __init__(self, robot: Robot, scene: Scene, contact_threshold: float = -FREE_DEPTH):
-        self.robot, self.scene = robot, scene
+        self.robot = robot
         self.client = pb.connect(pb.DIRECT)
         cid = self.client
         pb.setPhysicsEngineParameter(contactBreakingThreshold=contact_threshold, physicsClientId=cid)
@@ -37,14 +37,28 @@ class PybulletWorld:
         self.arm_joints = [joint_index[name] for name in robot.joint_names]
         for name, value in robot.fixed_joint_values.items():
             pb.resetJointState(self.robot_id, joint_index[name], value, physicsClientId=cid)
+        self.scene, self.obstacle_ids = Scene(()), []
+        self._filter_pairs(robot.allowed_pairs, enable=False)
+        self.set_scene(scene)
+
+    def set_scene(self, scene: Scene) -> None:
+        """Replace the obstacles and the scene's allowed pairs; the robot stays loaded."""
+        cid = self.client
+        self._filter_pairs(self.scene.allowed_pairs - self.robot.allowed_pairs, enable=True)
+        for oid in self.obstacle_ids:
+            pb.removeBody(oid, physicsClientId=cid)
+        self.scene = scene
         self.obstacle_ids = [self._add_obstacle(o) for o in scene.obstacles]
-        self.named = {name: (self.robot_id, idx) for name, idx in self.link_index.items()}
-        self.named.update({o.name: (oid, -1) for o, oid in zip(scene.obstacles, self.obstacle_ids) if o.name})
-        for pair in robot.allowed_pairs | scene.allowed_pairs:
+        self._filter_pairs(scene.allowed_pairs, enable=False)
+
+    def _filter_pairs(self, pairs, enable: bool) -> None:
+        named = {name: (self.robot_id, idx) for name, idx in self.link_index.items()}
+        named.update({o.name: (oid, -1) for o, oid in zip(self.scene.obstacles, self.obstacle_ids) if o.name})
+        for pair in pairs:
             a, b = sorted(pair)
-            if a in self.named and b in self.named:
-                pb.setCollisionFilterPair(*self.named[a][:1], *self.named[b][:1], self.named[a][1], self.named[b][1],
-                                          enableCollision=0, physicsClientId=cid)
+            if a in named and b in named:
+                pb.setCollisionFilterPair(named[a][0], named[b][0], named[a][1], named[b][1],
+                                          enableCollision=int(enable), physicsClientId=self.client)
 
     def _add_obstacle(self, ob: Obstacle) -> int:
         cid = self.client
@@ -93,31 +107,46 @@ class ExactChecker:
     """
 
     def __init__(self, robot: Robot, scene: Scene):
-        self.robot, self.scene = robot, scene
+        self.robot = robot
         self.world = w = PybulletWorld(robot, scene)
         cid, rid = w.client, w.robot_id
         n_links = max(w.link_index.values()) + 2
         self._body_of_link = [-1] * n_links  # pybullet link index + 1 -> body index (-1: none)
-        self._body_links = body_links = [[w.link_index[n] for n in body.links] for body in robot.bodies]
-        for b, links in enumerate(body_links):
+        self._body_links = [[w.link_index[n] for n in body.links] for body in robot.bodies]
+        for b, links in enumerate(self._body_links):
             for idx in links:
                 self._body_of_link[idx + 1] = b
-        allowed = robot.allowed_pairs | scene.allowed_pairs
-        name_of = {idx: name for name, idx in w.link_index.items()}
-        has_geometry = {idx for idx in name_of if pb.getCollisionShapeData(rid, idx, physicsClientId=cid)}
+        self._link_name = {idx: name for name, idx in w.link_index.items()}
+        self._has_geometry = {idx for idx in self._link_name
+                              if pb.getCollisionShapeData(rid, idx, physicsClientId=cid)}
+        self._half = np.array([b.extent for b in robot.bodies]) / 2
+        self._offset = torch.as_tensor(np.array([b.reference_offset for b in robot.bodies]))
+        self.checks = 0
+        """Number of states checked so far."""
+        self.scene = scene
+
+    @property
+    def scene(self) -> Scene:
+        return self.world.scene
+
+    @scene.setter
+    def scene(self, scene: Scene) -> None:
+        """Check in another scene (cheaper than a new checker: the robot stays loaded)."""
+        if scene is not self.world.scene:
+            self.world.set_scene(scene)
+        allowed = self.robot.allowed_pairs | scene.allowed_pairs
+        name_of, has_geometry, body_links = self._link_name, self._has_geometry, self._body_links
 
         def checked(la, lb):
             return (la in has_geometry and lb in has_geometry
                     and frozenset((name_of[la], name_of[lb])) not in allowed)
 
-        n_bodies = len(robot.bodies)
-        self._self_pairs = {
-            (a, b): [(la, lb) for la in body_links[a] for lb in body_links[b] if checked(la, lb)]
-            for a in range(n_bodies) for b in range(a + 1, n_bodies)
-        }
-        self._self_pairs = {k: v for k, v in self._self_pairs.items() if v}
+        n_bodies = len(self.robot.bodies)
+        pairs = {(a, b): [(la, lb) for la in body_links[a] for lb in body_links[b] if checked(la, lb)]
+                 for a in range(n_bodies) for b in range(a + 1, n_bodies)}
+        self._self_pairs = {k: v for k, v in pairs.items() if v}
         self._self_keys = list(self._self_pairs)
-        base_idx = [w.link_index[n] for n in robot.base_links]
+        base_idx = [self.world.link_index[n] for n in self.robot.base_links]
         self._base_pairs = [[(la, lb) for la in body_links[b] for lb in base_idx if checked(la, lb)]
                             for b in range(n_bodies)]
         obs = scene.obstacles
@@ -126,10 +155,6 @@ class ExactChecker:
         ob_h = np.array([o.half_extents() for o in obs]).reshape(-1, 3)
         reach = (np.abs(ob_r) @ ob_h[..., None])[..., 0]
         self._obstacle_obbs = (ob_c, ob_r, ob_h, ob_c - reach, ob_c + reach)
-        self._half = np.array([b.extent for b in robot.bodies]) / 2
-        self._offset = torch.as_tensor(np.array([b.reference_offset for b in robot.bodies]))
-        self.checks = 0
-        """Number of states checked so far."""
 
     def __enter__(self):
         return self

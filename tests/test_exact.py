@@ -109,3 +109,15 @@ def test_bad_states_are_rejected(panda, q, message):
     with ExactChecker(panda, Scene(())) as checker:
         with pytest.raises(InvalidStateError, match=message):
             checker.depths(q)
+
+
+def test_switching_scenes_equals_fresh_checkers(panda):
+    q = panda.sample(300, 8)
+    acm = Scene(Scene.random(3).obstacles, allowed_pairs=frozenset({frozenset(("panda_link5", "panda_link7"))}))
+    scenes = [Scene.random(2), acm, Scene(()), Scene.random(2)]
+    with ExactChecker(panda, scenes[0]) as reused:
+        for scene in scenes:
+            reused.scene = scene
+            with ExactChecker(panda, scene) as fresh:
+                assert np.array_equal(reused.depths(q), fresh.depths(q))
+                assert [reused.state_is_valid(s) for s in q[:50].tolist()] == [fresh.state_is_valid(s) for s in q[:50].tolist()]
