@@ -103,26 +103,34 @@ class FeatureBuilder:
         self.robot, self.grid = robot, grid
         self.layout = FeatureLayout.for_grid(robot, grid, patch_sizes)
 
+    def prepare(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Validate q, run FK and make sure every voxel of every patch is computed.
+
+        Returns the poses (N, n_bodies, 7) and patch corners (N, n_bodies, 3) as indices into
+        `grid.array`.
+        """
+        qs = self.robot.validate(q)
+        poses = self.robot.fk(qs)  # (N, B, 7) float64
+        corners = np.empty((len(qs), len(self.layout.patch_sizes), 3), dtype=np.int64)
+        for b, size in enumerate(self.layout.patch_sizes):
+            corner = self.grid.index_of(poses[:, b, :3]) - (size - 1) // 2
+            corners[:, b] = self.grid.prepare_blocks(corner, size)
+        return poses, corners
+
     def __call__(self, q, out: np.ndarray | None = None):
         """numpy q (N, dof) -> numpy; torch q -> torch on q's device. q is validated.
 
         out: an (N, dim) float32 C-contiguous array to fill (saves allocating ~7 KB a state).
         """
-        is_tensor = torch.is_tensor(q)
-        qs = self.robot.validate(q)
-        poses = self.robot.fk(qs)  # (N, B, 7) float64
-        layout, grid = self.layout, self.grid
-        corners = np.empty((len(qs), len(layout.patch_sizes), 3), dtype=np.int64)
-        for b, size in enumerate(layout.patch_sizes):
-            corner = grid.index_of(poses[:, b, :3]) - (size - 1) // 2
-            corners[:, b] = grid.prepare_blocks(corner, size)
+        poses, corners = self.prepare(q)
+        layout, grid, n = self.layout, self.grid, len(poses)
         if out is None:
-            out = np.empty((len(qs), layout.dim), dtype=np.float32)
-        elif out.shape != (len(qs), layout.dim) or out.dtype != np.float32 or not out.flags.c_contiguous:
-            raise ValueError(f"out must be a C-contiguous float32 array of shape {(len(qs), layout.dim)}")
+            out = np.empty((n, layout.dim), dtype=np.float32)
+        elif out.shape != (n, layout.dim) or out.dtype != np.float32 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float32 array of shape {(n, layout.dim)}")
         _assemble(poses, corners, grid.array, np.array(layout.patch_sizes), np.array(layout.offsets),
                   grid.max_index, grid.resolution, out)
-        return torch.from_numpy(out).to(q.device) if is_tensor else out
+        return torch.from_numpy(out).to(q.device) if torch.is_tensor(q) else out
 
 
 @numba.njit(parallel=True, cache=True)

@@ -78,6 +78,18 @@ class VoxelGrid:
         """Number of voxels holding a value."""
         return int(np.count_nonzero(~np.isnan(self._values)))
 
+    def export_values(self) -> tuple[np.ndarray, np.ndarray]:
+        """The computed part of the cache: flat positions (int32, ascending) and their values."""
+        flat = np.flatnonzero(~np.isnan(self._values)).astype(np.int32)
+        return flat, self._values.reshape(-1)[flat].copy()
+
+    def import_values(self, flat: np.ndarray, values: np.ndarray) -> None:
+        """Put values computed earlier for this grid's scene (see `export_values`) into the cache."""
+        flat = np.asarray(flat)
+        if flat.shape != np.shape(values) or flat.ndim != 1 or (flat.size and (flat.min() < 0 or flat.max() >= self._values.size)):
+            raise ValueError(f"voxel values do not fit a grid of side {self.side}")
+        self._values.reshape(-1)[flat] = values
+
     # -------------------------------------------------------------- indices
     def index_of(self, points: np.ndarray) -> np.ndarray:
         """Lattice indices (..., 3) int64 of the voxels that contain `points` (..., 3)."""
