@@ -1,0 +1,129 @@
+"""Reading a generated dataset: inputs rebuilt on the fly, an environment-level split, batches,
+and the paper's raw record layout for interop with its training code."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import torch
+
+from .data import MANIFEST, DatasetError, shard_name
+from .features import FeatureBuilder, FeatureLayout, LayoutMismatchError
+from .robot import Robot
+from .scene import Scene
+from .shards import ShardError, read_shard, sha256
+from .voxels import VoxelGrid
+
+
+class Dataset:
+    """A dataset folder made by `armfilter generate`, for `robot` (default: the one it names)."""
+
+    def __init__(self, folder: str | os.PathLike, robot: Robot | None = None):
+        self.folder = Path(folder)
+        path = self.folder / MANIFEST
+        if not path.is_file():
+            raise DatasetError(f"{self.folder} is not a dataset: no {MANIFEST}")
+        self.manifest = json.loads(path.read_text())
+        made_for = self.manifest["robot"]
+        self.robot = robot or Robot.load(made_for["name"])
+        if self.robot.fingerprint != made_for["fingerprint"]:
+            raise LayoutMismatchError(f"{self.folder} was made for robot {made_for['name']!r} "
+                                      f"(fingerprint {made_for['fingerprint']}), not {self.robot.name!r} "
+                                      f"({self.robot.fingerprint})")
+        self.layout = FeatureLayout.from_dict(self.manifest["layout"])
+        grid = VoxelGrid(self.robot, Scene(()), resolution=self.layout.resolution,
+                         probe_radius=self.layout.probe_radius, max_index=self.layout.max_index)
+        self.builder = FeatureBuilder(self.robot, grid)
+        self.builder.layout.require(self.layout, f"dataset {self.folder}")
+        self.envs = sorted(int(k) for k in self.manifest["shards"])
+        """Indices of the environments (shards) the manifest lists as complete."""
+
+    def __len__(self) -> int:
+        return sum(self.manifest["shards"][str(k)]["states"] for k in self.envs)
+
+    def split(self, test_fraction: float = 0.2, seed: int = 0) -> tuple[list[int], list[int]]:
+        """(train, test) environment indices: a seeded split by environment, never by state."""
+        if not 0 < test_fraction < 1:
+            raise ValueError(f"test_fraction must be in (0, 1), got {test_fraction}")
+        order = np.random.default_rng(seed).permutation(self.envs)
+        n_test = max(1, math.ceil(len(order) * test_fraction))
+        return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
+
+    def load(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Environment k: inputs (S, dim) float32, labels (S, n_bodies) float32, states (S, dof)."""
+        entry = self.manifest["shards"].get(str(k))
+        path = self.folder / shard_name(k)
+        if entry is None or not path.is_file() or sha256(path) != entry["sha256"]:
+            raise ShardError(f"{path}: missing or does not match the manifest; re-run the generation to repair it")
+        shard = read_shard(path)
+        grid = self.builder.grid
+        grid.scene = shard.scene
+        grid.import_values(shard.voxel_index, shard.voxel_value)
+        return self.builder(shard.q), shard.depths.astype(np.float32), shard.q
+
+    def arrays(self, envs: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """All inputs and labels of `envs`, concatenated."""
+        parts = [self.load(k)[:2] for k in envs]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    def batches(self, envs: list[int], batch_size: int = 1024, shuffle: bool = True, seed: int = 0,
+                pool: int = 8) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+        """(inputs, labels) torch batches over `envs`.
+
+        With shuffle, environments come in a seeded random order and the states of `pool`
+        environments at a time are mixed, so every batch draws from several environments.
+        """
+        rng = np.random.default_rng(seed)
+        order = rng.permutation(envs) if shuffle else list(envs)
+        carry_x, carry_y = np.zeros((0, self.layout.dim), np.float32), np.zeros((0, len(self.layout.bodies)), np.float32)
+        for start in range(0, len(order), pool):
+            x, y = self.arrays(list(order[start:start + pool]))
+            x, y = np.concatenate([carry_x, x]), np.concatenate([carry_y, y])
+            if shuffle:
+                perm = rng.permutation(len(x))
+                x, y = x[perm], y[perm]
+            full = len(x) // batch_size * batch_size
+            for b in range(0, full, batch_size):
+                yield torch.from_numpy(x[b:b + batch_size]), torch.from_numpy(y[b:b + batch_size])
+            carry_x, carry_y = x[full:], y[full:]
+        if len(carry_x):
+            yield torch.from_numpy(carry_x), torch.from_numpy(carry_y)
+
+
+# ---------------------------------------------------------------------- the paper's raw layout
+def export_raw(dataset: Dataset, envs: list[int], path: str | os.PathLike) -> int:
+    """Write `envs` as raw float32 records (inputs then labels per state, no header).
+
+    Written to a temporary name and renamed; a `.json` sidecar names the layout. Returns the
+    number of records.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    records = 0
+    try:
+        with open(tmp, "wb") as f:
+            for k in envs:
+                x, y, _ = dataset.load(k)
+                f.write(np.concatenate([x, y], axis=1).astype(np.float32).tobytes())
+                records += len(x)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    sidecar = {"records": records, "input_dim": dataset.layout.dim, "outputs": len(dataset.layout.bodies),
+               "dtype": "float32", "layout": dataset.layout.to_dict(), "environments": list(map(int, envs))}
+    Path(str(path) + ".json").write_text(json.dumps(sidecar, indent=1))
+    return records
+
+
+def read_raw(path: str | os.PathLike, input_dim: int = 1854, outputs: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Memory-mapped (inputs (N, input_dim), labels (N, outputs)) of a raw record file."""
+    width = input_dim + outputs
+    size = Path(path).stat().st_size
+    if size % (4 * width):
+        raise ValueError(f"{path}: {size} bytes is not a whole number of {width}-float32 records")
+    records = np.memmap(path, dtype=np.float32, mode="r").reshape(-1, width)
+    return records[:, :input_dim], records[:, input_dim:]
