@@ -113,6 +113,31 @@ def cmd_show_voxels(args) -> int:
     return 0
 
 
+def cmd_generate(args) -> int:
+    from .data import PRESETS, GenerationConfig, generate, print_summary
+
+    preset = PRESETS[args.preset]
+    config = GenerationConfig(args.robot, args.envs or preset["envs"], args.states or preset["states"], args.seed)
+    try:
+        manifest = generate(config, args.out, workers=args.workers, executor=args.executor)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: complete shards are kept; run the same command again to resume", file=sys.stderr)
+        return 130
+    print_summary(manifest["summary"])
+    print(f"dataset in {args.out}: {manifest['summary']['bytes_on_disk'] / 1e6:.1f} MB")
+    return 0
+
+
+def cmd_export_raw(args) -> int:
+    from .dataset import Dataset, export_raw
+
+    dataset = Dataset(args.data)
+    envs = dataset.envs if args.split == "all" else dataset.split(seed=args.split_seed)[args.split == "test"]
+    records = export_raw(dataset, envs, args.out)
+    print(f"wrote {records:,} records of {dataset.layout.dim} + {len(dataset.layout.bodies)} float32 to {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="armfilter", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -132,13 +157,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--body", default="tool")
     p.add_argument("--out", default="voxels.png")
     p.set_defaults(func=cmd_show_voxels)
+    p = sub.add_parser("generate", help="generate a labelled dataset: one shard per random environment")
+    p.add_argument("--robot", default="panda")
+    p.add_argument("--preset", choices=["small", "paper"], default="small",
+                   help="small: 16 x 256; paper: 4096 environments x 2048 states")
+    p.add_argument("--envs", type=int, help="environments (overrides the preset)")
+    p.add_argument("--states", type=int, help="states per environment (overrides the preset)")
+    p.add_argument("--out", required=True, help="dataset folder; re-running resumes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--executor", choices=["local", "ray"], default="local")
+    p.set_defaults(func=cmd_generate)
+    p = sub.add_parser("export-raw", help="write a dataset in the paper's raw float32 record layout")
+    p.add_argument("--data", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--split", choices=["all", "train", "test"], default="all")
+    p.add_argument("--split-seed", type=int, default=0)
+    p.set_defaults(func=cmd_export_raw)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "states", 1) <= 0:
-        print("armfilter: error: --states must be positive", file=sys.stderr)
+    if any(getattr(args, name, None) is not None and getattr(args, name) <= 0 for name in ("states", "envs")):
+        print("armfilter: error: --states and --envs must be positive", file=sys.stderr)
         return 2
     try:
         return args.func(args)
