@@ -133,8 +133,7 @@ class FeatureBuilder:
         return torch.from_numpy(out).to(q.device) if torch.is_tensor(q) else out
 
 
-@numba.njit(parallel=True, cache=True)
-def _assemble(poses, corners, values, sizes, offsets, max_index, resolution, out):
+def _assemble_rows(poses, corners, values, sizes, offsets, max_index, resolution, out):
     """Write each state's row: per body its pose, its patch origin and its patch (x-major)."""
     for k in numba.prange(poses.shape[0]):
         for b in range(sizes.shape[0]):
@@ -151,3 +150,15 @@ def _assemble(poses, corners, values, sizes, offsets, max_index, resolution, out
                     for m in range(s):
                         out[k, c] = values[x0 + i, y0 + j, z0 + m]
                         c += 1
+
+
+_assemble_serial = numba.njit(cache=True)(_assemble_rows)
+_assemble_parallel = numba.njit(parallel=True, cache=True)(_assemble_rows)
+PARALLEL_FROM = 512
+"""Batches of at least this many states are assembled on all cores; smaller ones on one
+(waking the thread pool costs more than it saves there)."""
+
+
+def _assemble(poses, corners, values, sizes, offsets, max_index, resolution, out):
+    kernel = _assemble_parallel if len(poses) >= PARALLEL_FROM else _assemble_serial
+    kernel(poses, corners, values, sizes, offsets, max_index, resolution, out)

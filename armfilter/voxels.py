@@ -157,12 +157,15 @@ class VoxelGrid:
     def _fill(self, flat: np.ndarray) -> None:
         """Compute the voxels among flat positions `flat` (repeats allowed) that have no value yet."""
         store = self._values.reshape(-1)
-        wanted = np.zeros(store.shape, dtype=bool)
-        wanted[flat] = True
-        wanted &= np.isnan(store)
-        missing = np.flatnonzero(wanted)
+        missing = flat[np.isnan(store[flat])]
         if missing.size == 0:
             return
+        if missing.size > store.size // 32:  # many: deduplicate with a mask, cheaper than sorting
+            wanted = np.zeros(store.shape, dtype=bool)
+            wanted[missing] = True
+            missing = np.flatnonzero(wanted)
+        else:
+            missing = np.unique(missing)
         index = np.stack(np.unravel_index(missing, self._values.shape), axis=-1) - self.max_index
         store[missing] = self.probe_depths(self.centres(index)).astype(np.float32)
         self.probes += int(missing.size)
