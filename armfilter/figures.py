@@ -96,3 +96,55 @@ def show_voxels(scene: Scene, skeleton: np.ndarray, patch_origin: np.ndarray, pa
         ax.set_zlabel("z [m]")
     fig.suptitle(title)
     save_figure(fig, path)
+
+
+def loss_curve(log: list[dict], path: str | Path) -> None:
+    """Train and test MSE per epoch (the paper's Fig. 4), log scale."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    epochs = [e["epoch"] + 1 for e in log]
+    ax.plot(epochs, [e["train_mse"] for e in log], "o-", label="train")
+    ax.plot(epochs, [e["test_mse"] for e in log], "s-", label="test (held-out environments)")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (m^2)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    save_figure(fig, path)
+
+
+def confusion_matrices(report: dict, path: str | Path) -> None:
+    """Per-link and per-state confusion matrices side by side (counts and row shares)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    for ax, key, title in ((axes[0], "link", "per link"), (axes[1], "state", "per state (any link)")):
+        c = report[key]
+        cells = np.array([[c["TP"], c["FN"]], [c["FP"], c["TN"]]], dtype=float)
+        share = cells / np.maximum(cells.sum(axis=1, keepdims=True), 1)
+        ax.imshow(share, cmap="Blues", vmin=0, vmax=1)
+        for (i, j), n in np.ndenumerate(cells):
+            ax.text(j, i, f"{['TP', 'FN', 'FP', 'TN'][2 * i + j]}\n{int(n):,}\n{share[i, j]:.1%}", ha="center",
+                    va="center", color="white" if share[i, j] > 0.5 else "black")
+        ax.set_xticks([0, 1], ["predicted collision", "predicted free"])
+        ax.set_yticks([0, 1], ["collision", "free"])
+        ax.set_title(f"{title}: recall {c['recall']:.2%}, precision {c['precision']:.2%}")
+    fig.suptitle(f"threshold {report['threshold']:g} m, {report['states']:,} states")
+    save_figure(fig, path)
+
+
+def threshold_sweep(rows: list[dict], path: str | Path, chosen: dict | None = None) -> None:
+    """Recall and false-flag rate against the decision threshold, per link and per state."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    t = [r["threshold"] for r in rows]
+    for key, style, label in (("link_recall", "b-", "recall, per link"), ("state_recall", "b--", "recall, per state"),
+                              ("link_false_flag_rate", "r-", "free links flagged"),
+                              ("state_false_flag_rate", "r--", "free states flagged")):
+        ax.plot(t, [r[key] for r in rows], style, label=label)
+    if chosen is not None:
+        ax.axvline(chosen["threshold"], color="gray", linestyle=":", label=f"1% free states flagged: {chosen['threshold']:g} m")
+    ax.set_xlabel("threshold on predicted depth (m)")
+    ax.set_ylim(0, 1)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

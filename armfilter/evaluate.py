@@ -1,0 +1,63 @@
+"""Accuracy of a depth predictor as a collision classifier: MSE, per-link and per-state confusion
+matrices (the paper's Table 1), and a threshold sweep."""
+from __future__ import annotations
+
+import numpy as np
+
+SWEEP = np.round(np.arange(-0.01, 0.0201, 0.0005), 4)
+"""Thresholds swept (metres): a body is flagged as colliding when its predicted depth exceeds it."""
+
+
+def confusion(flagged: np.ndarray, colliding: np.ndarray) -> dict:
+    """Counts and rates for boolean predictions against boolean truth (any shape)."""
+    tp = int(np.sum(flagged & colliding))
+    fn = int(np.sum(~flagged & colliding))
+    fp = int(np.sum(flagged & ~colliding))
+    tn = int(np.sum(~flagged & ~colliding))
+    total = tp + fn + fp + tn
+    return {"TP": tp, "FN": fn, "FP": fp, "TN": tn,
+            "accuracy": (tp + tn) / total if total else float("nan"),
+            "recall": tp / (tp + fn) if tp + fn else float("nan"),
+            "precision": tp / (tp + fp) if tp + fp else float("nan"),
+            "false_flag_rate": fp / (fp + tn) if fp + tn else float("nan")}
+
+
+def metrics(pred: np.ndarray, true: np.ndarray, bodies: tuple[str, ...], threshold: float = 0.0) -> dict:
+    """MSE and confusion matrices at `threshold` for (N, n_bodies) predicted and exact depths."""
+    if pred.shape != true.shape or pred.ndim != 2 or pred.shape[1] != len(bodies):
+        raise ValueError(f"predictions {pred.shape} and labels {true.shape} must both be (N, {len(bodies)})")
+    flagged, colliding = pred > threshold, true > 0
+    err = (pred.astype(np.float64) - true) ** 2
+    return {
+        "states": int(len(pred)),
+        "threshold": float(threshold),
+        "mse": float(err.mean()),
+        "mse_per_body": dict(zip(bodies, err.mean(axis=0).tolist())),
+        "link": confusion(flagged, colliding),
+        "link_per_body": {b: confusion(flagged[:, i], colliding[:, i]) for i, b in enumerate(bodies)},
+        "state": confusion(flagged.any(axis=1), colliding.any(axis=1)),
+    }
+
+
+def sweep(pred: np.ndarray, true: np.ndarray, thresholds=SWEEP) -> list[dict]:
+    """Recall and false-flag rate (free bodies / free states flagged) per threshold."""
+    colliding, state_colliding = true > 0, (true > 0).any(axis=1)
+    worst = pred.max(axis=1)
+    rows = []
+    for t in thresholds:
+        link, state = confusion(pred > t, colliding), confusion(worst > t, state_colliding)
+        rows.append({"threshold": float(t), "link_recall": link["recall"], "link_false_flag_rate": link["false_flag_rate"],
+                     "state_recall": state["recall"], "state_false_flag_rate": state["false_flag_rate"]})
+    return rows
+
+
+def threshold_for_false_flags(rows: list[dict], limit: float = 0.01) -> dict | None:
+    """The sweep row with the lowest threshold whose state false-flag rate is at most `limit`."""
+    ok = [r for r in rows if r["state_false_flag_rate"] <= limit]
+    return min(ok, key=lambda r: r["threshold"]) if ok else None
+
+
+def report(pred: np.ndarray, true: np.ndarray, bodies: tuple[str, ...], threshold: float = 0.0) -> dict:
+    rows = sweep(pred, true)
+    return {**metrics(pred, true, bodies, threshold), "sweep": rows,
+            "threshold_for_1pct_false_flags": threshold_for_false_flags(rows)}
