@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -121,7 +120,7 @@ def cmd_generate(args) -> int:
     try:
         manifest = generate(config, args.out, workers=args.workers, executor=args.executor)
     except KeyboardInterrupt:
-        print(f"\ninterrupted: complete shards are kept; run the same command again to resume", file=sys.stderr)
+        print("\ninterrupted: complete shards are kept; run the same command again to resume", file=sys.stderr)
         return 130
     print_summary(manifest["summary"])
     print(f"dataset in {args.out}: {manifest['summary']['bytes_on_disk'] / 1e6:.1f} MB")
@@ -135,6 +134,80 @@ def cmd_export_raw(args) -> int:
     envs = dataset.envs if args.split == "all" else dataset.split(seed=args.split_seed)[args.split == "test"]
     records = export_raw(dataset, envs, args.out)
     print(f"wrote {records:,} records of {dataset.layout.dim} + {len(dataset.layout.bodies)} float32 to {args.out}")
+    return 0
+
+
+def cmd_train(args) -> int:
+    from .model import NetConfig
+    from .train import TrainConfig, train
+
+    net = NetConfig(head=args.arch, grid_size=args.grid_size, spline_order=args.spline_order,
+                    projection=args.widths[0], widths=tuple(args.widths))
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device)
+    info = train(args.data, args.out, net, config, resume=args.resume)
+    print(f"test MSE {info['test_mse']:.3e} after {len(info['log'])} epochs ({info['train_seconds']:.0f} s); "
+          f"model in {Path(args.out) / 'model.pt'}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    import torch
+
+    from .evaluate import report
+    from .prefilter import Prefilter
+
+    prefilter = Prefilter.load(args.model, precision=args.precision)
+    bodies = prefilter.robot.body_names
+    results = {"model": str(args.model), "precision": prefilter.precision}
+    if args.data:
+        from .dataset import Dataset
+
+        data = Dataset(args.data, robot=prefilter.robot)
+        envs = data.envs if args.split == "all" else data.split(seed=args.split_seed)[args.split == "test"]
+        preds, labels = [], []
+        for k in envs:
+            x, y, _ = data.load(k)
+            preds.append(prefilter.fast(torch.from_numpy(x)).numpy())
+            labels.append(y)
+        results["dataset"] = {"folder": str(args.data), "split": args.split, "environments": len(envs),
+                              **report(np.concatenate(preds), np.concatenate(labels), bodies, args.threshold)}
+    if args.scenes:
+        from .exact import ExactChecker
+
+        paths = sorted(Path(args.scenes).rglob("scene*.yaml"))
+        if not paths:
+            raise ValueError(f"no scene*.yaml under {args.scenes}")
+        preds, labels = [], []
+        for i, path in enumerate(paths):
+            scene = load_scene(str(path), 0)
+            q = prefilter.robot.sample(args.states_per_scene, np.random.default_rng([args.seed, i]))
+            with ExactChecker(prefilter.robot, scene) as checker:
+                labels.append(checker.depths(q))
+            prefilter.set_scene(scene)
+            preds.append(prefilter.predict(q))
+        results["scenes"] = {"folder": str(args.scenes), "scene_files": len(paths),
+                             **report(np.concatenate(preds), np.concatenate(labels), bodies, args.threshold)}
+    if not (args.data or args.scenes):
+        raise ValueError("give --data (a generated dataset) and/or --scenes (a folder of MoveIt scene YAML)")
+    for key in ("dataset", "scenes"):
+        if key in results:
+            r = results[key]
+            print(f"{key}: {r['states']:,} states, MSE {r['mse']:.3e}; per link: recall {r['link']['recall']:.2%}, "
+                  f"precision {r['link']['precision']:.2%}, accuracy {r['link']['accuracy']:.2%}; per state: recall "
+                  f"{r['state']['recall']:.2%}, precision {r['state']['precision']:.2%}, free flagged "
+                  f"{r['state']['false_flag_rate']:.2%}")
+    if args.json:
+        from .figures import confusion_matrices, threshold_sweep
+        from .io import write_json
+
+        write_json(args.json, results)
+        stem = str(Path(args.json).with_suffix(""))
+        for key in ("dataset", "scenes"):
+            if key in results:
+                confusion_matrices(results[key], f"{stem}-{key}-confusion.png")
+                threshold_sweep(results[key]["sweep"], f"{stem}-{key}-sweep.png",
+                                results[key]["threshold_for_1pct_false_flags"])
+        print(f"wrote {args.json} and its figures")
     return 0
 
 
@@ -174,6 +247,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=["all", "train", "test"], default="all")
     p.add_argument("--split-seed", type=int, default=0)
     p.set_defaults(func=cmd_export_raw)
+    p = sub.add_parser("train", help="train the collision-depth network on a generated dataset")
+    p.add_argument("--data", required=True)
+    p.add_argument("--out", required=True, help="run folder: model.pt, checkpoint.pt, log.csv, loss.png")
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--batch-size", type=int, default=1024)
+    p.add_argument("--lr", type=float, default=0.002)
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
+    p.add_argument("--arch", choices=["kan", "mlp"], default="kan", help="the head after Linear-LayerNorm-GELU")
+    p.add_argument("--widths", type=int, nargs="+", default=[256, 128, 64, 8])
+    p.add_argument("--grid-size", type=int, default=4)
+    p.add_argument("--spline-order", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
+    p.set_defaults(func=cmd_train)
+    p = sub.add_parser("evaluate", help="accuracy of a model: MSE, confusion matrices, threshold sweep")
+    p.add_argument("--model", default="panda", help="a checkpoint, or the name of a shipped model")
+    p.add_argument("--data", help="a generated dataset")
+    p.add_argument("--split", choices=["all", "train", "test"], default="test")
+    p.add_argument("--split-seed", type=int, default=0)
+    p.add_argument("--scenes", help="a folder of MoveIt scene YAML: states sampled there, labelled exactly")
+    p.add_argument("--states-per-scene", type=int, default=256)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threshold", type=float, default=0.0)
+    p.add_argument("--precision", choices=["float32", "bfloat16"], help="default: the model's own")
+    p.add_argument("--json", help="write the report here, and PNGs beside it")
+    p.set_defaults(func=cmd_evaluate)
     return parser
 
 

@@ -1,0 +1,88 @@
+"""A trained depth network bound to a robot and a scene: batched per-body depth predictions."""
+from __future__ import annotations
+
+import os
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .checkpoint import load_model
+from .features import FeatureBuilder
+from .model import FastNet
+from .robot import Robot
+from .scene import Scene
+from .voxels import VoxelGrid
+
+PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+def shipped_models() -> dict[str, Path]:
+    """Models that ship inside the package, by robot name."""
+    folder = resources.files("armfilter") / "models"
+    return {p.name[:-3]: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".pt")} if folder.is_dir() else {}
+
+
+class Prefilter:
+    """Predicts the 8 per-body depths of joint states; > threshold means predicted collision.
+
+    Prefilter.load("panda") gives the shipped Panda model; Prefilter.load(path) any checkpoint.
+    Call `set_scene` before `predict`; the voxel grid is cached per scene.
+    """
+
+    def __init__(self, net, robot: Robot, precision: str = "float32", info: dict | None = None):
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+        self.robot, self.precision, self.info = robot, precision, info or {}
+        self.fast = FastNet(net, PRECISIONS[precision])
+        self.grid = VoxelGrid(robot, Scene(()))
+        self.features = FeatureBuilder(robot, self.grid)
+        self.threshold = float(self.info.get("threshold", 0.0))
+        """Decision threshold shipped with the model (metres); 0.0 unless the model says otherwise."""
+        self.feature_seconds = 0.0
+        self.network_seconds = 0.0
+        self.predicted = 0
+        self._buffer = np.zeros((0, self.features.layout.dim), dtype=np.float32)
+
+    @classmethod
+    def load(cls, model: str | os.PathLike = "panda", robot: Robot | None = None,
+             precision: str | None = None) -> Prefilter:
+        shipped = shipped_models()
+        path = shipped[model] if isinstance(model, str) and model in shipped else Path(model)
+        if not path.is_file():
+            raise FileNotFoundError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
+        from .checkpoint import read_checkpoint
+
+        payload = read_checkpoint(path)
+        robot = robot or Robot.load(payload["robot"]["name"])
+        layout = FeatureBuilder(robot, VoxelGrid(robot, Scene(()))).layout
+        net, payload = load_model(path, robot, layout)
+        info = payload["info"]
+        return cls(net, robot, precision or info.get("precision", "float32"), info)
+
+    @property
+    def scene(self) -> Scene:
+        return self.grid.scene
+
+    def set_scene(self, scene: Scene) -> None:
+        self.grid.scene = scene
+
+    def predict(self, q) -> np.ndarray:
+        """(N, n_bodies) float32 predicted depths for joint states q (N, dof)."""
+        n = len(q)
+        if len(self._buffer) < n:
+            self._buffer = np.zeros((n, self.features.layout.dim), dtype=np.float32)
+        start = time.perf_counter()
+        x = self.features(q, out=self._buffer[:n])
+        mid = time.perf_counter()
+        out = self.fast(torch.from_numpy(x)).numpy()
+        self.feature_seconds += mid - start
+        self.network_seconds += time.perf_counter() - mid
+        self.predicted += n
+        return out
+
+    def colliding(self, q) -> np.ndarray:
+        """(N,) bool: any body's predicted depth above the threshold."""
+        return self.predict(q).max(axis=1) > self.threshold
