@@ -43,3 +43,85 @@ def _skip_second_copy(lib: str, path: str) -> None:
 
 
 ob, og, ou = _import_ompl()
+
+
+_seeded = False
+
+
+def seed(value: int) -> bool:
+    """Seed OMPL's random numbers, once per process: OMPL can only be seeded before its first
+    random number (later calls change nothing and return False)."""
+    global _seeded
+    if _seeded:
+        return False
+    ou.RNG.setSeed(int(value))
+    _seeded = True
+    return True
+
+
+def quiet() -> None:
+    ou.setLogLevel(ou.LOG_WARN)
+
+
+def make_space(lower, upper) -> "ob.RealVectorStateSpace":
+    space = ob.RealVectorStateSpace(len(lower))
+    bounds = ob.RealVectorBounds(len(lower))
+    for i, (lo, hi) in enumerate(zip(lower, upper)):
+        bounds.setLow(i, float(lo))
+        bounds.setHigh(i, float(hi))
+    space.setBounds(bounds)
+    return space
+
+
+def read_state(state, dof: int) -> list[float]:
+    return [state[i] for i in range(dof)]
+
+
+def write_state(state, values) -> None:
+    for i, v in enumerate(values):
+        state[i] = float(v)
+
+
+def new_state(space, values) -> "ob.State":
+    state = ob.State(space)
+    write_state(state, values)
+    return state
+
+
+def install_sampler(space, factory) -> list:
+    """Make OMPL allocate samplers from `factory(space)`; returns the list that keeps them alive
+    (OMPL holds only a raw reference to Python-made samplers)."""
+    alive = []
+
+    def allocate(s):
+        sampler = factory(s)
+        alive.append(sampler)
+        return sampler
+
+    space.setStateSamplerAllocator(ob.StateSamplerAllocator(allocate))
+    return alive
+
+
+def set_last_valid(pair, values, fraction: float) -> None:
+    """Fill checkMotion's (State*, double) out-argument (a pairStateDouble in 1.7.0)."""
+    if pair.first is not None:
+        write_state(pair.first, values)
+    pair.second = float(fraction)
+
+
+def path_states(path, dof: int) -> list[list[float]]:
+    return [read_state(path.getState(i), dof) for i in range(path.getStateCount())]
+
+
+def planner(name: str, si):
+    """A geometric planner by its OMPL class name (RRTConnect, RRT, PRM, LazyPRM, BITstar, KPIECE1, ...)."""
+    cls = getattr(og, name, None)
+    if cls is None or not isinstance(cls, type) or not issubclass(cls, ob.Planner):
+        raise ValueError(f"{name!r} is not an OMPL geometric planner in ompl {OMPL_VERSION}")
+    return cls(si)
+
+
+OMPL_VERSION = "1.7.0"
+StateValidityChecker = ob.StateValidityChecker
+StateSampler = ob.StateSampler
+MotionValidator = ob.MotionValidator

@@ -1,0 +1,110 @@
+"""PrefilterSampler: OMPL samples drawn in batches and pruned by the network (the paper's 2.4)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armfilter.prefilter import Prefilter
+
+from .ompl_compat import StateSampler, read_state, write_state
+
+
+@dataclass
+class SamplerStats:
+    refills: int = 0
+    drawn: int = 0
+    """Candidates drawn for refills."""
+    pruned: int = 0
+    """Candidates dropped because the network predicted a collision."""
+    served: int = 0
+    served_uniform: int = 0
+    """Samples handed out from the plain uniform fraction."""
+    predicted: int = 0
+    """States the network predicted (candidates, segment points, near and Gaussian draws)."""
+    served_states: list = field(default_factory=list)
+    """With record=True: every (state, source) handed to OMPL; source is "queue" (a refill),
+    "uniform" (the plain uniform fraction or a fallback) or "local" (near and Gaussian draws)."""
+
+
+class PrefilterSampler(StateSampler):
+    """Per refill: `batch` uniform states, one batched prediction, drop those with any predicted
+    depth above `threshold`; for each survivor predict `segment_points` states on the straight
+    joint-space segment towards `goal`, score it by the sum of positive predicted depths, and
+    queue the `keep` best. `sampleUniform` pops the queue; a fraction `uniform_fraction` of
+    samples is plain uniform, so the sampler's support stays the whole space (probabilistic
+    completeness). `sampleUniformNear` and `sampleGaussian` draw `local_batch` candidates and
+    return the first one predicted free (or, if none is, the least colliding).
+    """
+
+    def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 1024,
+                 threshold: float | None = None, segment_points: int = 8, keep: int = 64,
+                 uniform_fraction: float = 0.05, local_batch: int = 16, seed: int = 0, record: bool = False):
+        super().__init__(space)
+        self.prefilter, self.goal = prefilter, np.asarray(goal, dtype=np.float64)
+        self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        self.batch, self.segment_points, self.keep = batch, segment_points, keep
+        self.threshold = prefilter.threshold if threshold is None else threshold
+        self.uniform_fraction, self.local_batch = uniform_fraction, local_batch
+        self.rng = np.random.default_rng(seed)
+        self.queue: list[np.ndarray] = []
+        self.stats = SamplerStats()
+        self.record = record
+
+    # ---------------------------------------------------------------- batches
+    def _predict_max(self, states: np.ndarray) -> np.ndarray:
+        self.stats.predicted += len(states)
+        return self.prefilter.predict(states).max(axis=1)
+
+    def refill(self) -> None:
+        """Queue the `keep` best predicted-free candidates of a fresh batch, best first."""
+        s = self.stats
+        s.refills += 1
+        candidates = self.rng.uniform(self.lower, self.upper, size=(self.batch, len(self.lower)))
+        s.drawn += len(candidates)
+        free = candidates[self._predict_max(candidates) <= self.threshold]
+        s.pruned += self.batch - len(free)
+        if len(free) == 0:
+            return
+        steps = np.arange(1, self.segment_points + 1)[:, None, None] / (self.segment_points + 1)
+        points = free[None] + (self.goal - free)[None] * steps  # (M, S, dof)
+        depth = self._predict_max(points.reshape(-1, len(self.lower))).reshape(self.segment_points, len(free))
+        score = np.clip(depth, 0.0, None).sum(axis=0)
+        best = np.argsort(score, kind="stable")[: self.keep]
+        self.queue = list(free[best][::-1])  # pop() takes the best first
+
+    def _serve(self, state, values: np.ndarray, source: str) -> None:
+        write_state(state, values)
+        self.stats.served += 1
+        self.stats.served_uniform += source == "uniform"
+        if self.record:
+            self.stats.served_states.append((values.copy(), source))
+
+    def _first_free(self, candidates: np.ndarray) -> np.ndarray:
+        depth = self._predict_max(candidates)
+        free = np.flatnonzero(depth <= self.threshold)
+        return candidates[free[0]] if len(free) else candidates[int(np.argmin(depth))]
+
+    # ---------------------------------------------------------------- OMPL's interface
+    def sampleUniform(self, state) -> None:
+        if self.rng.random() < self.uniform_fraction:
+            self._serve(state, self.rng.uniform(self.lower, self.upper), "uniform")
+            return
+        if not self.queue:
+            self.refill()
+        if self.queue:
+            self._serve(state, self.queue.pop(), "queue")
+        else:  # the network saw no free state in a whole batch: fall back to uniform
+            self._serve(state, self.rng.uniform(self.lower, self.upper), "uniform")
+
+    def sampleUniformNear(self, state, near, distance) -> None:
+        centre = np.array(read_state(near, len(self.lower)))
+        candidates = np.clip(centre + self.rng.uniform(-distance, distance, size=(self.local_batch, len(centre))),
+                             self.lower, self.upper)
+        self._serve(state, self._first_free(candidates), "local")
+
+    def sampleGaussian(self, state, mean, std_dev) -> None:
+        centre = np.array(read_state(mean, len(self.lower)))
+        candidates = np.clip(centre + self.rng.normal(0.0, std_dev, size=(self.local_batch, len(centre))),
+                             self.lower, self.upper)
+        self._serve(state, self._first_free(candidates), "local")

@@ -1,0 +1,161 @@
+"""make_setup and plan: a ready OMPL problem for an arm in a scene, in one call."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armfilter.exact import ExactChecker
+from armfilter.features import LayoutMismatchError
+from armfilter.paths import DENSE_STEP, PathCheck, check_path, path_length
+from armfilter.prefilter import Prefilter
+from armfilter.robot import Robot
+from armfilter.scene import Scene
+
+from . import ompl_compat as oc
+from .motion import PrefilterMotionValidator, StepMotionValidator
+from .sampler import PrefilterSampler
+from .validity import ExactValidityChecker
+
+MODES = {
+    "exact": "exact checker, per-joint step motion checks (the fair baseline)",
+    "exact-default": "exact checker, OMPL's default motion checking resolution (plain OMPL)",
+    "prefilter": "PrefilterSampler + per-joint step motion checks",
+    "ordered": "motion checks ordered by predicted depth",
+    "prefilter+ordered": "both",
+}
+DEFAULT_RANGE = 1.0
+"""RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
+plans about 4x slower on MotionBenchMaker problems."""
+
+
+class PlanningInputError(ValueError):
+    """A start or goal that cannot be planned from or to: wrong size, out of bounds, in collision."""
+
+
+@dataclass
+class PlanningContext:
+    """What make_setup attaches to the SimpleSetup (as `setup.armfilter`); keeps it all alive."""
+
+    robot: Robot
+    scene: Scene
+    mode: str
+    checker: ExactChecker
+    validity: ExactValidityChecker
+    motion: StepMotionValidator | None
+    prefilter: Prefilter | None
+    samplers: list = field(default_factory=list)
+    start: np.ndarray | None = None
+    goal: np.ndarray | None = None
+
+
+def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (robot.dof,):
+        raise PlanningInputError(f"{name} must have {robot.dof} joint values for {robot.name}, got shape {q.shape}")
+    if not np.isfinite(q).all():
+        raise PlanningInputError(f"{name} has non-finite values: {q.tolist()}")
+    outside = np.flatnonzero((q < robot.lower) | (q > robot.upper))
+    if len(outside):
+        j = outside[0]
+        raise PlanningInputError(f"{name}: {robot.joint_names[j]} = {q[j]:.6g} is outside the state space bounds "
+                                 f"[{robot.lower[j]:.6g}, {robot.upper[j]:.6g}]")
+    depth = checker.depths(q[None])[0]
+    if depth.max() > 0:
+        b = int(np.argmax(depth))
+        raise PlanningInputError(f"{name} is in collision: {robot.body_names[b]} penetrates by {depth[b] * 1000:.1f} mm")
+    return q
+
+
+def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
+               prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
+               max_step: float = DENSE_STEP, checker: ExactChecker | None = None, **sampler_options):
+    """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
+    the checker, validators, sampler and prefilter. Raises PlanningInputError before planning
+    for a bad start or goal.
+
+    mode: one of MODES. sampler_options go to PrefilterSampler (batch, threshold,
+    segment_points, keep, uniform_fraction, local_batch, record).
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+    if checker is None:
+        checker = ExactChecker(robot, scene)
+    elif checker.scene is not scene:
+        checker.scene = scene
+    start = _check_endpoint("start", start, robot, checker)
+    goal = _check_endpoint("goal", goal, robot, checker)
+    uses_network = mode in ("prefilter", "ordered", "prefilter+ordered")
+    if uses_network:
+        prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
+        if prefilter.robot.fingerprint != robot.fingerprint:
+            raise LayoutMismatchError(f"the prefilter is for robot {prefilter.robot.name!r}, not {robot.name!r}")
+        prefilter.set_scene(scene)
+    oc.seed(seed + 1)  # OMPL takes 0 as "no seed"; our own samplers are seeded per setup below
+    space = oc.make_space(robot.lower, robot.upper)
+    setup = oc.og.SimpleSetup(space)
+    si = setup.getSpaceInformation()
+    validity = ExactValidityChecker(si, checker)
+    setup.setStateValidityChecker(validity)
+    motion = None
+    if mode != "exact-default":
+        motion = (PrefilterMotionValidator(si, checker, prefilter, max_step) if mode.endswith("ordered")
+                  else StepMotionValidator(si, checker, max_step))
+        si.setMotionValidator(motion)
+    context = PlanningContext(robot, scene, mode, checker, validity, motion, prefilter if uses_network else None,
+                              start=start, goal=goal)
+    if mode.startswith("prefilter"):
+        context.samplers = oc.install_sampler(space, lambda s: PrefilterSampler(
+            s, prefilter, goal, robot.lower, robot.upper, seed=seed, **sampler_options))
+    setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
+    algorithm = oc.planner(planner, si)
+    if hasattr(algorithm, "setRange"):
+        algorithm.setRange(range)
+    setup.setPlanner(algorithm)
+    setup.armfilter = context
+    return setup
+
+
+@dataclass
+class PlanResult:
+    solved: bool
+    path: np.ndarray | None
+    """(K, dof) waypoints from start to goal, or None."""
+    planning_seconds: float
+    exact_checks: int
+    network_states: int
+    network_seconds: float
+    pruned: int
+    path_length: float | None
+    dense_check: PathCheck | None
+    """Exact re-validation of the path at armfilter.paths.DENSE_STEP."""
+    mode: str
+    planner: str
+
+
+def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
+         timeout: float = 10.0, simplify: bool = False, **options) -> PlanResult:
+    """Plan and re-validate densely; the path comes back as a numpy array with statistics.
+    OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on)."""
+    oc.quiet()
+    setup = make_setup(robot, scene, start, goal, mode, planner, **options)
+    ctx = setup.armfilter
+    checks0 = ctx.checker.checks
+    pf = ctx.prefilter
+    net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
+    t0 = time.perf_counter()
+    status = setup.solve(timeout)
+    exact = bool(status) and setup.haveExactSolutionPath()
+    if exact and simplify:
+        setup.simplifySolution()
+    seconds = time.perf_counter() - t0
+    checks = ctx.checker.checks - checks0
+    path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if exact else None
+    dense = check_path(ctx.checker, path) if exact else None
+    return PlanResult(
+        solved=exact, path=path, planning_seconds=seconds, exact_checks=checks,
+        network_states=(pf.predicted - net0[0]) if pf else 0,
+        network_seconds=(pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
+        pruned=sum(s.stats.pruned for s in ctx.samplers),
+        path_length=path_length(path) if exact else None, dense_check=dense, mode=mode, planner=planner)
