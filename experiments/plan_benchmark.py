@@ -1,0 +1,200 @@
+"""End-to-end planning time: plain OMPL RRT-Connect with the exact checker against the pre-filter
+modes, side by side on the same problems and seeds, every returned path re-validated densely.
+
+    python -m experiments.plan_benchmark --families box table_pick --ids 1-5 --seeds 2 --out bench
+
+Problems: MoveIt scene/request YAML pairs under --problems (default ../shared/mbm/panda when
+present), else --random N problems in random paper scenes. Writes OUT.json, OUT.md and OUT.png.
+An invalid path from any armfilter mode is reported and makes the exit status 1; the plain-OMPL
+baseline at OMPL's default resolution ("exact-default") is reported with its invalid-path rate.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import planners
+from armfilter import Robot
+from armfilter.exact import ExactChecker
+from armfilter.io import write_atomic, write_json
+from armfilter.moveit import read_request
+from armfilter.prefilter import Prefilter
+from armfilter.scene import Scene
+
+DEFAULT_PROBLEMS = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
+DEFAULT_MODES = ["exact-default", "exact", "prefilter", "ordered", "prefilter+ordered"]
+BASELINE = "exact"
+
+
+def id_list(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def mbm_problems(root: Path, families: list[str] | None, ids: list[int], robot: Robot):
+    for fam in sorted(p.name for p in root.iterdir() if p.is_dir()):
+        if families and fam not in families:
+            continue
+        for i in ids:
+            scene_path = root / fam / f"scene{i:04d}.yaml"
+            if scene_path.is_file():
+                request = read_request(root / fam / f"request{i:04d}.yaml", robot.joint_names)
+                yield fam, i, Scene.from_moveit(scene_path), request.start, request.goal
+
+
+def random_problems(robot: Robot, n: int, seed: int):
+    """Problems in random paper scenes: a valid start and goal drawn uniformly, far apart."""
+    for i in range(n):
+        scene = Scene.random(seed + i)
+        with ExactChecker(robot, scene) as checker:
+            q = robot.sample(512, np.random.default_rng([seed, i]))
+            q = q[checker.is_valid(q)]
+        if len(q) < 2:
+            continue
+        far = int(np.argmax(np.linalg.norm(q - q[0], axis=1)))
+        yield "random", i, scene, q[0], q[far]
+
+
+def bootstrap_ratio(base: list[float], other: list[float], stat, rng, n: int = 2000) -> tuple[float, float]:
+    """95% interval of stat(base) / stat(other) over paired resamples."""
+    base, other = np.asarray(base), np.asarray(other)
+    idx = rng.integers(0, len(base), size=(n, len(base)))
+    ratios = [stat(base[i]) / max(stat(other[i]), 1e-12) for i in idx]
+    return float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5))
+
+
+def summarize(runs: list[dict], modes: list[str]) -> dict:
+    rng = np.random.default_rng(0)
+    out = {}
+    for family in sorted({r["family"] for r in runs}) + ["all"]:
+        rows = [r for r in runs if family in ("all", r["family"])]
+        keys = sorted({(r["family"], r["problem"], r["seed"]) for r in rows})
+        table = {}
+        by = {(r["family"], r["problem"], r["seed"], r["mode"]): r for r in rows}
+        for mode in modes:
+            mine = [by[k + (mode,)] for k in keys if k + (mode,) in by]
+            times = [r["seconds"] for r in mine]
+            solved = [r for r in mine if r["solved"]]
+            entry = {
+                "runs": len(mine), "success_rate": len(solved) / max(len(mine), 1),
+                "invalid_paths": sum(1 for r in solved if not r["dense_valid"]),
+                "median_s": statistics.median(times), "mean_s": statistics.fmean(times),
+                "p95_s": float(np.percentile(times, 95)),
+                "mean_exact_checks": statistics.fmean(r["exact_checks"] for r in mine),
+                "mean_network_s": statistics.fmean(r["network_seconds"] for r in mine),
+            }
+            base = [by[k + (BASELINE,)]["seconds"] for k in keys if k + (mode,) in by and k + (BASELINE,) in by]
+            if base and mode != BASELINE:
+                entry["speedup_mean"] = statistics.fmean(base) / entry["mean_s"]
+                entry["speedup_median"] = statistics.median(base) / entry["median_s"]
+                entry["speedup_mean_ci95"] = bootstrap_ratio(base, times, np.mean, rng)
+                entry["speedup_median_ci95"] = bootstrap_ratio(base, times, np.median, rng)
+            table[mode] = entry
+        out[family] = table
+    return out
+
+
+def markdown(summary: dict, modes: list[str]) -> str:
+    lines = ["| family | mode | solved | invalid | median s | mean s | p95 s | exact checks | network s | "
+             "speed-up (mean, 95% CI) | speed-up (median, 95% CI) |", "|" + "---|" * 11]
+    for family, table in summary.items():
+        for mode in modes:
+            e = table.get(mode)
+            if not e:
+                continue
+            su = (f"{e['speedup_mean']:.2f} ({e['speedup_mean_ci95'][0]:.2f}-{e['speedup_mean_ci95'][1]:.2f})"
+                  if "speedup_mean" in e else "baseline" if mode == BASELINE else "")
+            sm = (f"{e['speedup_median']:.2f} ({e['speedup_median_ci95'][0]:.2f}-{e['speedup_median_ci95'][1]:.2f})"
+                  if "speedup_median" in e else "")
+            lines.append(f"| {family} | {mode} | {e['success_rate']:.0%} | {e['invalid_paths']} | {e['median_s']:.3f} | "
+                         f"{e['mean_s']:.3f} | {e['p95_s']:.3f} | {e['mean_exact_checks']:.0f} | {e['mean_network_s']:.3f} "
+                         f"| {su} | {sm} |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(runs: list[dict], modes: list[str], path: str) -> None:
+    from armfilter.figures import _pyplot, save_figure
+
+    plt = _pyplot()
+    families = sorted({r["family"] for r in runs})
+    fig, axes = plt.subplots(1, len(families), figsize=(3.2 * len(families), 4), squeeze=False)
+    for ax, fam in zip(axes[0], families):
+        data = [[r["seconds"] for r in runs if r["family"] == fam and r["mode"] == m] for m in modes]
+        ax.boxplot(data, showfliers=True)
+        ax.set_xticks(range(1, len(modes) + 1), modes, rotation=60, fontsize=7)
+        ax.set_yscale("log")
+        ax.set_title(fam)
+    axes[0][0].set_ylabel("planning time (s)")
+    save_figure(fig, path)
+
+
+def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) -> list[dict]:
+    """Every seed and mode on one problem, modes interleaved so they share the machine's state."""
+    runs = []
+    for seed in range(args.seeds):
+        for mode in args.modes:
+            r = planners.plan(robot, scene, start, goal, mode=mode, planner=args.planner, timeout=args.timeout,
+                              prefilter=prefilter, checker=checker, seed=seed, range=args.range)
+            valid = bool(r.dense_check.valid) if r.solved else None
+            runs.append({"family": family, "problem": i, "seed": seed, "mode": mode, "solved": r.solved,
+                         "seconds": r.planning_seconds, "exact_checks": r.exact_checks,
+                         "network_states": r.network_states, "network_seconds": r.network_seconds,
+                         "pruned": r.pruned, "path_length": r.path_length, "dense_valid": valid,
+                         "max_depth_mm": r.dense_check.max_depth * 1000 if r.solved else None})
+            if valid is False:
+                print(f"\nINVALID PATH: {family} {i} seed {seed} mode {mode}: penetrates "
+                      f"{r.dense_check.max_depth * 1000:.2f} mm", file=sys.stderr)
+    return runs
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
+    parser.add_argument("--families", nargs="*")
+    parser.add_argument("--ids", default="1-5", help="problem numbers, e.g. 1-5,9")
+    parser.add_argument("--random", type=int, default=20, help="random problems when --problems is absent")
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--modes", nargs="+", default=DEFAULT_MODES, choices=sorted(planners.MODES))
+    parser.add_argument("--planner", default="RRTConnect")
+    parser.add_argument("--timeout", type=float, default=30.0)
+    parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
+    parser.add_argument("--model", default="panda")
+    parser.add_argument("--out", help="output path without extension")
+    args = parser.parse_args(argv)
+
+    robot = Robot.load("panda")
+    prefilter = Prefilter.load(args.model, robot=robot)
+    root = Path(args.problems)
+    problems = list(mbm_problems(root, args.families, id_list(args.ids), robot) if root.is_dir()
+                    else random_problems(robot, args.random, 0))
+    checker = ExactChecker(robot, Scene(()))
+    runs = []
+    for n, (family, i, scene, start, goal) in enumerate(problems):
+        try:
+            runs += run_problem(family, i, scene, start, goal, args, robot, prefilter, checker)
+        except planners.PlanningInputError as e:
+            print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
+        print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    failures = sum(1 for r in runs if r["dense_valid"] is False and r["mode"] != "exact-default")
+    summary = summarize(runs, args.modes)
+    table = markdown(summary, args.modes)
+    print(table)
+    if args.out:
+        write_json(args.out + ".json", {"args": vars(args), "summary": summary, "runs": runs})
+        write_atomic(args.out + ".md", table.encode())
+        figure(runs, args.modes, args.out + ".png")
+    if failures:
+        print(f"{failures} invalid paths from armfilter modes", file=sys.stderr)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+
+import numpy as np
+import pytest
+import torch
+
+from armfilter.checkpoint import CheckpointError, load_model, read_checkpoint, save_model
+from armfilter.data import GenerationConfig, generate
+from armfilter.evaluate import confusion, metrics, sweep, threshold_for_false_flags
+from armfilter.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
+from armfilter.model import CollisionDepthNet, FastNet, KANLinear, NetConfig
+from armfilter.prefilter import Prefilter
+from armfilter.scene import Scene
+from armfilter.train import TrainConfig, train
+from armfilter.voxels import VoxelGrid
+
+
+@pytest.fixture(scope="module")
+def features(panda):
+    return FeatureBuilder(panda, VoxelGrid(panda, Scene.random(2)))(panda.sample(512, 0))
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_closed_form_bases_equal_cox_de_boor(order):
+    layer = KANLinear(5, 3, grid_size=4, spline_order=order)
+    x = torch.linspace(-2.5, 2.5, 1001).reshape(-1, 5)
+    with torch.no_grad():
+        slow = layer(x)
+        fast = layer.fast(x, layer.fused_weight())
+        bases = layer.bases(x)
+    assert torch.allclose(slow, fast, atol=1e-5)
+    inside = (x > -1) & (x < 1)
+    assert torch.allclose(bases.sum(-1)[inside], torch.ones(()), atol=1e-6)  # partition of unity
+
+
+@pytest.mark.parametrize("config", [NetConfig(), NetConfig(head="mlp"), NetConfig(grid_size=5, spline_order=3)],
+                         ids=["kan", "mlp", "kan-5-3"])
+def test_fast_path_equals_training_path(features, config):
+    torch.manual_seed(0)
+    net = CollisionDepthNet(config).eval()
+    x = torch.from_numpy(features)
+    with torch.no_grad():
+        reference = net(x)
+    assert (FastNet(net)(x) - reference).abs().max() < 1e-4
+    assert (FastNet(net, torch.bfloat16)(x) - reference).abs().max() < 2e-2  # bf16: coarse, by design
+
+
+def test_metrics_on_hand_made_arrays():
+    bodies = ("a", "b")
+    true = np.array([[0.02, -0.01], [-0.01, -0.01], [0.05, 0.01], [-0.005, 0.0]])
+    pred = np.array([[0.01, 0.001], [-0.01, -0.02], [-0.002, 0.02], [0.003, -0.01]])
+    m = metrics(pred, true, bodies, threshold=0.0)
+    # body a: TP (row 0), TN (1), FN (2), FP (3); body b: FP (0), TN (1), TP (2), TN (3: 0.0 is not > 0)
+    assert m["link"] == {**m["link"], "TP": 2, "FN": 1, "FP": 2, "TN": 3}
+    assert m["link"]["recall"] == pytest.approx(2 / 3) and m["link"]["precision"] == pytest.approx(0.5)
+    assert m["link"]["accuracy"] == pytest.approx(5 / 8)
+    assert m["link_per_body"]["b"]["TP"] == 1 and m["link_per_body"]["b"]["FP"] == 1
+    # states: 0 colliding & flagged (TP), 1 free & not (TN), 2 colliding & flagged (TP), 3 free & flagged (FP)
+    assert (m["state"]["TP"], m["state"]["FN"], m["state"]["FP"], m["state"]["TN"]) == (2, 0, 1, 1)
+    assert m["mse"] == pytest.approx(np.mean((pred - true) ** 2))
+    rows = sweep(pred, true, thresholds=[0.0, 0.005])
+    assert rows[1]["state_false_flag_rate"] == 0.0 and rows[0]["state_false_flag_rate"] == 0.5
+    assert threshold_for_false_flags(rows, 0.01)["threshold"] == 0.005
+    assert np.isnan(confusion(np.array([True]), np.array([False]))["recall"])  # no collisions: undefined
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    generate(GenerationConfig("panda", envs=5, states=256, seed=1), out, progress=False)
+    return out
+
+
+def test_tiny_training_run_decreases_the_loss_and_resumes(tiny_dataset, tmp_path, panda):
+    config = TrainConfig(epochs=3, batch_size=128, lr=0.002, seed=0)
+    info = train(tiny_dataset, tmp_path / "run", NetConfig(head="mlp"), config, progress=False)
+    log = info["log"]
+    assert log[-1]["train_mse"] < log[0]["train_mse"]
+    for name in ("model.pt", "checkpoint.pt", "log.csv", "log.json", "loss.png"):
+        assert (tmp_path / "run" / name).is_file()
+    longer = TrainConfig(epochs=3, batch_size=128, lr=0.002, seed=0)
+    again = train(tiny_dataset, tmp_path / "run", NetConfig(head="mlp"), longer, resume=True, progress=False)
+    assert len(again["log"]) == 3  # already complete: nothing more to do
+    with pytest.raises(ValueError, match="other settings"):
+        train(tiny_dataset, tmp_path / "run", NetConfig(head="kan"), longer, resume=True, progress=False)
+
+
+def test_checkpoint_round_trip_and_refusals(tmp_path, panda, xarm7, features):
+    torch.manual_seed(1)
+    net = CollisionDepthNet(NetConfig()).eval()
+    layout = FeatureBuilder(panda, VoxelGrid(panda, Scene(()))).layout
+    path = tmp_path / "m.pt"
+    save_model(path, net, layout, panda, {"note": "test"})
+    loaded, payload = load_model(path, panda, layout)
+    x = torch.from_numpy(features)
+    with torch.no_grad():
+        assert torch.equal(loaded(x), net(x))
+    assert payload["info"]["note"] == "test"
+    with pytest.raises(LayoutMismatchError, match="trained for robot 'panda'"):
+        load_model(path, xarm7)
+    other = FeatureLayout.from_dict({**layout.to_dict(), "patch_sizes": [3] * 8})
+    with pytest.raises(LayoutMismatchError, match="patch_sizes"):
+        load_model(path, panda, other)
+    raw = bytearray(path.read_bytes())
+    (tmp_path / "cut.pt").write_bytes(bytes(raw[: len(raw) // 2]))
+    with pytest.raises(CheckpointError, match="cut.pt: not a readable checkpoint"):
+        read_checkpoint(tmp_path / "cut.pt")
+    (tmp_path / "other.pt").write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError):
+        read_checkpoint(tmp_path / "other.pt")
+
+
+def test_shipped_model_loads_and_predicts(panda):
+    prefilter = Prefilter.load("panda")
+    assert prefilter.robot.fingerprint == panda.fingerprint
+    prefilter.set_scene(Scene.random(3))
+    depths = prefilter.predict(panda.sample(100, 0))
+    assert depths.shape == (100, 8) and depths.dtype == np.float32
+    info = prefilter.info
+    assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000

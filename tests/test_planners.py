@@ -1,0 +1,229 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from armfilter.exact import ExactChecker
+from armfilter.features import LayoutMismatchError
+from armfilter.moveit import read_request
+from armfilter.paths import check_path, segment_states
+from armfilter.prefilter import Prefilter
+from armfilter.scene import Scene
+from conftest import mbm_dir
+from planners import PlanningInputError, make_setup, plan
+from planners import ompl_compat as oc
+from planners.motion import PrefilterMotionValidator, StepMotionValidator
+from planners.sampler import PrefilterSampler
+
+MBM = mbm_dir()
+needs_mbm = pytest.mark.skipif(MBM is None, reason="MotionBenchMaker problems not found")
+FAMILIES = sorted(p.name for p in MBM.iterdir() if p.is_dir()) if MBM else []
+
+
+def problem(panda, family, i):
+    scene = Scene.from_moveit(MBM / family / f"scene{i:04d}.yaml")
+    request = read_request(MBM / family / f"request{i:04d}.yaml", panda.joint_names)
+    return scene, request.start, request.goal
+
+
+@pytest.fixture(scope="module")
+def prefilter(panda):
+    return Prefilter.load("panda", robot=panda)
+
+
+class LinearPredictor:
+    """A stand-in network for sampler bookkeeping tests: depth = q[0] - 0.5 for every body."""
+
+    threshold = 0.0
+
+    def __init__(self):
+        self.calls = []
+
+    def predict(self, q):
+        self.calls.append(len(q))
+        return np.repeat((np.asarray(q)[:, :1] - 0.5), 8, axis=1).astype(np.float32)
+
+
+def sampler_for(panda, predictor, goal, **options):
+    space = oc.make_space(panda.lower, panda.upper)
+    return PrefilterSampler(space, predictor, goal, panda.lower, panda.upper, **options), space
+
+
+def test_refill_prunes_scores_and_orders(panda):
+    predictor = LinearPredictor()
+    goal = np.zeros(7)
+    goal[0] = 2.5
+    sampler, space = sampler_for(panda, predictor, goal, batch=200, keep=10, segment_points=4,
+                                 uniform_fraction=0.0, record=True)
+    sampler.refill()
+    assert predictor.calls[0] == 200  # one batched prediction of the whole batch
+    survivors = predictor.calls[1] // 4
+    assert sampler.stats.pruned == 200 - survivors and len(sampler.queue) == 10
+    assert all(q[0] <= 0.5 for q in sampler.queue)
+    # Score: the positive predicted depth along the segment to the goal (q[0] rising to 2.5);
+    # with this predictor it grows with the start's q[0], so the queue pops the smallest first.
+    popped = [sampler.queue[-1 - i][0] for i in range(10)]
+    assert popped == sorted(popped)
+    state = oc.ob.State(space)
+    for _ in range(25):  # 10 queued, then a second refill
+        sampler.sampleUniform(state)
+    assert sampler.stats.refills == 3 and sampler.stats.served == 25
+    assert all(source == "queue" and q[0] <= 0.5 for q, source in sampler.stats.served_states)
+
+
+def test_uniform_fraction_is_honoured(panda):
+    sampler, space = sampler_for(panda, LinearPredictor(), np.zeros(7), batch=64, keep=8,
+                                 uniform_fraction=0.3, seed=1)
+    state = oc.ob.State(space)
+    for _ in range(2000):
+        sampler.sampleUniform(state)
+    assert 0.25 < sampler.stats.served_uniform / 2000 < 0.35
+
+
+@needs_mbm
+def test_rrtconnect_draws_from_the_prefilter_sampler(panda, prefilter):
+    scene, start, goal = problem(panda, "box", 1)
+    result = plan(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, timeout=20, record=True)
+    assert result.solved and result.dense_check.valid
+    assert result.pruned > 0 and result.network_states > 0
+
+
+@needs_mbm
+def test_served_states_were_predicted_free(panda, prefilter):
+    scene, start, goal = problem(panda, "table_pick", 2)
+    setup = make_setup(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, record=True)
+    setup.solve(20.0)
+    sampler = setup.armfilter.samplers[0]
+    served = sampler.stats.served_states
+    assert sampler.stats.served > 0 and len(served) == sampler.stats.served
+    queued = np.array([q for q, source in served if source == "queue"])
+    assert len(queued) > 0
+    assert (prefilter.predict(queued).max(axis=1) <= prefilter.threshold).all()
+
+
+def random_motions(panda, n, rng, checker):
+    """Pairs (a, b) with a valid and b up to 0.6 rad away per joint."""
+    a = panda.sample(4 * n, rng)
+    a = a[checker.is_valid(a)][:n]
+    b = np.clip(a + rng.uniform(-0.6, 0.6, size=a.shape), panda.lower, panda.upper)
+    return a, b
+
+
+@pytest.mark.parametrize("scene_name", ["random", "mbm"])
+def test_ordered_motion_validator_agrees_with_exact(panda, prefilter, scene_name):
+    if scene_name == "mbm" and MBM is None:
+        pytest.skip("no MBM problems")
+    scene = Scene.random(5) if scene_name == "random" else problem(panda, "bookshelf_small", 3)[0]
+    prefilter.set_scene(scene)
+    checker = ExactChecker(panda, scene)
+    setup = oc.og.SimpleSetup(oc.make_space(panda.lower, panda.upper))
+    si = setup.getSpaceInformation()
+    plain = StepMotionValidator(si, checker)
+    ordered = PrefilterMotionValidator(si, checker, prefilter)
+    a, b = random_motions(panda, 1000, np.random.default_rng(0), checker)
+    space = si.getStateSpace()
+    verdicts = []
+    for x, y in zip(a, b):
+        s1, s2 = oc.new_state(space, x), oc.new_state(space, y)
+        p, o = plain.checkMotion(s1, s2), ordered.checkMotion(s1, s2)
+        assert p == o
+        verdicts.append(p)
+    reference = [check_path(checker, np.stack([x, y])).valid for x, y in zip(a[:200], b[:200])]
+    assert reference == verdicts[:200]
+    assert 0.2 < np.mean(verdicts) < 0.95
+
+
+def test_step_validator_checks_the_dense_states():
+    a, b = np.zeros(7), np.array([0.05, -0.031, 0, 0, 0, 0, 0.2])
+    states = segment_states(a, b, 0.01)
+    assert len(states) == 20 and np.allclose(states[-1], b)
+    assert np.abs(np.diff(np.vstack([a, states]), axis=0)).max() <= 0.01 + 1e-12
+
+
+@needs_mbm
+@pytest.mark.parametrize("planner", ["RRTConnect", "PRM", "BITstar", "KPIECE1"])
+def test_drop_in_checker_with_other_planners(panda, planner):
+    scene, start, goal = problem(panda, "table_under_pick", 1)
+    timeout = 3.0 if planner == "BITstar" else 30.0
+    result = plan(panda, scene, start, goal, mode="exact", planner=planner, timeout=timeout)
+    assert result.solved, planner
+    assert result.dense_check.valid and result.exact_checks > 0
+
+
+@needs_mbm
+@pytest.mark.parametrize("family", FAMILIES)
+def test_every_returned_path_is_densely_valid(panda, prefilter, family):
+    checker = ExactChecker(panda, Scene(()))
+    for i, mode in [(1, "exact"), (2, "prefilter"), (3, "prefilter+ordered"), (4, "ordered")]:
+        scene, start, goal = problem(panda, family, i)
+        result = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker,
+                      timeout=20, seed=i)
+        if result.solved:
+            assert result.dense_check.valid, (family, i, mode, result.dense_check)
+            assert np.allclose(result.path[0], start) and np.allclose(result.path[-1], goal)
+
+
+def test_bad_inputs_fail_before_planning(panda, xarm7):
+    scene = Scene.random(0)
+    checker = ExactChecker(panda, scene)
+    free = panda.sample(200, 3)
+    free = free[checker.is_valid(free)]
+    colliding = panda.sample(200, 4)
+    colliding = colliding[~checker.is_valid(colliding)]
+    with pytest.raises(PlanningInputError, match="start must have 7 joint values"):
+        make_setup(panda, scene, free[0][:6], free[1], checker=checker)
+    with pytest.raises(PlanningInputError, match="goal: panda_joint4 = 0.5 is outside"):
+        make_setup(panda, scene, free[0], np.array([0, 0, 0, 0.5, 0, 1, 0]), checker=checker)
+    with pytest.raises(PlanningInputError, match="start is in collision"):
+        make_setup(panda, scene, colliding[0], free[1], checker=checker)
+    with pytest.raises(LayoutMismatchError, match="trained for robot 'panda'"):
+        Prefilter.load("panda", robot=xarm7)
+    with pytest.raises(ValueError, match="mode must be one of"):
+        make_setup(panda, scene, free[0], free[1], mode="fast", checker=checker)
+
+
+def test_plain_ompl_script_with_the_plugin_exits_cleanly(tmp_path):
+    """The README's snippet: plain OMPL code with our checker and sampler, its own exit code."""
+    script = tmp_path / "user.py"
+    script.write_text('''
+import sys
+import planners
+from ompl import base as ob, geometric as og
+from armfilter import Robot
+from armfilter.exact import ExactChecker
+from armfilter.prefilter import Prefilter
+from armfilter.scene import Scene
+from planners import ExactValidityChecker, PrefilterSampler, StepMotionValidator
+
+robot, scene = Robot.load("panda"), Scene.random(1)
+checker, prefilter = ExactChecker(robot, scene), Prefilter.load("panda")
+prefilter.set_scene(scene)
+space = ob.RealVectorStateSpace(7)
+bounds = ob.RealVectorBounds(7)
+for i in range(7):
+    bounds.setLow(i, robot.lower[i]); bounds.setHigh(i, robot.upper[i])
+space.setBounds(bounds)
+q = robot.sample(400, 0)
+q = q[checker.is_valid(q)]
+samplers = []
+space.setStateSamplerAllocator(ob.StateSamplerAllocator(
+    lambda s: samplers.append(PrefilterSampler(s, prefilter, q[1], robot.lower, robot.upper)) or samplers[-1]))
+setup = og.SimpleSetup(space)
+si = setup.getSpaceInformation()
+validity = ExactValidityChecker(si, checker)
+setup.setStateValidityChecker(validity)
+motion = StepMotionValidator(si, checker)
+si.setMotionValidator(motion)
+start, goal = ob.State(space), ob.State(space)
+for i in range(7):
+    start[i], goal[i] = q[0][i], q[1][i]
+setup.setStartAndGoalStates(start, goal)
+setup.setPlanner(og.RRTConnect(si))
+solved = setup.solve(30.0)
+print("solved", bool(solved), "samples from armfilter", samplers[0].stats.served if samplers else 0)
+sys.exit(4)
+''')
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 4, out.stderr[-3000:]
+    assert "solved True" in out.stdout and "samples from armfilter 0" not in out.stdout
