@@ -273,7 +273,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--precision", choices=["float32", "bfloat16"], help="default: the model's own")
     p.add_argument("--json", help="write the report here, and PNGs beside it")
     p.set_defaults(func=cmd_evaluate)
+    add_plugin_commands(sub)
     return parser
+
+
+def add_plugin_commands(sub) -> None:
+    """Subcommands that other installed packages register under the entry-point group
+    `armfilter.commands` (planners registers `demo`): the library never imports them itself."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="armfilter.commands"):
+        ep.load()(sub)
 
 
 def main(argv: list[str] | None = None) -> int:

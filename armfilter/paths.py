@@ -42,6 +42,15 @@ def check_path(checker, path, max_step: float = DENSE_STEP) -> PathCheck:
     return PathCheck(not len(bad), len(states), float(depth.max()), int(bad[0]) if len(bad) else None)
 
 
+def invalid_segments(checker, path, max_step: float = DENSE_STEP) -> list[int]:
+    """Indices i of the segments path[i] -> path[i + 1] with a penetrating dense state."""
+    path = np.asarray(path, dtype=np.float64)
+    segments = [segment_states(a, b, max_step) for a, b in zip(path[:-1], path[1:])]
+    depth = checker.depths(np.concatenate(segments), check_limits=False).max(axis=1)
+    bounds = np.cumsum([0] + [len(s) for s in segments])
+    return [i for i in range(len(segments)) if (depth[bounds[i]:bounds[i + 1]] > 0).any()]
+
+
 def path_length(path) -> float:
     """Sum of Euclidean joint-space distances between consecutive waypoints (radians)."""
     path = np.asarray(path, dtype=np.float64)

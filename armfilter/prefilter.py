@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import os
 import time
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 
@@ -32,10 +34,13 @@ class Prefilter:
     Call `set_scene` before `predict`; the voxel grid is cached per scene.
     """
 
-    def __init__(self, net, robot: Robot, precision: str = "float32", info: dict | None = None):
+    def __init__(self, net, robot: Robot, precision: str = "float32", info: dict | None = None, threads: int = 1):
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
         self.robot, self.precision, self.info = robot, precision, info or {}
+        self.threads = threads
+        """Threads for predictions (torch and the gather kernel). 1 by default: planner batches
+        are small, and a thread pool competing with other busy threads stalls on every op."""
         self.fast = FastNet(net, PRECISIONS[precision])
         self.grid = VoxelGrid(robot, Scene(()))
         self.features = FeatureBuilder(robot, self.grid)
@@ -48,7 +53,7 @@ class Prefilter:
 
     @classmethod
     def load(cls, model: str | os.PathLike = "panda", robot: Robot | None = None,
-             precision: str | None = None) -> Prefilter:
+             precision: str | None = None, threads: int = 1) -> Prefilter:
         shipped = shipped_models()
         path = shipped[model] if isinstance(model, str) and model in shipped else Path(model)
         if not path.is_file():
@@ -60,7 +65,7 @@ class Prefilter:
         layout = FeatureBuilder(robot, VoxelGrid(robot, Scene(()))).layout
         net, payload = load_model(path, robot, layout)
         info = payload["info"]
-        return cls(net, robot, precision or info.get("precision", "float32"), info)
+        return cls(net, robot, precision or info.get("precision", "float32"), info, threads)
 
     @property
     def scene(self) -> Scene:
@@ -69,15 +74,23 @@ class Prefilter:
     def set_scene(self, scene: Scene) -> None:
         self.grid.scene = scene
 
+    def warm_up(self, states: int = 8192, seed: int = 0) -> float:
+        """Fill the scene's voxel grid over the arm's reach (by predicting `states` uniform
+        states) so later calls find it cached; returns the seconds it took."""
+        start = time.perf_counter()
+        self.predict(self.robot.sample(states, seed))
+        return time.perf_counter() - start
+
     def predict(self, q) -> np.ndarray:
         """(N, n_bodies) float32 predicted depths for joint states q (N, dof)."""
         n = len(q)
         if len(self._buffer) < n:
             self._buffer = np.zeros((n, self.features.layout.dim), dtype=np.float32)
         start = time.perf_counter()
-        x = self.features(q, out=self._buffer[:n])
-        mid = time.perf_counter()
-        out = self.fast(torch.from_numpy(x)).numpy()
+        with _threads(self.threads):
+            x = self.features(q, out=self._buffer[:n])
+            mid = time.perf_counter()
+            out = self.fast(torch.from_numpy(x)).numpy()
         self.feature_seconds += mid - start
         self.network_seconds += time.perf_counter() - mid
         self.predicted += n
@@ -86,3 +99,16 @@ class Prefilter:
     def colliding(self, q) -> np.ndarray:
         """(N,) bool: any body's predicted depth above the threshold."""
         return self.predict(q).max(axis=1) > self.threshold
+
+
+@contextmanager
+def _threads(n: int):
+    """Run torch and numba with n threads inside the block, then restore the caller's setting."""
+    before_torch, before_numba = torch.get_num_threads(), numba.get_num_threads()
+    torch.set_num_threads(n)
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before_torch)
+        numba.set_num_threads(before_numba)

@@ -160,7 +160,7 @@ class VoxelGrid:
         missing = flat[np.isnan(store[flat])]
         if missing.size == 0:
             return
-        if missing.size > store.size // 32:  # many: deduplicate with a mask, cheaper than sorting
+        if missing.size > 16384:  # many: deduplicate with a mask, cheaper than sorting
             wanted = np.zeros(store.shape, dtype=bool)
             wanted[missing] = True
             missing = np.flatnonzero(wanted)

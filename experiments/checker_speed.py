@@ -1,6 +1,7 @@
 """The paper's Table 2, measured side by side in one run: for a batch of uniform states in a
 random paper scene, the exact pybullet check against building the network input from the voxel
-grid, cold (a new scene: every voxel probed for the first time) and warm (cached grid).
+grid, cold (a new scene: every voxel probed for the first time) and warm (cached grid), the
+shipped network's inference, and input (warm) plus inference.
 
     python -m experiments.checker_speed --robot panda --batch 1024 8192 --repeats 5 --out speed
 
@@ -23,7 +24,7 @@ from armfilter.io import write_atomic, write_json
 from armfilter.scene import Scene
 from armfilter.timing import median_seconds
 
-PAPER_MS = {"exact": 1892.0, "voxels_cold": 319.0}
+PAPER_MS = {"exact": 1892.0, "voxels_cold": 319.0, "network": 192.0, "voxels_cold+network": 511.0}
 
 
 def timed(fn) -> float:
@@ -32,14 +33,17 @@ def timed(fn) -> float:
     return time.perf_counter() - start
 
 
-def measure(robot: Robot, batch: int, repeats: int, seed: int) -> dict:
+def measure(robot: Robot, batch: int, repeats: int, seed: int, model: str) -> dict:
+    from armfilter.prefilter import Prefilter
     from armfilter.voxels import VoxelGrid
+
+    network = Prefilter.load(model, robot=robot, threads=torch.get_num_threads()).fast
 
     grid = VoxelGrid(robot, Scene.random(seed))
     builder = FeatureBuilder(robot, grid)
     builder(robot.sample(8, 0))  # loads pybullet and compiles the gather once, outside the timings
     out = np.zeros((batch, builder.layout.dim), dtype=np.float32)  # reused, as a planner would
-    rows = {"exact": [], "voxels_cold": [], "voxels_warm": [], "probes_cold": []}
+    rows = {"exact": [], "voxels_cold": [], "voxels_warm": [], "network": [], "probes_cold": []}
     for r in range(repeats):
         scene = Scene.random(seed + 1 + r)
         q = robot.sample(batch, np.random.default_rng([seed, r]))
@@ -50,11 +54,15 @@ def measure(robot: Robot, batch: int, repeats: int, seed: int) -> dict:
         rows["voxels_cold"].append(timed(lambda: builder(q, out=out)))
         rows["probes_cold"].append(grid.probes - probes)
         rows["voxels_warm"].append(median_seconds(lambda: builder(q, out=out), repeats=3))
+        x = torch.from_numpy(out)
+        rows["network"].append(median_seconds(lambda: network(x), repeats=3))
         print(f"\rbatch {batch}: scene {r + 1}/{repeats}", end="", file=sys.stderr)
     print(file=sys.stderr)
     exact_ms = statistics.median(rows["exact"]) * 1e3
     result = {"batch": batch, "repeats": repeats}
-    for key in ("exact", "voxels_cold", "voxels_warm"):
+    rows["voxels_cold+network"] = [a + b for a, b in zip(rows["voxels_cold"], rows["network"])]
+    rows["voxels_warm+network"] = [a + b for a, b in zip(rows["voxels_warm"], rows["network"])]
+    for key in NAMES:
         ms = statistics.median(rows[key]) * 1e3
         result[key] = {"total_ms": ms, "us_per_state": ms / batch * 1e3, "percent_of_exact": 100 * ms / exact_ms,
                        "all_ms": [t * 1e3 for t in rows[key]]}
@@ -62,14 +70,19 @@ def measure(robot: Robot, batch: int, repeats: int, seed: int) -> dict:
     return result
 
 
+NAMES = {"exact": "Collision detection with Bullet (exact per body)",
+         "voxels_cold": "Voxel grids generation, new scene (cold)",
+         "voxels_warm": "Input from a cached grid (warm)",
+         "network": "Neural network inference",
+         "voxels_cold+network": "Voxel grids generation (cold) + NN inference",
+         "voxels_warm+network": "Input (warm) + NN inference"}
+
+
 def markdown(robot: str, results: list[dict]) -> str:
-    names = {"exact": "Collision detection with Bullet (exact per body)",
-             "voxels_cold": "Voxel grids generation, new scene (cold)",
-             "voxels_warm": "Input from a cached grid (warm)"}
-    lines = [f"Robot {robot}, torch threads {torch.get_num_threads()}, median over scenes.", "",
+    lines = [f"Robot {robot}, torch threads {torch.get_num_threads()}, median over scenes, the shipped network.", "",
              "| row | batch | total ms | ms per state | % of exact | paper at 8192 |", "|---|---|---|---|---|---|"]
     for res in results:
-        for key, label in names.items():
+        for key, label in NAMES.items():
             row = res[key]
             paper = f"{PAPER_MS[key]:.0f} ms" if key in PAPER_MS else ""
             lines.append(f"| {label} | {res['batch']} | {row['total_ms']:.1f} | {row['us_per_state'] / 1e3:.4f} "
@@ -84,10 +97,11 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, nargs="+", default=[8192])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--model", default="panda", help="the network timed (a checkpoint or a shipped model)")
     parser.add_argument("--out", help="output path without extension (writes .json and .md)")
     args = parser.parse_args(argv)
     robot = Robot.load(args.robot)
-    results = [measure(robot, b, args.repeats, args.seed) for b in args.batch]
+    results = [measure(robot, b, args.repeats, args.seed, args.model) for b in args.batch]
     table = markdown(robot.name, results)
     print(table)
     if args.out:

@@ -3,7 +3,9 @@ modes, side by side on the same problems and seeds, every returned path re-valid
 
     python -m experiments.plan_benchmark --families box table_pick --ids 1-5 --seeds 2 --out bench
 
-Problems: MoveIt scene/request YAML pairs under --problems (default ../shared/mbm/panda when
+Before a problem's runs the pre-filter's voxel grid for its scene is filled once
+(Prefilter.warm_up); that time is reported as scene_setup_s, not as planning time: it is paid
+once per scene, however many queries follow. Problems: MoveIt scene/request YAML pairs under --problems (default ../shared/mbm/panda when
 present), else --random N problems in random paper scenes. Writes OUT.json, OUT.md and OUT.png.
 An invalid path from any armfilter mode is reported and makes the exit status 1; the plain-OMPL
 baseline at OMPL's default resolution ("exact-default") is reported with its invalid-path rate.
@@ -138,15 +140,19 @@ def figure(runs: list[dict], modes: list[str], path: str) -> None:
 def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) -> list[dict]:
     """Every seed and mode on one problem, modes interleaved so they share the machine's state."""
     runs = []
+    prefilter.set_scene(scene)
+    setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
     for seed in range(args.seeds):
         for mode in args.modes:
+            options = args.sampler_options if mode.startswith("prefilter") else {}
             r = planners.plan(robot, scene, start, goal, mode=mode, planner=args.planner, timeout=args.timeout,
-                              prefilter=prefilter, checker=checker, seed=seed, range=args.range)
+                              prefilter=prefilter, checker=checker, seed=seed, range=args.range, **options)
             valid = bool(r.dense_check.valid) if r.solved else None
             runs.append({"family": family, "problem": i, "seed": seed, "mode": mode, "solved": r.solved,
                          "seconds": r.planning_seconds, "exact_checks": r.exact_checks,
                          "network_states": r.network_states, "network_seconds": r.network_seconds,
                          "pruned": r.pruned, "path_length": r.path_length, "dense_valid": valid,
+                         "repaired_segments": r.repaired_segments, "scene_setup_s": setup_seconds,
                          "max_depth_mm": r.dense_check.max_depth * 1000 if r.solved else None})
             if valid is False:
                 print(f"\nINVALID PATH: {family} {i} seed {seed} mode {mode}: penetrates "
@@ -166,8 +172,11 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
     parser.add_argument("--model", default="panda")
+    parser.add_argument("--sampler", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="PrefilterSampler options, e.g. batch=256 keep=16 segment_points=4")
     parser.add_argument("--out", help="output path without extension")
     args = parser.parse_args(argv)
+    args.sampler_options = {k: float(v) if "." in v else int(v) for k, v in (o.split("=", 1) for o in args.sampler)}
 
     robot = Robot.load("panda")
     prefilter = Prefilter.load(args.model, robot=robot)

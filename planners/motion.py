@@ -1,10 +1,12 @@
 """Motion validators with a per-joint step bound: exact, optionally ordered by the network."""
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from armfilter.exact import ExactChecker
-from armfilter.paths import DENSE_STEP, segment_states
+from armfilter.paths import segment_states
 from armfilter.prefilter import Prefilter
 
 from .ompl_compat import MotionValidator, read_state, set_last_valid
@@ -13,11 +15,11 @@ from .ompl_compat import MotionValidator, read_state, set_last_valid
 class StepMotionValidator(MotionValidator):
     """A motion is valid when every state armfilter.paths.segment_states puts on it (no joint
     moving more than max_step between neighbours, the end included) passes the exact check;
-    the start is taken as valid, as OMPL's own validator does. A path made of such motions
-    passes armfilter.paths.check_path with the same step, state for state.
+    the start is taken as valid, as OMPL's own validator does. With max_step =
+    armfilter.paths.DENSE_STEP a path made of such motions passes check_path state for state.
     """
 
-    def __init__(self, si, checker: ExactChecker, max_step: float = DENSE_STEP):
+    def __init__(self, si, checker: ExactChecker, max_step: float):
         super().__init__(si)
         self.checker, self.max_step, self._dof = checker, max_step, checker.robot.dof
         self.motions = 0
@@ -27,7 +29,8 @@ class StepMotionValidator(MotionValidator):
         return segment_states(read_state(s1, self._dof), read_state(s2, self._dof), self.max_step)
 
     def check_states(self, states: np.ndarray) -> bool:
-        return all(self.checker.state_is_valid(s) for s in states.tolist())
+        """Exact checks, the motion's end first, then coarse to fine (as OMPL's own validator)."""
+        return all(self.checker.state_is_valid(s) for s in states[coarse_to_fine(len(states))].tolist())
 
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
         states = self._states(s1, s2)
@@ -49,12 +52,28 @@ class PrefilterMotionValidator(StepMotionValidator):
     Motions with fewer than `min_states` states are checked in order (the batch would cost more).
     """
 
-    def __init__(self, si, checker: ExactChecker, prefilter: Prefilter, max_step: float = DENSE_STEP,
-                 min_states: int = 8):
+    def __init__(self, si, checker: ExactChecker, prefilter: Prefilter, max_step: float, min_states: int = 8):
         super().__init__(si, checker, max_step)
         self.prefilter, self.min_states = prefilter, min_states
 
     def check_states(self, states: np.ndarray) -> bool:
-        if len(states) >= self.min_states:
-            states = states[np.argsort(-self.prefilter.predict(states).max(axis=1), kind="stable")]
-        return super().check_states(states)
+        if len(states) < self.min_states:
+            return super().check_states(states)
+        order = np.argsort(-self.prefilter.predict(states).max(axis=1), kind="stable")
+        return all(self.checker.state_is_valid(s) for s in states[order].tolist())
+
+
+@lru_cache(maxsize=4096)
+def coarse_to_fine(n: int) -> np.ndarray:
+    """An order of 0..n-1: the last index, then the midpoints of ever finer halvings."""
+    order, seen, queue = [n - 1], {n - 1}, [(0, n - 1)]
+    while queue:
+        lo, hi = queue.pop(0)
+        mid = (lo + hi) // 2
+        if mid not in seen and lo <= mid < hi:
+            order.append(mid)
+            seen.add(mid)
+        if hi - lo > 1:
+            queue += [(lo, mid), (mid + 1, hi)]
+    order += [i for i in range(n) if i not in seen]
+    return np.array(order, dtype=np.int64)

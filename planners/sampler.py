@@ -35,10 +35,16 @@ class PrefilterSampler(StateSampler):
     samples is plain uniform, so the sampler's support stays the whole space (probabilistic
     completeness). `sampleUniformNear` and `sampleGaussian` draw `local_batch` candidates and
     return the first one predicted free (or, if none is, the least colliding).
+
+    Defaults are measured on MotionBenchMaker problems with RRT-Connect on a 2-core CPU: a
+    batch of 256 and no segment scoring (segment_points=0: the survivors are queued in the
+    order drawn) cost least; the paper's N = 1024 with M = 8 segment points took 2-8x longer
+    there (each refill costs more than the exact checks it saves). threshold defaults to the
+    model's (the depth at which 1% of free test states are flagged).
     """
 
-    def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 1024,
-                 threshold: float | None = None, segment_points: int = 8, keep: int = 64,
+    def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 256,
+                 threshold: float | None = None, segment_points: int = 0, keep: int = 64,
                  uniform_fraction: float = 0.05, local_batch: int = 16, seed: int = 0, record: bool = False):
         super().__init__(space)
         self.prefilter, self.goal = prefilter, np.asarray(goal, dtype=np.float64)

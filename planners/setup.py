@@ -8,7 +8,7 @@ import numpy as np
 
 from armfilter.exact import ExactChecker
 from armfilter.features import LayoutMismatchError
-from armfilter.paths import DENSE_STEP, PathCheck, check_path, path_length
+from armfilter.paths import DENSE_STEP, PathCheck, check_path, invalid_segments, path_length
 from armfilter.prefilter import Prefilter
 from armfilter.robot import Robot
 from armfilter.scene import Scene
@@ -19,12 +19,16 @@ from .sampler import PrefilterSampler
 from .validity import ExactValidityChecker
 
 MODES = {
-    "exact": "exact checker, per-joint step motion checks (the fair baseline)",
-    "exact-default": "exact checker, OMPL's default motion checking resolution (plain OMPL)",
-    "prefilter": "PrefilterSampler + per-joint step motion checks",
-    "ordered": "motion checks ordered by predicted depth",
+    "exact": "the exact checker; motions checked every SEARCH_STEP, then the dense re-check and repair",
+    "exact-default": "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
+    "prefilter": "as exact, with samples from PrefilterSampler",
+    "ordered": "as exact, with each motion's states checked in order of decreasing predicted depth",
     "prefilter+ordered": "both",
 }
+SEARCH_STEP = 0.05
+"""Radians per joint between the states a motion is checked at during the search (about
+OMPL's default resolution for the Panda); `plan` then re-checks the path at DENSE_STEP and
+re-plans, densely, any segment that fails."""
 DEFAULT_RANGE = 1.0
 """RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
 plans about 4x slower on MotionBenchMaker problems."""
@@ -70,13 +74,15 @@ def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.nda
 
 def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
                prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
-               max_step: float = DENSE_STEP, checker: ExactChecker | None = None, **sampler_options):
+               max_step: float = SEARCH_STEP, checker: ExactChecker | None = None, **sampler_options):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
     the checker, validators, sampler and prefilter. Raises PlanningInputError before planning
     for a bad start or goal.
 
-    mode: one of MODES. sampler_options go to PrefilterSampler (batch, threshold,
-    segment_points, keep, uniform_fraction, local_batch, record).
+    mode: one of MODES. max_step: the motion validator's per-joint step (DENSE_STEP makes every
+    motion dense during the search; the default SEARCH_STEP leaves that to `plan`'s repair).
+    sampler_options go to PrefilterSampler (batch, threshold, segment_points, keep,
+    uniform_fraction, local_batch, record).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
@@ -123,21 +129,53 @@ class PlanResult:
     path: np.ndarray | None
     """(K, dof) waypoints from start to goal, or None."""
     planning_seconds: float
+    """Search, dense re-check and repairs: the time to a path that passed the dense check."""
     exact_checks: int
     network_states: int
     network_seconds: float
     pruned: int
     path_length: float | None
     dense_check: PathCheck | None
-    """Exact re-validation of the path at armfilter.paths.DENSE_STEP."""
+    """Exact re-validation of the returned path at armfilter.paths.DENSE_STEP."""
+    repaired_segments: int
     mode: str
     planner: str
 
 
+def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float,
+           seed: int) -> tuple[np.ndarray | None, int]:
+    """Re-plan, with dense motion checks, every segment of `path` that fails the dense check.
+
+    Returns the repaired path (None when a segment cannot be re-planned before `deadline`) and
+    the number of segments re-planned.
+    """
+    repaired = 0
+    for _ in range(10):
+        bad = invalid_segments(checker, path)
+        if not bad:
+            return path, repaired
+        for i in reversed(bad):
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                return None, repaired
+            setup = make_setup(robot, scene, path[i], path[i + 1], mode="exact", checker=checker, seed=seed,
+                               max_step=DENSE_STEP)
+            if not (setup.solve(remaining) and setup.haveExactSolutionPath()):
+                return None, repaired
+            detour = np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
+            path = np.concatenate([path[:i], detour, path[i + 2:]])
+            repaired += 1
+    return None, repaired
+
+
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
          timeout: float = 10.0, simplify: bool = False, **options) -> PlanResult:
-    """Plan and re-validate densely; the path comes back as a numpy array with statistics.
-    OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on)."""
+    """Plan, re-check the path densely and repair what fails; the path comes back as a numpy
+    array with statistics. Every mode but "exact-default" (plain OMPL, returned as found)
+    returns only paths that pass armfilter.paths.check_path.
+
+    OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
+    """
     oc.quiet()
     setup = make_setup(robot, scene, start, goal, mode, planner, **options)
     ctx = setup.armfilter
@@ -146,16 +184,21 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     t0 = time.perf_counter()
     status = setup.solve(timeout)
-    exact = bool(status) and setup.haveExactSolutionPath()
-    if exact and simplify:
+    solved = bool(status) and setup.haveExactSolutionPath()
+    if solved and simplify:
         setup.simplifySolution()
+    path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
+    repaired = 0
+    if solved and mode != "exact-default":
+        path, repaired = repair(path, robot, scene, ctx.checker, t0 + timeout, options.get("seed", 0))
+        solved = path is not None
     seconds = time.perf_counter() - t0
     checks = ctx.checker.checks - checks0
-    path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if exact else None
-    dense = check_path(ctx.checker, path) if exact else None
+    dense = check_path(ctx.checker, path) if solved else None
     return PlanResult(
-        solved=exact, path=path, planning_seconds=seconds, exact_checks=checks,
+        solved=solved, path=path, planning_seconds=seconds, exact_checks=checks,
         network_states=(pf.predicted - net0[0]) if pf else 0,
         network_seconds=(pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
         pruned=sum(s.stats.pruned for s in ctx.samplers),
-        path_length=path_length(path) if exact else None, dense_check=dense, mode=mode, planner=planner)
+        path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
+        mode=mode, planner=planner)

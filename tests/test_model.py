@@ -22,7 +22,7 @@ def features(panda):
 @pytest.mark.parametrize("order", [1, 2, 3])
 def test_closed_form_bases_equal_cox_de_boor(order):
     layer = KANLinear(5, 3, grid_size=4, spline_order=order)
-    x = torch.linspace(-2.5, 2.5, 1001).reshape(-1, 5)
+    x = torch.linspace(-2.5, 2.5, 1000).reshape(-1, 5)
     with torch.no_grad():
         slow = layer(x)
         fast = layer.fast(x, layer.fused_weight())

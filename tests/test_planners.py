@@ -7,7 +7,7 @@ import pytest
 from armfilter.exact import ExactChecker
 from armfilter.features import LayoutMismatchError
 from armfilter.moveit import read_request
-from armfilter.paths import check_path, segment_states
+from armfilter.paths import DENSE_STEP, check_path, segment_states
 from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
 from conftest import mbm_dir
@@ -119,8 +119,8 @@ def test_ordered_motion_validator_agrees_with_exact(panda, prefilter, scene_name
     checker = ExactChecker(panda, scene)
     setup = oc.og.SimpleSetup(oc.make_space(panda.lower, panda.upper))
     si = setup.getSpaceInformation()
-    plain = StepMotionValidator(si, checker)
-    ordered = PrefilterMotionValidator(si, checker, prefilter)
+    plain = StepMotionValidator(si, checker, DENSE_STEP)
+    ordered = PrefilterMotionValidator(si, checker, prefilter, DENSE_STEP)
     a, b = random_motions(panda, 1000, np.random.default_rng(0), checker)
     space = si.getStateSpace()
     verdicts = []
@@ -213,7 +213,7 @@ setup = og.SimpleSetup(space)
 si = setup.getSpaceInformation()
 validity = ExactValidityChecker(si, checker)
 setup.setStateValidityChecker(validity)
-motion = StepMotionValidator(si, checker)
+motion = StepMotionValidator(si, checker, max_step=0.01)
 si.setMotionValidator(motion)
 start, goal = ob.State(space), ob.State(space)
 for i in range(7):
@@ -227,3 +227,16 @@ sys.exit(4)
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 4, out.stderr[-3000:]
     assert "solved True" in out.stdout and "samples from armfilter 0" not in out.stdout
+
+
+def test_demo_problem_is_valid_and_the_demo_runs(panda, tmp_path):
+    from planners.demo import DEMO_GOAL, DEMO_MODES, DEMO_SCENE, DEMO_START
+
+    with ExactChecker(panda, DEMO_SCENE) as checker:
+        assert checker.is_valid(np.stack([DEMO_START, DEMO_GOAL])).all()
+    out = subprocess.run([sys.executable, "-m", "armfilter.cli", "demo", "--seeds", "1", "--out", str(tmp_path / "d.png")],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    for mode in DEMO_MODES:
+        assert mode in out.stdout
+    assert (tmp_path / "d.png").stat().st_size > 20_000

@@ -1,0 +1,56 @@
+"""Each benchmark script end to end on a tiny configuration, and its summary statistics."""
+import json
+
+import pytest
+
+from conftest import mbm_dir
+from experiments import checker_speed, network_speed, plan_benchmark
+
+
+def test_checker_speed_tiny(tmp_path):
+    out = tmp_path / "speed"
+    assert checker_speed.main(["--batch", "64", "--repeats", "1", "--out", str(out)]) == 0
+    result = json.loads((tmp_path / "speed.json").read_text())["results"][0]
+    for row in checker_speed.NAMES:
+        assert result[row]["total_ms"] > 0 and result[row]["percent_of_exact"] > 0
+    assert result["probes_cold"]["median"] > 0
+    assert "Voxel grids generation" in (tmp_path / "speed.md").read_text()
+
+
+def test_network_speed_tiny(tmp_path):
+    out = tmp_path / "net"
+    assert network_speed.main(["--batch", "32", "--repeats", "1", "--out", str(out)]) == 0
+    rows = json.loads((tmp_path / "net.json").read_text())["rows"]
+    assert {r["path"] for r in rows} == {"training path", "fast float32", "fast bfloat16"}
+    assert len(rows) == 3 * len(network_speed.ARCHITECTURES)
+
+
+@pytest.mark.skipif(mbm_dir() is None, reason="MotionBenchMaker problems not found")
+def test_plan_benchmark_tiny(tmp_path):
+    out = tmp_path / "bench"
+    code = plan_benchmark.main(["--problems", str(mbm_dir()), "--families", "table_under_pick", "--ids", "1",
+                                "--seeds", "1", "--modes", "exact", "prefilter", "--timeout", "20", "--out", str(out)])
+    assert code == 0
+    data = json.loads((tmp_path / "bench.json").read_text())
+    assert {r["mode"] for r in data["runs"]} == {"exact", "prefilter"}
+    for r in data["runs"]:
+        assert r["solved"] and r["dense_valid"]
+    entry = data["summary"]["all"]["prefilter"]
+    assert {"success_rate", "median_s", "mean_s", "p95_s", "speedup_mean", "speedup_median_ci95"} <= set(entry)
+    assert (tmp_path / "bench.png").stat().st_size > 5000
+
+
+def test_benchmark_summary_on_hand_made_runs():
+    def run(problem, mode, seconds, checks, solved=True, network=0.0):
+        return {"family": "f", "problem": problem, "seed": 0, "mode": mode, "solved": solved, "seconds": seconds,
+                "exact_checks": checks, "network_seconds": network, "dense_valid": True if solved else None}
+
+    runs = [run(0, "exact", 2.0, 100), run(0, "prefilter", 1.0, 10),
+            run(1, "exact", 4.0, 300), run(1, "prefilter", 1.0, 30, solved=False, network=0.5)]
+    s = plan_benchmark.summarize(runs, ["exact", "prefilter"])["f"]
+    assert s["exact"]["mean_s"] == 3.0 and s["exact"]["median_s"] == 3.0 and s["exact"]["success_rate"] == 1.0
+    assert s["prefilter"]["success_rate"] == 0.5 and s["prefilter"]["mean_exact_checks"] == 20
+    assert s["prefilter"]["speedup_mean"] == pytest.approx(3.0) and s["prefilter"]["mean_network_s"] == 0.25
+    lo, hi = s["prefilter"]["speedup_mean_ci95"]
+    assert lo <= 3.0 <= hi
+    assert plan_benchmark.id_list("1-3,7") == [1, 2, 3, 7]
