@@ -43,11 +43,3 @@ def axis_rotation_terms(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     a = a / np.linalg.norm(a)
     skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
     return np.eye(3), skew, np.outer(a, a)
-
-
-def homogeneous(rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """A 4x4 transform from a 3x3 rotation and a translation."""
-    out = np.eye(4)
-    out[:3, :3] = rot
-    out[:3, 3] = pos
-    return out
