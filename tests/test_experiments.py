@@ -54,3 +54,30 @@ def test_benchmark_summary_on_hand_made_runs():
     lo, hi = s["prefilter"]["speedup_mean_ci95"]
     assert lo <= 3.0 <= hi
     assert plan_benchmark.id_list("1-3,7") == [1, 2, 3, 7]
+
+
+@pytest.mark.skipif(mbm_dir() is None, reason="MotionBenchMaker problems not found")
+def test_compare_planners_writes_ompl_logs_and_a_planner_arena_database(tmp_path):
+    import sqlite3
+
+    from experiments import compare_planners
+    from experiments.ompl_log import LogFormatError, read_log
+
+    assert compare_planners.main(["--problems", str(mbm_dir()), "--families", "table_pick", "--ids", "1",
+                                  "--planners", "RRTConnect", "PRM", "--runs", "2", "--time", "2",
+                                  "--out", str(tmp_path)]) == 0
+    logs = sorted(tmp_path.glob("*.log"))
+    assert [p.name for p in logs] == ["table_pick-0001-exact.log", "table_pick-0001-prefilter.log"]
+    log = read_log(logs[0])
+    assert log["version"] == "1.7.0" and [p["name"] for p in log["planners"]] == ["geometric_RRTConnect", "geometric_PRM"]
+    assert all(len(p["runs"]) == 2 and "time" in p["runs"][0] for p in log["planners"])
+    con = sqlite3.connect(str(tmp_path / "benchmark.db"))
+    assert con.execute("SELECT count(*) FROM experiments").fetchone()[0] == 2
+    assert con.execute("SELECT count(*) FROM runs").fetchone()[0] == 8
+    assert con.execute("SELECT count(*) FROM runs WHERE solved = 1").fetchone()[0] == 8
+    assert con.execute("SELECT count(*) FROM enums WHERE name = 'status'").fetchone()[0] > 5
+    assert "| RRTConnect | prefilter | 2 |" in (tmp_path / "summary.md").read_text()
+    bad = tmp_path / "bad.log"
+    bad.write_text("\n".join(logs[0].read_text().splitlines()[:3]))
+    with pytest.raises(LogFormatError, match="bad.log"):
+        read_log(bad)

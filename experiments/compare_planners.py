@@ -1,0 +1,128 @@
+"""Planner comparison with ompl.tools.Benchmark: several OMPL planners, each with the exact
+checker alone and with the pre-filter sampler, on chosen MotionBenchMaker problems.
+
+    python -m experiments.compare_planners --families box table_pick --ids 1-2 --runs 3 --out compare
+
+Writes OMPL's benchmark .log files (one per problem and variant) into OUT/, the SQLite database
+Planner Arena reads (OUT/benchmark.db; converted here: the 1.7.0 wheel lacks the converter
+script), OUT/summary.md and OUT/summary.png. Motion checks use the per-joint search step of
+planners.SEARCH_STEP; Benchmark reports its own 'correct solution' check, not our dense one.
+"""
+from __future__ import annotations
+
+import argparse
+import sqlite3
+import sys
+from pathlib import Path
+
+import planners
+from armfilter import Robot
+from armfilter.exact import ExactChecker
+from armfilter.io import write_atomic
+from armfilter.prefilter import Prefilter
+from armfilter.scene import Scene
+from experiments.ompl_log import logs_to_sqlite
+from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
+from planners import ompl_compat as oc
+
+DEFAULT_PLANNERS = ["RRTConnect", "RRT", "PRM", "LazyPRM", "BITstar", "KPIECE1", "BKPIECE1", "LBKPIECE1", "EST", "SBL"]
+VARIANTS = ("exact", "prefilter")
+
+
+def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, out: Path) -> list[Path]:
+    import ompl.tools as ot
+
+    logs = []
+    prefilter.set_scene(scene)
+    prefilter.warm_up()
+    for variant in args.variants:
+        setup = planners.make_setup(robot, scene, start, goal, mode=variant, prefilter=prefilter, checker=checker,
+                                    range=args.range)
+        si = setup.getSpaceInformation()
+        bench = ot.Benchmark(setup, f"{family}-{i:04d}-{variant}")
+        for name in args.planners:
+            planner = oc.planner(name, si)
+            if hasattr(planner, "setRange"):
+                planner.setRange(args.range)
+            bench.addPlanner(planner)
+        request = ot.Benchmark.Request()
+        request.maxTime, request.maxMem, request.runCount = args.time, 8000.0, args.runs
+        request.displayProgress = False
+        bench.benchmark(request)
+        log = out / f"{family}-{i:04d}-{variant}.log"
+        tmp = out / f".{log.name}.tmp"
+        bench.saveResultsToFile(str(tmp))
+        tmp.replace(log)
+        logs.append(log)
+    return logs
+
+
+def summary(database: Path) -> tuple[str, dict]:
+    con = sqlite3.connect(str(database))
+    rows = con.execute(
+        "SELECT plannerConfigs.name, experiments.name, runs.time, runs.solved FROM runs"
+        " JOIN plannerConfigs ON runs.plannerid = plannerConfigs.id JOIN experiments ON runs.experimentid = experiments.id"
+    ).fetchall()
+    con.close()
+    table: dict = {}
+    for planner, experiment, seconds, solved in rows:
+        table.setdefault((planner.replace("geometric_", ""), experiment.rsplit("-", 1)[1]), []).append((seconds, solved))
+    lines = ["| planner | variant | runs | solved | mean s | median s |", "|---|---|---|---|---|---|"]
+    for (planner, variant), runs in sorted(table.items()):
+        times = sorted(t for t, _ in runs)
+        lines.append(f"| {planner} | {variant} | {len(runs)} | {sum(bool(s) for _, s in runs) / len(runs):.0%} | "
+                     f"{sum(times) / len(times):.3f} | {times[len(times) // 2]:.3f} |")
+    return "\n".join(lines) + "\n", table
+
+
+def figure(table: dict, path: Path) -> None:
+    from armfilter.figures import _pyplot, save_figure
+
+    plt = _pyplot()
+    keys = sorted(table)
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(keys)), 4))
+    ax.boxplot([[t for t, _ in table[k]] for k in keys])
+    ax.set_xticks(range(1, len(keys) + 1), [f"{p}\n{v}" for p, v in keys], rotation=70, fontsize=7)
+    ax.set_yscale("log")
+    ax.set_ylabel("time per run (s)")
+    save_figure(fig, path)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
+    parser.add_argument("--families", nargs="*", default=["box", "table_pick"])
+    parser.add_argument("--ids", default="1-2")
+    parser.add_argument("--planners", nargs="+", default=DEFAULT_PLANNERS)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    parser.add_argument("--runs", type=int, default=3, help="runs per planner and problem")
+    parser.add_argument("--time", type=float, default=5.0, help="seconds per run")
+    parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
+    parser.add_argument("--out", default="compare", help="output folder")
+    args = parser.parse_args(argv)
+    oc.quiet()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = Robot.load("panda")
+    prefilter = Prefilter.load("panda", robot=robot)
+    checker = ExactChecker(robot, Scene(()))
+    logs = []
+    for family, i, scene, start, goal in mbm_problems(Path(args.problems), args.families, id_list(args.ids), robot):
+        try:
+            logs += run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, out)
+        except planners.PlanningInputError as e:
+            print(f"skipping {family} {i}: {e}", file=sys.stderr)
+        print(f"{family} {i} done", file=sys.stderr)
+    database = out / "benchmark.db"
+    database.unlink(missing_ok=True)
+    runs = logs_to_sqlite(logs, database)
+    table_md, table = summary(database)
+    write_atomic(out / "summary.md", table_md.encode())
+    figure(table, out / "summary.png")
+    print(table_md)
+    print(f"{runs} runs from {len(logs)} logs in {database} (open it in Planner Arena)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
