@@ -25,13 +25,18 @@ from experiments.ompl_log import logs_to_sqlite
 from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
 from planners import ompl_compat as oc
 
-DEFAULT_PLANNERS = ["RRTConnect", "RRT", "PRM", "LazyPRM", "BITstar", "KPIECE1", "BKPIECE1", "LBKPIECE1", "EST", "SBL"]
+DEFAULT_PLANNERS = ["RRTConnect", "RRT", "PRM", "LazyPRM", "KPIECE1", "BKPIECE1", "LBKPIECE1", "EST", "SBL"]
+"""BIT* is left out: in ompl 1.7.0 a Benchmark that ran BIT* crashes the process at exit (BIT*
+vertices freed by a C++ exit handler through the Python-made state space, after Python shut
+down). BIT* works with the plugin through planners.plan (tested); it is not benchmarked here."""
 VARIANTS = ("exact", "prefilter")
 
 
 def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, out: Path) -> list[Path]:
     import ompl.tools as ot
 
+    if any("BIT" in name for name in args.planners):
+        raise ValueError("BIT*-family planners crash ompl 1.7.0's Benchmark at process exit; see DEFAULT_PLANNERS")
     logs = []
     prefilter.set_scene(scene)
     prefilter.warm_up()
@@ -40,8 +45,8 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, 
                                     range=args.range)
         si = setup.getSpaceInformation()
         bench = ot.Benchmark(setup, f"{family}-{i:04d}-{variant}")
-        for name in args.planners:
-            planner = oc.planner(name, si)
+        algorithms = [oc.planner(name, si) for name in args.planners]
+        for planner in algorithms:
             if hasattr(planner, "setRange"):
                 planner.setRange(args.range)
             bench.addPlanner(planner)
