@@ -52,7 +52,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, 
             bench.addPlanner(planner)
         request = ot.Benchmark.Request()
         request.maxTime, request.maxMem, request.runCount = args.time, 8000.0, args.runs
-        request.displayProgress = False
+        request.displayProgress, request.saveConsoleOutput = False, False
         bench.benchmark(request)
         log = out / f"{family}-{i:04d}-{variant}.log"
         tmp = out / f".{log.name}.tmp"
