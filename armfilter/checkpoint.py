@@ -56,9 +56,11 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     return payload
 
 
-def load_model(path: str | os.PathLike, robot: Robot, layout: FeatureLayout | None = None) -> tuple[CollisionDepthNet, dict]:
-    """The network of a checkpoint made for `robot` (and `layout`, when given) and its dict."""
-    payload = read_checkpoint(path)
+def load_model(path: str | os.PathLike, robot: Robot, layout: FeatureLayout | None = None,
+               payload: dict | None = None) -> tuple[CollisionDepthNet, dict]:
+    """The network of a checkpoint made for `robot` (and `layout`, when given) and its dict.
+    `payload`: the checkpoint's dict when it has been read already (read_checkpoint(path))."""
+    payload = payload if payload is not None else read_checkpoint(path)
     made_for = payload["robot"]
     if made_for["fingerprint"] != robot.fingerprint:
         raise LayoutMismatchError(f"{path} was trained for robot {made_for['name']!r} (fingerprint "

@@ -188,7 +188,6 @@ def generate(config: GenerationConfig, out: str | os.PathLike, workers: int = 1,
 def _open_manifest(config: GenerationConfig, out: Path) -> dict:
     from .features import FeatureLayout
     from .robot import Robot
-    from .voxels import VoxelGrid
 
     path = out / MANIFEST
     if path.is_file():
@@ -200,7 +199,7 @@ def _open_manifest(config: GenerationConfig, out: Path) -> dict:
     if any(out.glob("shard-*.npz")):
         raise DatasetError(f"{out} has shards but no {MANIFEST}; use an empty folder")
     robot = Robot.load(config.robot)
-    layout = FeatureLayout.for_grid(robot, VoxelGrid(robot, Scene(()), resolution=config.resolution))
+    layout = FeatureLayout.for_robot(robot, resolution=config.resolution)
     return {"format": SHARD_FORMAT, "config": config.describe(), "config_digest": config.digest,
             "robot": {"name": robot.name, "fingerprint": robot.fingerprint}, "layout": layout.to_dict(),
             "shards": {}}

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from .robot import Robot
-from .voxels import VoxelGrid
+from .voxels import VoxelGrid, probe_radius_for
 
 LAYOUT_VERSION = 1
 PATCH_SIZES = (3, 5, 7)
@@ -55,13 +55,19 @@ class FeatureLayout:
     version: int = LAYOUT_VERSION
 
     @classmethod
-    def for_grid(cls, robot: Robot, grid: VoxelGrid, patch_sizes: tuple[int, ...] | None = None) -> FeatureLayout:
+    def for_robot(cls, robot: Robot, resolution: float = 0.04, probe_radius: float | None = None,
+                  max_index: int = 75, patch_sizes: tuple[int, ...] | None = None) -> FeatureLayout:
+        """The layout for `robot` and a VoxelGrid made with the same parameters (its defaults)."""
         sizes = tuple(patch_sizes) if patch_sizes is not None else default_patch_sizes(robot)
         if len(sizes) != len(robot.bodies) or any(s not in PATCH_SIZES for s in sizes):
             raise ValueError(f"patch_sizes must give one of {PATCH_SIZES} for each of {len(robot.bodies)} bodies, "
                              f"got {sizes}")
-        return cls(robot.name, robot.fingerprint, robot.body_names, sizes, grid.resolution, "sphere",
-                   grid.probe_radius, grid.max_index)
+        return cls(robot.name, robot.fingerprint, robot.body_names, sizes, float(resolution), "sphere",
+                   probe_radius_for(resolution, probe_radius), int(max_index))
+
+    @classmethod
+    def for_grid(cls, robot: Robot, grid: VoxelGrid, patch_sizes: tuple[int, ...] | None = None) -> FeatureLayout:
+        return cls.for_robot(robot, grid.resolution, grid.probe_radius, grid.max_index, patch_sizes)
 
     @property
     def body_dims(self) -> tuple[int, ...]:
@@ -102,6 +108,7 @@ class FeatureBuilder:
             raise LayoutMismatchError("the voxel grid was made for another robot")
         self.robot, self.grid = robot, grid
         self.layout = FeatureLayout.for_grid(robot, grid, patch_sizes)
+        self._sizes, self._offsets = np.array(self.layout.patch_sizes), np.array(self.layout.offsets)
 
     def prepare(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Validate q, run FK and make sure every voxel of every patch is computed.
@@ -128,8 +135,7 @@ class FeatureBuilder:
             out = np.empty((n, layout.dim), dtype=np.float32)
         elif out.shape != (n, layout.dim) or out.dtype != np.float32 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float32 array of shape {(n, layout.dim)}")
-        _assemble(poses, corners, grid.array, np.array(layout.patch_sizes), np.array(layout.offsets),
-                  grid.max_index, grid.resolution, out)
+        _assemble(poses, corners, grid.array, self._sizes, self._offsets, grid.max_index, grid.resolution, out)
         return torch.from_numpy(out).to(q.device) if torch.is_tensor(q) else out
 
 

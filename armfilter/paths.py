@@ -30,25 +30,18 @@ class PathCheck:
     states_checked: int
     max_depth: float
     """Deepest penetration found along the path (metres; <= 0 when valid)."""
-    first_invalid: int | None
-    """Index into the densified path of the first penetrating state, if any."""
+    invalid_segments: tuple[int, ...]
+    """Indices i of the segments path[i] -> path[i + 1] holding a penetrating state."""
 
 
 def check_path(checker, path, max_step: float = DENSE_STEP) -> PathCheck:
     """Exact re-validation of every waypoint and of interpolated states at most max_step apart."""
-    states = densify(path, max_step)
-    depth = checker.depths(states, check_limits=False).max(axis=1)
-    bad = np.flatnonzero(depth > 0)
-    return PathCheck(not len(bad), len(states), float(depth.max()), int(bad[0]) if len(bad) else None)
-
-
-def invalid_segments(checker, path, max_step: float = DENSE_STEP) -> list[int]:
-    """Indices i of the segments path[i] -> path[i + 1] with a penetrating dense state."""
     path = np.asarray(path, dtype=np.float64)
-    segments = [segment_states(a, b, max_step) for a, b in zip(path[:-1], path[1:])]
+    segments = [path[:1]] + [segment_states(a, b, max_step) for a, b in zip(path[:-1], path[1:])]
     depth = checker.depths(np.concatenate(segments), check_limits=False).max(axis=1)
-    bounds = np.cumsum([0] + [len(s) for s in segments])
-    return [i for i in range(len(segments)) if (depth[bounds[i]:bounds[i + 1]] > 0).any()]
+    ends = np.cumsum([len(s) for s in segments])  # segment i's states end at ends[i + 1]
+    bad = tuple(i for i in range(len(path) - 1) if (depth[ends[i]:ends[i + 1]] > 0).any())
+    return PathCheck(not (depth > 0).any(), len(depth), float(depth.max()), bad)
 
 
 def path_length(path) -> float:

@@ -11,8 +11,8 @@ import numba
 import numpy as np
 import torch
 
-from .checkpoint import load_model
-from .features import FeatureBuilder
+from .checkpoint import load_model, read_checkpoint
+from .features import FeatureBuilder, FeatureLayout
 from .model import FastNet
 from .robot import Robot
 from .scene import Scene
@@ -58,12 +58,9 @@ class Prefilter:
         path = shipped[model] if isinstance(model, str) and model in shipped else Path(model)
         if not path.is_file():
             raise FileNotFoundError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
-        from .checkpoint import read_checkpoint
-
         payload = read_checkpoint(path)
         robot = robot or Robot.load(payload["robot"]["name"])
-        layout = FeatureBuilder(robot, VoxelGrid(robot, Scene(()))).layout
-        net, payload = load_model(path, robot, layout)
+        net, payload = load_model(path, robot, FeatureLayout.for_robot(robot), payload)
         info = payload["info"]
         return cls(net, robot, precision or info.get("precision", "float32"), info, threads)
 

@@ -27,6 +27,11 @@ from .scene import Scene
 METHODS = ("analytic", "pybullet")
 
 
+def probe_radius_for(resolution: float, probe_radius: float | None = None) -> float:
+    """The probe sphere's radius: as given, or half a voxel."""
+    return float(resolution / 2 if probe_radius is None else probe_radius)
+
+
 class VoxelIndexError(IndexError, ValueError):
     """A voxel index outside the grid's range."""
 
@@ -42,7 +47,7 @@ class VoxelGrid:
             raise ValueError(f"resolution and max_index must be positive, got {resolution}, {max_index}")
         self.robot = robot
         self.resolution = float(resolution)
-        self.probe_radius = float(resolution / 2 if probe_radius is None else probe_radius)
+        self.probe_radius = probe_radius_for(resolution, probe_radius)
         self.max_index = int(max_index)
         self.method = method
         self.probes = 0

@@ -14,9 +14,7 @@ from pathlib import Path
 
 from armfilter import Robot
 from armfilter.checkpoint import load_model, read_checkpoint, save_model
-from armfilter.features import FeatureBuilder
-from armfilter.scene import Scene
-from armfilter.voxels import VoxelGrid
+from armfilter.features import FeatureLayout
 
 PACKAGE_MODELS = Path(__file__).resolve().parents[1] / "armfilter" / "models"
 
@@ -39,9 +37,11 @@ def main(argv=None) -> int:
     chosen = evaluation["dataset"]["threshold_for_1pct_false_flags"]
     if chosen is None:
         raise SystemExit("the evaluation has no threshold with at most 1% free states flagged")
-    robot = Robot.load(read_checkpoint(Path(args.run) / "model.pt")["robot"]["name"])
-    layout = FeatureBuilder(robot, VoxelGrid(robot, Scene(()))).layout
-    net, payload = load_model(Path(args.run) / "model.pt", robot, layout)
+    path = Path(args.run) / "model.pt"
+    payload = read_checkpoint(path)
+    robot = Robot.load(payload["robot"]["name"])
+    layout = FeatureLayout.for_robot(robot)
+    net, payload = load_model(path, robot, layout, payload)
     info = {**payload["info"], "threshold": chosen["threshold"], "precision": args.precision,
             "evaluation_precision": evaluation["precision"], "test": headline(evaluation["dataset"])}
     if "scenes" in evaluation:

@@ -8,7 +8,7 @@ import numpy as np
 
 from armfilter.exact import ExactChecker
 from armfilter.features import LayoutMismatchError
-from armfilter.paths import DENSE_STEP, PathCheck, check_path, invalid_segments, path_length
+from armfilter.paths import DENSE_STEP, PathCheck, check_path, path_length
 from armfilter.prefilter import Prefilter
 from armfilter.robot import Robot
 from armfilter.scene import Scene
@@ -143,29 +143,29 @@ class PlanResult:
 
 
 def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float,
-           seed: int) -> tuple[np.ndarray | None, int]:
+           seed: int) -> tuple[np.ndarray | None, int, PathCheck]:
     """Re-plan, with dense motion checks, every segment of `path` that fails the dense check.
 
-    Returns the repaired path (None when a segment cannot be re-planned before `deadline`) and
-    the number of segments re-planned.
+    Returns the repaired path (None when a segment cannot be re-planned before `deadline`), the
+    number of segments re-planned and the last dense check.
     """
     repaired = 0
     for _ in range(10):
-        bad = invalid_segments(checker, path)
-        if not bad:
-            return path, repaired
-        for i in reversed(bad):
+        dense = check_path(checker, path)
+        if dense.valid:
+            return path, repaired, dense
+        for i in reversed(dense.invalid_segments):
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
-                return None, repaired
+                return None, repaired, dense
             setup = make_setup(robot, scene, path[i], path[i + 1], mode="exact", checker=checker, seed=seed,
                                max_step=DENSE_STEP)
             if not (setup.solve(remaining) and setup.haveExactSolutionPath()):
-                return None, repaired
+                return None, repaired, dense
             detour = np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
             path = np.concatenate([path[:i], detour, path[i + 2:]])
             repaired += 1
-    return None, repaired
+    return None, repaired, dense
 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
@@ -188,13 +188,15 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
     if solved and simplify:
         setup.simplifySolution()
     path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
-    repaired = 0
+    repaired, dense = 0, None
     if solved and mode != "exact-default":
-        path, repaired = repair(path, robot, scene, ctx.checker, t0 + timeout, options.get("seed", 0))
+        path, repaired, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, options.get("seed", 0))
         solved = path is not None
     seconds = time.perf_counter() - t0
     checks = ctx.checker.checks - checks0
-    dense = check_path(ctx.checker, path) if solved else None
+    if solved and dense is None:  # plain OMPL's path: re-checked for the report only, not timed
+        dense = check_path(ctx.checker, path)
+    dense = dense if solved else None
     return PlanResult(
         solved=solved, path=path, planning_seconds=seconds, exact_checks=checks,
         network_states=(pf.predicted - net0[0]) if pf else 0,
