@@ -6,12 +6,17 @@ or more reads -0.01, a near miss reads in (-0.01, 0), a penetrating body reads >
 """
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import dataclass
+
 import numpy as np
 import pybullet as pb
 import torch
 
-from .robot import Robot
+from .broadphase import BASE, OBSTACLE, SPHERE, Broadphase
 from .geometry import boxes_overlap
+from .motion_bound import pair_weights
+from .robot import InvalidStateError, Robot
 from .scene import Obstacle, Scene
 
 FREE_DEPTH = -0.01
@@ -96,6 +101,31 @@ def _overlap(lo_a, hi_a, lo_b, hi_b, pad: float) -> np.ndarray:
     return np.all((lo_a <= hi_b + pad) & (lo_b <= hi_a + pad), axis=-1)
 
 
+CERTIFY_RESOLUTION = 1e-4
+"""Radians: a checked state that certifies less than this (largest joint change) around itself
+ends the check as colliding (the motion grazes something within a fraction of a millimetre);
+rejecting it is the safe answer."""
+
+
+CERTIFIED_CACHE = 200_000
+"""Certified motions remembered per scene (a planner's final path is made of motions its
+search certified; the gate then finds them here)."""
+
+
+def _motion_key(a, b) -> bytes:
+    ka, kb = np.asarray(a, dtype=np.float64).tobytes(), np.asarray(b, dtype=np.float64).tobytes()
+    return ka + kb if ka <= kb else kb + ka
+
+
+@dataclass(frozen=True)
+class MotionCertificate:
+    valid: bool
+    """True: no state of the whole motion penetrates anything (continuous, not sampled)."""
+    collision_at: float | None
+    """Where on the motion (0 start, 1 end) a penetrating or uncertifiable state was found."""
+    states_checked: int
+
+
 class ExactChecker:
     """Exact per-body depths and validity of joint states of `robot` in `scene`.
 
@@ -123,6 +153,9 @@ class ExactChecker:
         self._offset = torch.as_tensor(np.array([b.reference_offset for b in robot.bodies]))
         self.checks = 0
         """Number of states checked so far."""
+        self.pair_queries = 0
+        """Number of exact (pybullet) pair distance queries so far."""
+        self._lower, self._upper = robot.lower - 1e-9, robot.upper + 1e-9
         self.scene = scene
 
     @property
@@ -134,6 +167,7 @@ class ExactChecker:
         """Check in another scene (cheaper than a new checker: the robot stays loaded)."""
         if scene is not self.world.scene:
             self.world.set_scene(scene)
+        self._certified: set[bytes] = set()
         allowed = self.robot.allowed_pairs | scene.allowed_pairs
         name_of, has_geometry, body_links = self._link_name, self._has_geometry, self._body_links
 
@@ -155,6 +189,20 @@ class ExactChecker:
         ob_h = np.array([o.half_extents() for o in obs]).reshape(-1, 3)
         reach = (np.abs(ob_r) @ ob_h[..., None])[..., 0]
         self._obstacle_obbs = (ob_c, ob_r, ob_h, ob_c - reach, ob_c + reach)
+        base_bodies = [b for b in range(n_bodies) if self._base_pairs[b]]
+        self.broadphase = Broadphase(self.robot, obs, self._self_keys, base_bodies)
+        queries = []
+        for kind, first, second in self.broadphase.pairs:
+            if kind in (OBSTACLE, SPHERE):
+                obstacle = self.world.obstacle_ids[second]
+                queries.append([(la, obstacle, -1) for la in body_links[first] if la in has_geometry])
+            elif kind == BASE:
+                queries.append([(la, self.world.robot_id, lb) for la, lb in self._base_pairs[first]])
+            else:
+                queries.append([(la, self.world.robot_id, lb) for la, lb in self._self_pairs[(first, second)]])
+        self._queries = queries
+        self._weights = pair_weights(self.robot, self.broadphase.pairs)
+        self._gap_buffer = np.empty(len(queries))
 
     def __enter__(self):
         return self
@@ -237,23 +285,158 @@ class ExactChecker:
                 take(k, pb.getClosestPoints(rid, rid, -FREE_DEPTH, linkIndexA=la, linkIndexB=lb,
                                             physicsClientId=cid), True)
 
+    # ------------------------------------------------------------------ fast yes/no
+    def _distance(self, pair: int, cap: float) -> float:
+        """The exact distance of a broadphase pair at the world's current state, or `cap` when
+        it is at least that (pybullet's closest points within cap)."""
+        cid, rid, d = self.world.client, self.world.robot_id, cap
+        for la, other, lb in self._queries[pair]:
+            for c in pb.getClosestPoints(rid, other, cap, linkIndexA=la, linkIndexB=lb, physicsClientId=cid):
+                if c[8] < d:
+                    d = c[8]
+        self.pair_queries += 1
+        return d
+
+    def _collides(self, q: np.ndarray, gaps: np.ndarray) -> bool:
+        """Exact answer for one state whose box bounds are `gaps`: only pairs whose boxes may
+        touch are measured, and the first penetration ends the check."""
+        suspects = np.flatnonzero(gaps <= 0.0)
+        if len(suspects) == 0:
+            return False
+        self.world.set_state(q.tolist())
+        for p in suspects[np.argsort(gaps[suspects])]:
+            if self._distance(p, 0.0) < 0.0:
+                return True
+        return False
+
+    def first_collision(self, q, check_limits: bool = True) -> int:
+        """Index of a colliding state of the batch q (N, dof), or -1 when none collides.
+
+        No depths are computed: box bounds clear most states without pybullet, the rest are
+        checked most-suspect first (smallest bound), and the first penetration ends the call.
+        """
+        qs = self.robot.validate(q, check_limits)
+        gaps = self.broadphase.gaps_batch(qs)
+        self.checks += len(qs)
+        worst = gaps.min(axis=1)
+        for k in np.argsort(worst, kind="stable"):
+            if worst[k] > 0.0:
+                break
+            if self._collides(qs[k], gaps[k]):
+                return int(k)
+        return -1
+
     def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
-        """(N,) bool: True where no body penetrates anything (every depth <= 0)."""
-        return self.depths(q, check_limits).max(axis=1) <= 0.0
+        """(N,) bool: True where no body penetrates anything (the same answer as depths <= 0)."""
+        qs = self.robot.validate(q, check_limits)
+        gaps = self.broadphase.gaps_batch(qs)
+        self.checks += len(qs)
+        return np.array([not self._collides(s, g) for s, g in zip(qs, gaps)], dtype=bool)
 
     def state_is_valid(self, values) -> bool:
-        """One state, as a sequence of dof floats, for planner callbacks.
+        """One state, as a sequence of dof numbers, for planner callbacks.
 
-        Not validated (the planner's state space keeps states within the joint limits). Uses
-        pybullet's collision pass, whose penetrating contacts are found afresh on every call.
+        False for a non-finite value or a value outside the joint limits; a wrong number of
+        values raises InvalidStateError. Independent of pybullet's process-wide contact
+        thresholds (it uses closest-point queries only).
         """
-        world = self.world
-        world.set_state(values)
-        pb.performCollisionDetection(physicsClientId=world.client)
+        if len(values) != self.robot.dof:
+            raise InvalidStateError(f"a state of {self.robot.name} has {self.robot.dof} joint values, got {len(values)}")
+        try:
+            q = np.array(values, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidStateError(f"joint values must be numbers, got {values!r}") from None
         self.checks += 1
-        body_of_link, rid = self._body_of_link, world.robot_id
-        for c in pb.getContactPoints(bodyA=rid, physicsClientId=world.client):
-            if c[8] < 0 and ((c[1] == rid and body_of_link[c[3] + 1] >= 0) or
-                             (c[2] == rid and body_of_link[c[4] + 1] >= 0)):
-                return False
-        return True
+        if not ((q >= self._lower).all() and (q <= self._upper).all()):  # NaN fails both
+            return False
+        return not self._collides(q, self.broadphase.gaps(q, self._gap_buffer))
+
+    # ------------------------------------------------------------------ certified motions
+    def _reach(self, a: np.ndarray, delta: np.ndarray, speed: np.ndarray, t: float, need: float) -> float:
+        """How far (in t) around the state a + t * delta the motion is certified, at most
+        `need`; -1 at a penetration. speed[p]: pair p's distance change per unit of t."""
+        self.checks += 1
+        q = a + t * delta
+        enough = need * speed
+        gaps = self.broadphase.gaps(q, self._gap_buffer, enough)
+        short = np.flatnonzero(gaps < enough)
+        if len(short) == 0:
+            return need
+        self.world.set_state(q.tolist())
+        bound = gaps[short] / speed[short]  # what each pair's box bound certifies
+        reach = need
+        for k in np.argsort(bound):
+            if bound[k] >= reach:  # this and every later pair certify `reach` already
+                break
+            p = short[k]
+            cap = float(reach * speed[p])
+            d = self._distance(p, cap)
+            if d < 0.0:
+                return -1.0
+            if d < cap:
+                reach = max(d, gaps[p]) / speed[p]
+        return reach
+
+    def _motion(self, a, b):
+        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        delta = b - a
+        speed = np.maximum(self._weights @ np.abs(delta), 1e-12)  # metres per unit of t, per pair
+        return a, delta, float(np.abs(delta).max()), speed
+
+    def certify_motion(self, a, b) -> MotionCertificate:
+        """Whether no state on the straight joint-space motion a -> b penetrates anything
+        (continuously, not at sampled states): see armfilter.motion_bound.
+
+        The end is checked first, then the start, then the midpoints of what is not yet
+        certified, breadth first. At each checked state t the pairs' distances d_p (box bounds,
+        measured exactly only where the bound does not suffice) certify every t' with
+        |t' - t| <= min_p d_p / (W_p . |b - a|). A penetration found at a checked state makes
+        the motion invalid; so does a checked state that certifies less than
+        CERTIFY_RESOLUTION radians around itself (a graze closer than the bound resolves).
+        Motions certified before in the same scene (either direction) are answered from a cache.
+        """
+        key = _motion_key(a, b)
+        if key in self._certified:
+            return MotionCertificate(True, None, 0)
+        a, delta, span, speed = self._motion(a, b)
+        before = self.checks
+        certificate = self._certify(a, delta, span, speed)
+        if certificate.valid:
+            if len(self._certified) >= CERTIFIED_CACHE:
+                self._certified.clear()
+            self._certified.add(key)
+        return MotionCertificate(certificate.valid, certificate.collision_at, self.checks - before)
+
+    def _certify(self, a, delta, span, speed) -> MotionCertificate:
+        before = self.checks
+        r_end = self._reach(a, delta, speed, 1.0, 1.0)
+        if r_end < 0:
+            return MotionCertificate(False, 1.0, self.checks - before)
+        if r_end >= 1.0:
+            return MotionCertificate(True, None, self.checks - before)
+        r_start = self._reach(a, delta, speed, 0.0, 1.0 - r_end)
+        if r_start < 0:
+            return MotionCertificate(False, 0.0, self.checks - before)
+        todo = deque([(r_start, 1.0 - r_end)] if r_start < 1.0 - r_end else [])
+        while todo:
+            lo, hi = todo.popleft()
+            mid, half = (lo + hi) / 2, (hi - lo) / 2
+            r = self._reach(a, delta, speed, mid, half)
+            if r < half and r * span < CERTIFY_RESOLUTION:  # a penetration (r < 0) or a graze
+                return MotionCertificate(False, mid, self.checks - before)
+            if r < half:
+                todo.append((lo, mid - r))
+                todo.append((mid + r, hi))
+        return MotionCertificate(True, None, self.checks - before)
+
+    def certified_fraction(self, a, b) -> float:
+        """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:
+        all of it; 0.0 when the start itself collides), by stepping from the start."""
+        a, delta, span, speed = self._motion(a, b)
+        t = 0.0
+        while t < 1.0:
+            r = self._reach(a, delta, speed, t, 1.0 - t)
+            if r * span < CERTIFY_RESOLUTION:
+                return t
+            t += r
+        return 1.0

@@ -24,24 +24,43 @@ def densify(path, max_step: float = DENSE_STEP) -> np.ndarray:
     return np.concatenate([path[:1]] + [segment_states(a, b, max_step) for a, b in zip(path[:-1], path[1:])])
 
 
+GUARANTEES = ("continuous", "discrete")
+"""What check_path certifies: "continuous", no state anywhere on a segment penetrates
+(ExactChecker.certify_motion); "discrete", no state penetrates among the waypoints and the
+states segment_states puts at most max_step apart."""
+
+
 @dataclass(frozen=True)
 class PathCheck:
     valid: bool
+    guarantee: str
     states_checked: int
-    max_depth: float
-    """Deepest penetration found along the path (metres; <= 0 when valid)."""
+    """Exact state checks spent (each certified state or each discrete state)."""
     invalid_segments: tuple[int, ...]
-    """Indices i of the segments path[i] -> path[i + 1] holding a penetrating state."""
+    """Indices i of the segments path[i] -> path[i + 1] that failed."""
 
 
-def check_path(checker, path, max_step: float = DENSE_STEP) -> PathCheck:
-    """Exact re-validation of every waypoint and of interpolated states at most max_step apart."""
+def check_path(checker, path, guarantee: str = "continuous", max_step: float = DENSE_STEP) -> PathCheck:
+    """Exact validation of every segment of a waypoint path (K, dof), as `guarantee` says."""
+    if guarantee not in GUARANTEES:
+        raise ValueError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
     path = np.asarray(path, dtype=np.float64)
-    segments = [path[:1]] + [segment_states(a, b, max_step) for a, b in zip(path[:-1], path[1:])]
-    depth = checker.depths(np.concatenate(segments), check_limits=False).max(axis=1)
-    ends = np.cumsum([len(s) for s in segments])  # segment i's states end at ends[i + 1]
-    bad = tuple(i for i in range(len(path) - 1) if (depth[ends[i]:ends[i + 1]] > 0).any())
-    return PathCheck(not (depth > 0).any(), len(depth), float(depth.max()), bad)
+    before = checker.checks
+    if len(path) == 1:
+        ok = [checker.first_collision(path, check_limits=False) < 0]
+    elif guarantee == "continuous":
+        ok = [checker.certify_motion(a, b).valid for a, b in zip(path[:-1], path[1:])]
+    else:
+        ok = [checker.first_collision(np.concatenate([a[None], segment_states(a, b, max_step)]),
+                                      check_limits=False) < 0 for a, b in zip(path[:-1], path[1:])]
+    bad = tuple(i for i, v in enumerate(ok) if not v) if len(path) > 1 else ()
+    return PathCheck(all(ok), guarantee, checker.checks - before, bad)
+
+
+def max_penetration(checker, path, max_step: float = DENSE_STEP) -> float:
+    """The deepest penetration (metres, <= 0 when none) at the waypoints and at states at most
+    max_step apart: for reports on paths that failed a check."""
+    return float(checker.depths(densify(path, max_step), check_limits=False).max())
 
 
 def path_length(path) -> float:

@@ -49,6 +49,7 @@ class _Step:
 
     offset: np.ndarray  # (3,) translation to the joint origin, in the previous frame
     rot_terms: np.ndarray  # (3, 3, 3): origin rotation times (I, K, a a^T) of the joint axis
+    axis: np.ndarray  # (3,) unit joint axis a, in the child frame (which rotates about it)
 
 
 class Robot:
@@ -191,6 +192,14 @@ class Robot:
             refs = as_t([b.reference_offset for b in self.bodies])
             self._torch_cache[device] = (offsets, terms, tool, refs)
         return self._torch_cache[device]
+
+    def kinematic_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """float64 numpy constants of `frames`, for compiled kernels: joint offsets (dof, 3),
+        rotation terms (dof, 3, 3, 3), unit axes in the child frames (dof, 3) and the tool
+        transform from the last arm frame (4, 4; identity when the robot has no tool)."""
+        tool = np.eye(4) if self._tool_transform is None else np.asarray(self._tool_transform, dtype=np.float64)
+        return (np.array([s.offset for s in self._steps]), np.array([s.rot_terms for s in self._steps]),
+                np.array([s.axis for s in self._steps]), tool)
 
     def fk(self, q, reference: bool = True):
         """World poses of the bodies, (N, n_bodies, 7) as [x, y, z, qx, qy, qz, qw], qw >= 0.
@@ -358,9 +367,10 @@ class _RobotBuilder:
         steps, previous = [], root
         for j in arm:
             fixed = self.transform_between(previous, j.parent) @ np.array(j.origin if j.origin is not None else np.eye(4))
-            eye, skew, outer = axis_rotation_terms(np.asarray(j.axis, dtype=np.float64))
+            axis = np.asarray(j.axis, dtype=np.float64)
+            eye, skew, outer = axis_rotation_terms(axis)
             terms = np.stack([fixed[:3, :3] @ m for m in (eye, skew, outer)])
-            steps.append(_Step(offset=fixed[:3, 3].copy(), rot_terms=terms))
+            steps.append(_Step(offset=fixed[:3, 3].copy(), rot_terms=terms, axis=axis / np.linalg.norm(axis)))
             previous = j.child
 
         arm_links = [j.child for j in arm]
