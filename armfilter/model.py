@@ -145,12 +145,17 @@ class FastNet:
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         net = self.net
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.dtype == torch.bfloat16):
-            h = F.gelu(net.norm(net.project(x)))
-            for i, (layer, weight) in enumerate(zip(net.head, self.weights)):
-                if weight is not None:
-                    h = layer.fast(h.float(), weight)
-                else:
-                    h = layer(h)
-                    if i < len(net.head) - 1:
-                        h = F.gelu(h)
+            return self.head(F.gelu(net.norm(net.project(x))))
+
+    @torch.inference_mode()
+    def head(self, h: torch.Tensor) -> torch.Tensor:
+        """The head on the projection's output h = GELU(LayerNorm(W x)) (N, projection)."""
+        layers = self.net.head
+        for i, (layer, weight) in enumerate(zip(layers, self.weights)):
+            if weight is not None:
+                h = layer.fast(h.float(), weight)
+            else:
+                h = layer(h)
+                if i < len(layers) - 1:
+                    h = F.gelu(h)
         return h.float()

@@ -12,6 +12,8 @@ import numpy as np
 import torch
 
 from .checkpoint import load_model, read_checkpoint
+from .fastpath import SparsePredictor
+from .machine import this_machine
 from .features import FeatureBuilder, FeatureLayout
 from .model import FastNet
 from .robot import Robot
@@ -44,6 +46,7 @@ class Prefilter:
         self.fast = FastNet(net, PRECISIONS[precision])
         self.grid = VoxelGrid(robot, Scene(()))
         self.features = FeatureBuilder(robot, self.grid)
+        self.sparse = SparsePredictor(net, self.features)
         self.threshold = float(self.info.get("threshold", 0.0))
         """Decision threshold shipped with the model (metres); 0.0 unless the model says otherwise."""
         self.feature_seconds = 0.0
@@ -62,7 +65,11 @@ class Prefilter:
         robot = robot or Robot.load(payload["robot"]["name"])
         net, payload = load_model(path, robot, FeatureLayout.for_robot(robot), payload)
         info = payload["info"]
-        return cls(net, robot, precision or info.get("precision", "float32"), info, threads)
+        if precision is None:  # the model's choice where the CPU runs it natively, else float32
+            precision = info.get("precision", "float32")
+            if precision == "bfloat16" and not this_machine().native_bf16:
+                precision = "float32"
+        return cls(net, robot, precision, info, threads)
 
     @property
     def scene(self) -> Scene:
@@ -79,7 +86,19 @@ class Prefilter:
         return time.perf_counter() - start
 
     def predict(self, q) -> np.ndarray:
-        """(N, n_bodies) float32 predicted depths for joint states q (N, dof)."""
+        """(N, n_bodies) float32 predicted depths for joint states q (N, dof).
+
+        The compiled sparse path (armfilter.fastpath), float32 weights, equal to
+        `predict_reference` within rounding."""
+        start = time.perf_counter()
+        qs = self.robot.validate(q)
+        out = self.sparse(qs)
+        self.network_seconds += time.perf_counter() - start
+        self.predicted += len(qs)
+        return out
+
+    def predict_reference(self, q) -> np.ndarray:
+        """The same predictions through the full 1854-value inputs and FastNet in `precision`."""
         n = len(q)
         if len(self._buffer) < n:
             self._buffer = np.zeros((n, self.features.layout.dim), dtype=np.float32)
