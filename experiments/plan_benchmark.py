@@ -23,12 +23,14 @@ import planners
 from armfilter import Robot
 from armfilter.exact import ExactChecker
 from armfilter.io import write_atomic, write_json
+from armfilter.machine import this_machine
+from armfilter.paths import max_penetration
 from armfilter.moveit import read_request
 from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
 
 DEFAULT_PROBLEMS = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
-DEFAULT_MODES = ["exact-default", "exact", "prefilter", "ordered", "prefilter+ordered"]
+DEFAULT_MODES = ["exact-default", "exact", "prefilter", "lazy", "lazy+prefilter"]
 BASELINE = "exact"
 
 
@@ -144,19 +146,26 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
     setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
     for seed in range(args.seeds):
         for mode in args.modes:
-            options = args.sampler_options if mode.startswith("prefilter") else {}
+            options = args.sampler_options if mode.endswith("prefilter") else {}
             r = planners.plan(robot, scene, start, goal, mode=mode, planner=args.planner, timeout=args.timeout,
-                              prefilter=prefilter, checker=checker, seed=seed, range=args.range, **options)
-            valid = bool(r.dense_check.valid) if r.solved else None
+                              prefilter=prefilter, checker=checker, seed=seed, range=args.range,
+                              guarantee=args.guarantee, **options)
+            # A path is valid when it is certified (continuous) and, independently of the gate, no
+            # state at 0.01 rad along it penetrates (depths).
+            depth = max_penetration(checker, r.path) if r.solved else None
+            valid = bool(r.dense_check.valid and depth <= 0) if r.solved else None
             runs.append({"family": family, "problem": i, "seed": seed, "mode": mode, "solved": r.solved,
                          "seconds": r.planning_seconds, "exact_checks": r.exact_checks,
                          "network_states": r.network_states, "network_seconds": r.network_seconds,
                          "pruned": r.pruned, "path_length": r.path_length, "dense_valid": valid,
                          "repaired_segments": r.repaired_segments, "scene_setup_s": setup_seconds,
-                         "max_depth_mm": r.dense_check.max_depth * 1000 if r.solved else None})
+                         "gate_states": r.dense_check.states_checked if r.solved else None,
+                         "certified": bool(r.dense_check.valid) if r.solved else None,
+                         "max_depth_mm": depth * 1000 if r.solved else None})
             if valid is False:
-                print(f"\nINVALID PATH: {family} {i} seed {seed} mode {mode}: penetrates "
-                      f"{r.dense_check.max_depth * 1000:.2f} mm", file=sys.stderr)
+                print(f"\nINVALID PATH: {family} {i} seed {seed} mode {mode}: continuous check "
+                      f"{'passed' if r.dense_check.valid else 'failed'}, deepest state at 0.01 rad "
+                      f"{depth * 1000:.2f} mm", file=sys.stderr)
     return runs
 
 
@@ -171,6 +180,8 @@ def main(argv=None) -> int:
     parser.add_argument("--planner", default="RRTConnect")
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
+    parser.add_argument("--guarantee", choices=["continuous", "discrete"], default="continuous",
+                        help="what the safe modes certify (armfilter.paths.GUARANTEES)")
     parser.add_argument("--model", default="panda")
     parser.add_argument("--sampler", nargs="*", default=[], metavar="KEY=VALUE",
                         help="PrefilterSampler options, e.g. batch=256 keep=16 segment_points=4")
@@ -180,6 +191,8 @@ def main(argv=None) -> int:
 
     robot = Robot.load("panda")
     prefilter = Prefilter.load(args.model, robot=robot)
+    machine = this_machine().describe(threads=prefilter.threads, precision=prefilter.precision)
+    print(machine)
     root = Path(args.problems)
     problems = list(mbm_problems(root, args.families, id_list(args.ids), robot) if root.is_dir()
                     else random_problems(robot, args.random, 0))
@@ -197,7 +210,7 @@ def main(argv=None) -> int:
     table = markdown(summary, args.modes)
     print(table)
     if args.out:
-        write_json(args.out + ".json", {"args": vars(args), "summary": summary, "runs": runs})
+        write_json(args.out + ".json", {"args": vars(args), "machine": machine, "summary": summary, "runs": runs})
         write_atomic(args.out + ".md", table.encode())
         figure(runs, args.modes, args.out + ".png")
     if failures:

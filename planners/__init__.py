@@ -1,9 +1,10 @@
 """OMPL glue for armfilter. Importing this package first makes `ompl` safe to import."""
 from . import ompl_compat  # noqa: F401  (applies the ompl 1.7.0 import fix before anything else)
-from .motion import PrefilterMotionValidator, StepMotionValidator
+from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler
 from .setup import MODES, PlanningInputError, PlanResult, make_setup, plan
 from .validity import ExactValidityChecker
 
-__all__ = ["ExactValidityChecker", "MODES", "PlanResult", "PlanningInputError", "PrefilterMotionValidator",
+__all__ = ["CertifiedMotionValidator", "ExactValidityChecker", "MODES", "NetworkMotionValidator", "PlanResult",
+           "PlanningInputError",
            "PrefilterSampler", "StepMotionValidator", "make_setup", "plan"]

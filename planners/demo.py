@@ -19,7 +19,7 @@ DEMO_START = np.array([-0.2232, 0.491, 0.4401, -1.9672, 0.016, 3.2377, 1.1204])
 """The Panda's hand in the lower compartment."""
 DEMO_GOAL = np.array([0.2263, 1.1086, -1.5607, -0.6789, 1.4734, 2.378, 2.2998])
 """The Panda's hand in the upper compartment."""
-DEMO_MODES = ("exact-default", "exact", "prefilter", "ordered", "prefilter+ordered")
+DEMO_MODES = ("exact-default", "exact", "prefilter", "lazy")
 
 
 def register(subparsers) -> None:
@@ -42,6 +42,9 @@ def run(args) -> int:
     robot = Robot.load("panda")
     prefilter = Prefilter.load("panda", robot=robot)
     checker = ExactChecker(robot, DEMO_SCENE)
+    from armfilter.machine import this_machine
+
+    print(this_machine().describe(threads=prefilter.threads, precision=prefilter.precision))
     print(f"Panda, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): hand from the lower to the "
           f"upper shelf compartment; RRT-Connect, {args.seeds} seeds per mode, medians")
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")

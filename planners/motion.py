@@ -1,4 +1,4 @@
-"""Motion validators with a per-joint step bound: exact, optionally ordered by the network."""
+"""Motion validators: exact at a per-joint step, exact and certified (continuous), or predicted by the network."""
 from __future__ import annotations
 
 from functools import lru_cache
@@ -46,21 +46,51 @@ class StepMotionValidator(MotionValidator):
         return True
 
 
-class PrefilterMotionValidator(StepMotionValidator):
-    """The same states and the same answer as StepMotionValidator, checked in order of
-    decreasing predicted depth, so a colliding motion usually fails on its first exact check.
-    Motions with fewer than `min_states` states are checked in order (the batch would cost more).
-    """
+class CertifiedMotionValidator(MotionValidator):
+    """A motion is valid when ExactChecker.certify_motion certifies that no state on it, not
+    only sampled ones, penetrates anything. The (state, fraction) form reports the end of the
+    longest certified stretch from the start."""
 
-    def __init__(self, si, checker: ExactChecker, prefilter: Prefilter, max_step: float, min_states: int = 8):
-        super().__init__(si, checker, max_step)
-        self.prefilter, self.min_states = prefilter, min_states
+    def __init__(self, si, checker: ExactChecker):
+        super().__init__(si)
+        self.checker, self._dof = checker, checker.robot.dof
+        self.motions = 0
 
-    def check_states(self, states: np.ndarray) -> bool:
-        if len(states) < self.min_states:
-            return super().check_states(states)
-        order = np.argsort(-self.prefilter.predict(states).max(axis=1), kind="stable")
-        return all(self.checker.state_is_valid(s) for s in states[order].tolist())
+    def checkMotion(self, s1, s2, last_valid=None) -> bool:
+        self.motions += 1
+        a, b = read_state(s1, self._dof), read_state(s2, self._dof)
+        if last_valid is None:
+            return self.checker.certify_motion(a, b).valid
+        fraction = self.checker.certified_fraction(a, b)
+        if fraction >= 1.0:
+            return True
+        a = np.asarray(a)
+        set_last_valid(last_valid, (a + fraction * (np.asarray(b) - a)).tolist(), fraction)
+        return False
+
+
+class NetworkMotionValidator(MotionValidator):
+    """The lazy search's motion check: the states segment_states puts on the motion (no joint
+    moving more than max_step between neighbours), predicted in one batch; valid when no
+    body's predicted depth exceeds `threshold`. Not exact: `plan` verifies what it returns."""
+
+    def __init__(self, si, prefilter: Prefilter, max_step: float, threshold: float):
+        super().__init__(si)
+        self.prefilter, self.max_step, self.threshold = prefilter, max_step, threshold
+        self._dof = prefilter.robot.dof
+        self.motions = 0
+
+    def checkMotion(self, s1, s2, last_valid=None) -> bool:
+        self.motions += 1
+        a = read_state(s1, self._dof)
+        states = segment_states(a, read_state(s2, self._dof), self.max_step)
+        colliding = np.flatnonzero(self.prefilter.predict(states).max(axis=1) > self.threshold)
+        if len(colliding) == 0:
+            return True
+        if last_valid is not None:
+            k = int(colliding[0])
+            set_last_valid(last_valid, states[k - 1].tolist() if k else a, k / len(states))
+        return False
 
 
 @lru_cache(maxsize=4096)

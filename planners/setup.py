@@ -8,25 +8,34 @@ import numpy as np
 
 from armfilter.exact import ExactChecker
 from armfilter.features import LayoutMismatchError
-from armfilter.paths import DENSE_STEP, PathCheck, check_path, path_length
+from armfilter.paths import DENSE_STEP, GUARANTEES, PathCheck, check_path, path_length
 from armfilter.prefilter import Prefilter
 from armfilter.robot import Robot
 from armfilter.scene import Scene
 
 from . import ompl_compat as oc
-from .motion import PrefilterMotionValidator, StepMotionValidator
+from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler
 from .validity import ExactValidityChecker
 
 MODES = {
-    "exact": "the exact checker; motions checked every SEARCH_STEP, then the dense re-check and repair",
+    "exact": "the exact checker in the search (motions at SEARCH_STEP, or certified), then the exact gate and repair",
     "exact-default": "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
     "prefilter": "as exact, with samples from PrefilterSampler",
-    "ordered": "as exact, with each motion's states checked in order of decreasing predicted depth",
-    "prefilter+ordered": "both",
+    "lazy": "the network decides motions in the search (states stay exact); the path is shortened with network "
+            "checks, then the exact gate verifies it and what fails is re-planned exactly",
+    "lazy+prefilter": "lazy, with samples from PrefilterSampler",
 }
+NETWORK_MODES = ("prefilter", "lazy", "lazy+prefilter")
+LAZY_SEARCH_SHARE = 0.25
+"""The share of `plan`'s timeout the lazy modes' network-decided search may use before an exact
+search takes over with the rest (so a misleading network costs time, never completeness)."""
+LAZY_THRESHOLD = 0.0
+"""Metres: in the lazy modes a motion is predicted in collision when any state on it has a
+predicted depth above this (0: predicted touching; the gate catches the rest)."""
+
 SEARCH_STEP = 0.05
-"""Radians per joint between the states a motion is checked at during the search (about
+"""Radians per joint between the states a motion is checked at during a discrete search (about
 OMPL's default resolution for the Panda); `plan` then re-checks the path at DENSE_STEP and
 re-plans, densely, any segment that fails."""
 DEFAULT_RANGE = 1.0
@@ -45,6 +54,7 @@ class PlanningContext:
     robot: Robot
     scene: Scene
     mode: str
+    guarantee: str
     checker: ExactChecker
     validity: ExactValidityChecker
     motion: StepMotionValidator | None
@@ -65,8 +75,8 @@ def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.nda
         j = outside[0]
         raise PlanningInputError(f"{name}: {robot.joint_names[j]} = {q[j]:.6g} is outside the state space bounds "
                                  f"[{robot.lower[j]:.6g}, {robot.upper[j]:.6g}]")
-    depth = checker.depths(q[None])[0]
-    if depth.max() > 0:
+    if checker.first_collision(q[None]) >= 0:
+        depth = checker.depths(q[None])[0]
         b = int(np.argmax(depth))
         raise PlanningInputError(f"{name} is in collision: {robot.body_names[b]} penetrates by {depth[b] * 1000:.1f} mm")
     return q
@@ -74,25 +84,33 @@ def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.nda
 
 def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
                prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
-               max_step: float = SEARCH_STEP, checker: ExactChecker | None = None, **sampler_options):
+               guarantee: str = "continuous", search_check: str = "step", max_step: float = SEARCH_STEP,
+               checker: ExactChecker | None = None, lazy_threshold: float = LAZY_THRESHOLD, **sampler_options):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
     the checker, validators, sampler and prefilter. Raises PlanningInputError before planning
     for a bad start or goal.
 
-    mode: one of MODES. max_step: the motion validator's per-joint step (DENSE_STEP makes every
-    motion dense during the search; the default SEARCH_STEP leaves that to `plan`'s repair).
+    mode: one of MODES. guarantee: what `plan`'s exact gate certifies for the returned path,
+    "continuous" or "discrete" (armfilter.paths.GUARANTEES). search_check: how the exact modes
+    check motions during the search: "step" (states max_step apart per joint; the default
+    SEARCH_STEP leaves the rest to the gate and repair) or "certified" (CertifiedMotionValidator:
+    every motion of the search passes the continuous gate by construction).
     sampler_options go to PrefilterSampler (batch, threshold, segment_points, keep,
     uniform_fraction, local_batch, record).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+    if guarantee not in GUARANTEES:
+        raise ValueError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
+    if search_check not in ("step", "certified"):
+        raise ValueError(f"search_check must be 'step' or 'certified', got {search_check!r}")
     if checker is None:
         checker = ExactChecker(robot, scene)
     elif checker.scene is not scene:
         checker.scene = scene
     start = _check_endpoint("start", start, robot, checker)
     goal = _check_endpoint("goal", goal, robot, checker)
-    uses_network = mode in ("prefilter", "ordered", "prefilter+ordered")
+    uses_network = mode in NETWORK_MODES
     if uses_network:
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
         if prefilter.robot.fingerprint != robot.fingerprint:
@@ -105,13 +123,16 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     validity = ExactValidityChecker(si, checker)
     setup.setStateValidityChecker(validity)
     motion = None
-    if mode != "exact-default":
-        motion = (PrefilterMotionValidator(si, checker, prefilter, max_step) if mode.endswith("ordered")
+    if mode.startswith("lazy"):
+        motion = NetworkMotionValidator(si, prefilter, max_step, lazy_threshold)
+    elif mode != "exact-default":
+        motion = (CertifiedMotionValidator(si, checker) if search_check == "certified"
                   else StepMotionValidator(si, checker, max_step))
+    if motion is not None:
         si.setMotionValidator(motion)
-    context = PlanningContext(robot, scene, mode, checker, validity, motion, prefilter if uses_network else None,
-                              start=start, goal=goal)
-    if mode.startswith("prefilter"):
+    context = PlanningContext(robot, scene, mode, guarantee, checker, validity, motion,
+                              prefilter if uses_network else None, start=start, goal=goal)
+    if mode.endswith("prefilter"):
         context.samplers = oc.install_sampler(space, lambda s: PrefilterSampler(
             s, prefilter, goal, robot.lower, robot.upper, seed=seed, **sampler_options))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
@@ -136,22 +157,31 @@ class PlanResult:
     pruned: int
     path_length: float | None
     dense_check: PathCheck | None
-    """Exact re-validation of the returned path at armfilter.paths.DENSE_STEP."""
+    """The exact gate's check of the returned path (armfilter.paths.check_path with the
+    setup's guarantee); for "exact-default", a continuous check made for the report only."""
     repaired_segments: int
+    fell_back: bool
+    """Lazy modes: the network-decided search failed and an exact search took over."""
     mode: str
     planner: str
 
 
 def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float,
-           seed: int) -> tuple[np.ndarray | None, int, PathCheck]:
-    """Re-plan, with dense motion checks, every segment of `path` that fails the dense check.
+           seed: int, guarantee: str = "continuous") -> tuple[np.ndarray | None, int, PathCheck]:
+    """Re-plan every segment of `path` that fails check_path(guarantee), with motions that pass
+    it by construction (certified, or dense at DENSE_STEP).
 
     Returns the repaired path (None when a segment cannot be re-planned before `deadline`), the
-    number of segments re-planned and the last dense check.
+    number of segments re-planned and the last check.
     """
     repaired = 0
+    # Waypoints that collide (possible after network-checked search or shortcuts) are dropped,
+    # so every repair runs between two valid states; start and goal were checked on input.
+    interior = path[1:-1]
+    if len(interior):
+        path = np.concatenate([path[:1], interior[checker.is_valid(interior, check_limits=False)], path[-1:]])
     for _ in range(10):
-        dense = check_path(checker, path)
+        dense = check_path(checker, path, guarantee)
         if dense.valid:
             return path, repaired, dense
         for i in reversed(dense.invalid_segments):
@@ -159,6 +189,7 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
             if remaining <= 0:
                 return None, repaired, dense
             setup = make_setup(robot, scene, path[i], path[i + 1], mode="exact", checker=checker, seed=seed,
+                               guarantee=guarantee, search_check="certified" if guarantee == "continuous" else "step",
                                max_step=DENSE_STEP)
             if not (setup.solve(remaining) and setup.haveExactSolutionPath()):
                 return None, repaired, dense
@@ -170,9 +201,10 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
          timeout: float = 10.0, simplify: bool = False, **options) -> PlanResult:
-    """Plan, re-check the path densely and repair what fails; the path comes back as a numpy
-    array with statistics. Every mode but "exact-default" (plain OMPL, returned as found)
-    returns only paths that pass armfilter.paths.check_path.
+    """Plan, verify the path with the exact gate and repair what fails; the path comes back as
+    a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
+    found) returns only paths that pass armfilter.paths.check_path with the setup's guarantee.
+    The lazy modes fall back to an exact search when the network-decided one fails.
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
     """
@@ -183,19 +215,33 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
     pf = ctx.prefilter
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     t0 = time.perf_counter()
-    status = setup.solve(timeout)
+    status = setup.solve(timeout * LAZY_SEARCH_SHARE if mode.startswith("lazy") else timeout)
     solved = bool(status) and setup.haveExactSolutionPath()
     if solved and simplify:
         setup.simplifySolution()
+    elif solved and mode.startswith("lazy"):  # one cheap shortcut pass, with network motion checks
+        oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
     path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
-    repaired, dense = 0, None
+    repaired, dense, fell_back = 0, None, False
+    seed = options.get("seed", 0)
     if solved and mode != "exact-default":
-        path, repaired, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, options.get("seed", 0))
+        path, repaired, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, ctx.guarantee)
         solved = path is not None
+    remaining = t0 + timeout - time.perf_counter()
+    if mode.startswith("lazy") and not solved and remaining > 0:
+        # The network misled the search (or it found nothing): plan again with exact checks only.
+        fell_back = True
+        exact = make_setup(robot, scene, ctx.start, ctx.goal, "exact", planner, checker=ctx.checker, seed=seed,
+                           guarantee=ctx.guarantee, search_check="certified" if ctx.guarantee == "continuous" else "step")
+        if exact.solve(remaining) and exact.haveExactSolutionPath():
+            path = np.array(oc.path_states(exact.getSolutionPath(), robot.dof))
+            path, more, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, ctx.guarantee)
+            repaired += more
+            solved = path is not None
     seconds = time.perf_counter() - t0
     checks = ctx.checker.checks - checks0
     if solved and dense is None:  # plain OMPL's path: re-checked for the report only, not timed
-        dense = check_path(ctx.checker, path)
+        dense = check_path(ctx.checker, path, "continuous")
     dense = dense if solved else None
     return PlanResult(
         solved=solved, path=path, planning_seconds=seconds, exact_checks=checks,
@@ -203,4 +249,4 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
         network_seconds=(pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
         pruned=sum(s.stats.pruned for s in ctx.samplers),
         path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
-        mode=mode, planner=planner)
+        fell_back=fell_back, mode=mode, planner=planner)

@@ -13,7 +13,7 @@ from armfilter.scene import Scene
 from conftest import mbm_dir
 from planners import PlanningInputError, make_setup, plan
 from planners import ompl_compat as oc
-from planners.motion import PrefilterMotionValidator, StepMotionValidator
+from planners.motion import StepMotionValidator
 from planners.sampler import PrefilterSampler
 
 MBM = mbm_dir()
@@ -111,35 +111,24 @@ def random_motions(panda, n, rng, checker):
 
 
 @pytest.mark.parametrize("scene_name", ["random", "mbm"])
-def test_ordered_motion_validator_agrees_with_exact(panda, prefilter, scene_name):
+def test_certified_motions_never_collide_on_a_very_dense_check(panda, scene_name):
+    """Every motion the certificate accepts passes an exact check at 0.001 rad; the certificate
+    rejects every motion that the dense check finds in collision."""
     if scene_name == "mbm" and MBM is None:
         pytest.skip("no MBM problems")
     scene = Scene.random(5) if scene_name == "random" else problem(panda, "bookshelf_small", 3)[0]
-    prefilter.set_scene(scene)
     checker = ExactChecker(panda, scene)
-    setup = oc.og.SimpleSetup(oc.make_space(panda.lower, panda.upper))
-    si = setup.getSpaceInformation()
-    plain = StepMotionValidator(si, checker, DENSE_STEP)
-    ordered = PrefilterMotionValidator(si, checker, prefilter, DENSE_STEP)
-    a, b = random_motions(panda, 1000, np.random.default_rng(0), checker)
-    space = si.getStateSpace()
-    verdicts = []
-    for x, y in zip(a, b):
-        s1, s2 = oc.new_state(space, x), oc.new_state(space, y)
-        p, o = plain.checkMotion(s1, s2), ordered.checkMotion(s1, s2)
-        assert p == o
-        verdicts.append(p)
-    reference = [check_path(checker, np.stack([x, y])).valid for x, y in zip(a[:200], b[:200])]
-    assert reference == verdicts[:200]
-    assert 0.2 < np.mean(verdicts) < 0.95
-
-
-def test_step_validator_checks_the_dense_states():
-    a, b = np.zeros(7), np.array([0.05, -0.031, 0, 0, 0, 0, 0.2])
-    states = segment_states(a, b, 0.01)
-    assert len(states) == 20 and np.allclose(states[-1], b)
-    assert np.abs(np.diff(np.vstack([a, states]), axis=0)).max() <= 0.01 + 1e-12
-
+    a, b = random_motions(panda, 150, np.random.default_rng(0), checker)
+    certified = [checker.certify_motion(x, y).valid for x, y in zip(a, b)]
+    dense = [checker.first_collision(segment_states(x, y, 0.001), check_limits=False) < 0 for x, y in zip(a, b)]
+    assert not any(c and not d for c, d in zip(certified, dense))
+    assert 10 <= sum(certified) <= len(a) - 10, "the sample must hold both free and colliding motions"
+    # The (state, fraction) form: the certified prefix ends before any colliding state.
+    for x, y, c in list(zip(a, b, certified))[:40]:
+        f = checker.certified_fraction(x, y)
+        assert (f == 1.0) == c
+        prefix = segment_states(x, x + f * (y - x), 0.001) if f > 0 else x[None]
+        assert checker.first_collision(prefix, check_limits=False) < 0
 
 @needs_mbm
 @pytest.mark.parametrize("planner", ["RRTConnect", "PRM", "BITstar", "KPIECE1"])
@@ -155,7 +144,7 @@ def test_drop_in_checker_with_other_planners(panda, planner):
 @pytest.mark.parametrize("family", FAMILIES)
 def test_every_returned_path_is_densely_valid(panda, prefilter, family):
     checker = ExactChecker(panda, Scene(()))
-    for i, mode in [(1, "exact"), (2, "prefilter"), (3, "prefilter+ordered"), (4, "ordered")]:
+    for i, mode in [(1, "exact"), (2, "prefilter"), (3, "lazy"), (4, "lazy+prefilter")]:
         scene, start, goal = problem(panda, family, i)
         result = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker,
                       timeout=20, seed=i)
