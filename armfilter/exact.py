@@ -16,7 +16,7 @@ import torch
 from .broadphase import BASE, OBSTACLE, SPHERE, Broadphase
 from .geometry import boxes_overlap
 from .motion_bound import pair_weights
-from .robot import InvalidStateError, Robot
+from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from .scene import Obstacle, Scene
 
 FREE_DEPTH = -0.01
@@ -155,7 +155,7 @@ class ExactChecker:
         """Number of states checked so far."""
         self.pair_queries = 0
         """Number of exact (pybullet) pair distance queries so far."""
-        self._lower, self._upper = robot.lower - 1e-9, robot.upper + 1e-9
+        self._lower, self._upper = robot.lower - LIMIT_TOLERANCE, robot.upper + LIMIT_TOLERANCE
         self.scene = scene
 
     @property

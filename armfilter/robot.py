@@ -22,6 +22,8 @@ import yourdfpy
 from .transforms import axis_rotation_terms, matrix_to_quaternion
 
 ARM_JOINT_TYPES = ("revolute", "continuous")
+LIMIT_TOLERANCE = 1e-9
+"""Radians by which a joint value may pass its limit and still count as within it."""
 
 
 class UnknownRobotError(ValueError):
@@ -167,8 +169,7 @@ class Robot:
             )
         if not check_limits:
             return arr
-        tol = 1e-9
-        outside = (arr < self.lower - tol) | (arr > self.upper + tol)
+        outside = (arr < self.lower - LIMIT_TOLERANCE) | (arr > self.upper + LIMIT_TOLERANCE)
         if outside.any():
             row, col = np.argwhere(outside)[0]
             raise InvalidStateError(

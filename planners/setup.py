@@ -166,6 +166,12 @@ class PlanResult:
     planner: str
 
 
+def _passing_search_check(guarantee: str) -> str:
+    """The exact search check whose motions pass the gate of `guarantee` by construction
+    (with max_step=DENSE_STEP for the discrete one)."""
+    return "certified" if guarantee == "continuous" else "step"
+
+
 def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float,
            seed: int, guarantee: str = "continuous") -> tuple[np.ndarray | None, int, PathCheck]:
     """Re-plan every segment of `path` that fails check_path(guarantee), with motions that pass
@@ -189,7 +195,7 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
             if remaining <= 0:
                 return None, repaired, dense
             setup = make_setup(robot, scene, path[i], path[i + 1], mode="exact", checker=checker, seed=seed,
-                               guarantee=guarantee, search_check="certified" if guarantee == "continuous" else "step",
+                               guarantee=guarantee, search_check=_passing_search_check(guarantee),
                                max_step=DENSE_STEP)
             if not (setup.solve(remaining) and setup.haveExactSolutionPath()):
                 return None, repaired, dense
@@ -232,7 +238,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
         # The network misled the search (or it found nothing): plan again with exact checks only.
         fell_back = True
         exact = make_setup(robot, scene, ctx.start, ctx.goal, "exact", planner, checker=ctx.checker, seed=seed,
-                           guarantee=ctx.guarantee, search_check="certified" if ctx.guarantee == "continuous" else "step")
+                           guarantee=ctx.guarantee, search_check=_passing_search_check(ctx.guarantee))
         if exact.solve(remaining) and exact.haveExactSolutionPath():
             path = np.array(oc.path_states(exact.getSolutionPath(), robot.dof))
             path, more, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, ctx.guarantee)
