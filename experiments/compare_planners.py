@@ -5,8 +5,9 @@ checker alone and with the pre-filter sampler, on chosen MotionBenchMaker proble
 
 Writes OMPL's benchmark .log files (one per problem and variant) into OUT/, the SQLite database
 Planner Arena reads (OUT/benchmark.db; converted here: the 1.7.0 wheel lacks the converter
-script), OUT/summary.md and OUT/summary.png. Motion checks use the per-joint search step of
-planners.SEARCH_STEP; Benchmark reports its own 'correct solution' check, not our dense one.
+script), OUT/summary.md and OUT/summary.png. Motions are checked as planners.make_setup's mode
+does (exact: OMPL's own validator); Benchmark times the search only and reports its own
+'correct solution' check, not our gate.
 """
 from __future__ import annotations
 

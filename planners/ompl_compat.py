@@ -89,12 +89,14 @@ def new_state(space, values) -> "ob.State":
 
 
 def install_sampler(space, factory) -> list:
-    """Make OMPL allocate samplers from `factory(space)`; returns the list that keeps them alive
-    (OMPL holds only a raw reference to Python-made samplers)."""
+    """Make OMPL allocate samplers from `factory(space, n)`, n counting the allocations from 0 (a
+    planner that is cleared and solved again, as Benchmark's runs are, gets a new sampler);
+    returns the list that keeps them alive (OMPL holds only a raw reference to Python-made
+    samplers)."""
     alive = []
 
     def allocate(s):
-        sampler = factory(s)
+        sampler = factory(s, len(alive))
         alive.append(sampler)
         return sampler
 

@@ -10,6 +10,34 @@ from armfilter.prefilter import Prefilter
 from .ompl_compat import StateSampler, read_state, write_state
 
 
+class UniformSampler(StateSampler):
+    """Uniform samples from a numpy generator seeded per setup: OMPL's own generator can be
+    seeded only once per process, so with it a run's samples depend on every run before it.
+    With this sampler the same seed gives the same samples (and, for RRT-Connect with the same
+    validity answers, the same tree) whatever ran before, and modes compare on paired runs."""
+
+    BLOCK = 1024
+
+    def __init__(self, space, lower, upper, seed: int | tuple = 0):
+        super().__init__(space)
+        self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        self.rng = np.random.default_rng(seed)  # an int or a tuple of ints (numpy's SeedSequence)
+        self._block: list[list[float]] = []
+
+    def sampleUniform(self, state) -> None:
+        if not self._block:
+            self._block = self.rng.uniform(self.lower, self.upper, size=(self.BLOCK, len(self.lower))).tolist()[::-1]
+        write_state(state, self._block.pop())
+
+    def sampleUniformNear(self, state, near, distance) -> None:
+        centre = np.array(read_state(near, len(self.lower)))
+        write_state(state, np.clip(centre + self.rng.uniform(-distance, distance, len(centre)), self.lower, self.upper))
+
+    def sampleGaussian(self, state, mean, std_dev) -> None:
+        centre = np.array(read_state(mean, len(self.lower)))
+        write_state(state, np.clip(centre + self.rng.normal(0.0, std_dev, len(centre)), self.lower, self.upper))
+
+
 @dataclass
 class SamplerStats:
     refills: int = 0
@@ -45,7 +73,7 @@ class PrefilterSampler(StateSampler):
 
     def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 256,
                  threshold: float | None = None, segment_points: int = 0, keep: int = 64,
-                 uniform_fraction: float = 0.05, local_batch: int = 16, seed: int = 0, record: bool = False):
+                 uniform_fraction: float = 0.05, local_batch: int = 16, seed: int | tuple = 0, record: bool = False):
         super().__init__(space)
         self.prefilter, self.goal = prefilter, np.asarray(goal, dtype=np.float64)
         self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)

@@ -10,16 +10,17 @@ from armfilter.exact import ExactChecker
 from armfilter.features import LayoutMismatchError
 from armfilter.paths import DENSE_STEP, GUARANTEES, PathCheck, check_path, path_length
 from armfilter.prefilter import Prefilter
-from armfilter.robot import Robot
+from armfilter.robot import LIMIT_TOLERANCE, Robot
 from armfilter.scene import Scene
 
 from . import ompl_compat as oc
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
-from .sampler import PrefilterSampler
+from .sampler import PrefilterSampler, UniformSampler
 from .validity import ExactValidityChecker
 
 MODES = {
-    "exact": "the exact checker in the search (motions at SEARCH_STEP, or certified), then the exact gate and repair",
+    "exact": "plain OMPL's search (or the search_check asked for), then the exact gate certifies the path and "
+             "what fails is re-planned with certified motions",
     "exact-default": "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
     "prefilter": "as exact, with samples from PrefilterSampler",
     "lazy": "the network decides motions in the search (states stay exact); the path is shortened with network "
@@ -34,10 +35,14 @@ LAZY_THRESHOLD = 0.0
 """Metres: in the lazy modes a motion is predicted in collision when any state on it has a
 predicted depth above this (0: predicted touching; the gate catches the rest)."""
 
+SEARCH_CHECKS = ("ompl", "step", "certified")
 SEARCH_STEP = 0.05
-"""Radians per joint between the states a motion is checked at during a discrete search (about
-OMPL's default resolution for the Panda); `plan` then re-checks the path at DENSE_STEP and
-re-plans, densely, any segment that fails."""
+"""Radians per joint between the states a motion is checked at by search_check="step"."""
+REPAIR_MARGINS = (0.4, 1.6, None)
+"""Radians added on each side of a failing segment's joint-space bounding box for the repair's
+successive searches (None: the joint limits)."""
+REPAIR_LOCAL_SHARE = 0.1
+"""The share of the time left that a repair search in a box around the segment may use."""
 DEFAULT_RANGE = 1.0
 """RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
 plans about 4x slower on MotionBenchMaker problems."""
@@ -82,28 +87,43 @@ def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.nda
     return q
 
 
+def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    lower, upper = (np.asarray(b, dtype=np.float64) for b in bounds)
+    if lower.shape != (robot.dof,) or upper.shape != (robot.dof,):
+        raise ValueError(f"bounds must be two arrays of {robot.dof} joint values, got shapes {lower.shape}, {upper.shape}")
+    if not (np.isfinite(lower).all() and np.isfinite(upper).all() and (lower < upper).all()):
+        raise ValueError(f"bounds must be finite with lower < upper, got {lower.tolist()}, {upper.tolist()}")
+    if (lower < robot.lower - LIMIT_TOLERANCE).any() or (upper > robot.upper + LIMIT_TOLERANCE).any():
+        raise ValueError("bounds must lie inside the joint limits")
+    return lower, upper
+
+
 def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
                prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
-               guarantee: str = "continuous", search_check: str = "step", max_step: float = SEARCH_STEP,
-               checker: ExactChecker | None = None, lazy_threshold: float = LAZY_THRESHOLD, **sampler_options):
+               guarantee: str = "continuous", search_check: str = "ompl", max_step: float = SEARCH_STEP,
+               checker: ExactChecker | None = None, lazy_threshold: float = LAZY_THRESHOLD,
+               bounds: tuple | None = None, **sampler_options):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
     the checker, validators, sampler and prefilter. Raises PlanningInputError before planning
     for a bad start or goal.
 
     mode: one of MODES. guarantee: what `plan`'s exact gate certifies for the returned path,
     "continuous" or "discrete" (armfilter.paths.GUARANTEES). search_check: how the exact modes
-    check motions during the search: "step" (states max_step apart per joint; the default
-    SEARCH_STEP leaves the rest to the gate and repair) or "certified" (CertifiedMotionValidator:
-    every motion of the search passes the continuous gate by construction).
+    check motions during the search: "ompl" (OMPL's own DiscreteMotionValidator at the space's
+    default resolution, as plain OMPL does: the gate and repair then make the path safe),
+    "step" (states max_step apart per joint) or "certified" (CertifiedMotionValidator: every
+    motion passes the continuous gate by construction). bounds: (lower, upper) of the box the
+    search samples, inside the joint limits (default: the limits).
     sampler_options go to PrefilterSampler (batch, threshold, segment_points, keep,
-    uniform_fraction, local_batch, record).
+    uniform_fraction, local_batch, record). Samples come from a generator seeded with `seed`
+    for each setup, so a run does not depend on what ran before it in the process.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
     if guarantee not in GUARANTEES:
         raise ValueError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
-    if search_check not in ("step", "certified"):
-        raise ValueError(f"search_check must be 'step' or 'certified', got {search_check!r}")
+    if search_check not in SEARCH_CHECKS:
+        raise ValueError(f"search_check must be one of {SEARCH_CHECKS}, got {search_check!r}")
     if checker is None:
         checker = ExactChecker(robot, scene)
     elif checker.scene is not scene:
@@ -117,7 +137,8 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
             raise LayoutMismatchError(f"the prefilter is for robot {prefilter.robot.name!r}, not {robot.name!r}")
         prefilter.set_scene(scene)
     oc.seed(seed + 1)  # OMPL takes 0 as "no seed"; our own samplers are seeded per setup below
-    space = oc.make_space(robot.lower, robot.upper)
+    lower, upper = (robot.lower, robot.upper) if bounds is None else _check_bounds(bounds, robot)
+    space = oc.make_space(lower, upper)
     setup = oc.og.SimpleSetup(space)
     si = setup.getSpaceInformation()
     validity = ExactValidityChecker(si, checker)
@@ -125,7 +146,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     motion = None
     if mode.startswith("lazy"):
         motion = NetworkMotionValidator(si, prefilter, max_step, lazy_threshold)
-    elif mode != "exact-default":
+    elif mode != "exact-default" and search_check != "ompl":
         motion = (CertifiedMotionValidator(si, checker) if search_check == "certified"
                   else StepMotionValidator(si, checker, max_step))
     if motion is not None:
@@ -133,8 +154,10 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     context = PlanningContext(robot, scene, mode, guarantee, checker, validity, motion,
                               prefilter if uses_network else None, start=start, goal=goal)
     if mode.endswith("prefilter"):
-        context.samplers = oc.install_sampler(space, lambda s: PrefilterSampler(
-            s, prefilter, goal, robot.lower, robot.upper, seed=seed, **sampler_options))
+        context.samplers = oc.install_sampler(space, lambda s, n: PrefilterSampler(
+            s, prefilter, goal, robot.lower, robot.upper, seed=(seed, n), **sampler_options))
+    else:
+        context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, seed=(seed, n)))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
     algorithm = oc.planner(planner, si)
     if hasattr(algorithm, "setRange"):
@@ -172,6 +195,28 @@ def _passing_search_check(guarantee: str) -> str:
     return "certified" if guarantee == "continuous" else "step"
 
 
+def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float, seed: int,
+                    guarantee: str) -> np.ndarray | None:
+    """A path from a to b whose motions pass check_path(guarantee) by construction, or None.
+
+    The search first samples a box around the segment (REPAIR_MARGINS), where a detour around
+    what the segment grazed is usually found at once, and the whole joint space last; each
+    attempt but the last may use REPAIR_LOCAL_SHARE of the time left."""
+    for n, margin in enumerate(REPAIR_MARGINS):
+        remaining = deadline - time.perf_counter()
+        if remaining <= 0:
+            return None
+        bounds = None
+        if margin is not None:
+            bounds = (np.maximum(np.minimum(a, b) - margin, robot.lower), np.minimum(np.maximum(a, b) + margin, robot.upper))
+        setup = make_setup(robot, scene, a, b, mode="exact", checker=checker, seed=seed, bounds=bounds,
+                           guarantee=guarantee, search_check=_passing_search_check(guarantee), max_step=DENSE_STEP)
+        last = n == len(REPAIR_MARGINS) - 1
+        if setup.solve(remaining if last else remaining * REPAIR_LOCAL_SHARE) and setup.haveExactSolutionPath():
+            return np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
+    return None
+
+
 def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float,
            seed: int, guarantee: str = "continuous") -> tuple[np.ndarray | None, int, PathCheck]:
     """Re-plan every segment of `path` that fails check_path(guarantee), with motions that pass
@@ -191,15 +236,9 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
         if dense.valid:
             return path, repaired, dense
         for i in reversed(dense.invalid_segments):
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0:
+            detour = _replan_segment(path[i], path[i + 1], robot, scene, checker, deadline, seed, guarantee)
+            if detour is None:
                 return None, repaired, dense
-            setup = make_setup(robot, scene, path[i], path[i + 1], mode="exact", checker=checker, seed=seed,
-                               guarantee=guarantee, search_check=_passing_search_check(guarantee),
-                               max_step=DENSE_STEP)
-            if not (setup.solve(remaining) and setup.haveExactSolutionPath()):
-                return None, repaired, dense
-            detour = np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
             path = np.concatenate([path[:i], detour, path[i + 2:]])
             repaired += 1
     return None, repaired, dense
@@ -253,6 +292,6 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
         solved=solved, path=path, planning_seconds=seconds, exact_checks=checks,
         network_states=(pf.predicted - net0[0]) if pf else 0,
         network_seconds=(pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
-        pruned=sum(s.stats.pruned for s in ctx.samplers),
+        pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
         path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
         fell_back=fell_back, mode=mode, planner=planner)

@@ -4,7 +4,7 @@ import json
 import pytest
 
 from conftest import mbm_dir
-from experiments import checker_speed, network_speed, plan_benchmark
+from experiments import checker_speed, exact_primitives, network_speed, plan_benchmark
 
 
 def test_checker_speed_tiny(tmp_path):
@@ -15,6 +15,18 @@ def test_checker_speed_tiny(tmp_path):
         assert result[row]["total_ms"] > 0 and result[row]["percent_of_exact"] > 0
     assert result["probes_cold"]["median"] > 0
     assert "Voxel grids generation" in (tmp_path / "speed.md").read_text()
+
+
+def test_exact_primitives_tiny(tmp_path):
+    out = tmp_path / "prim"
+    code = exact_primitives.main(["--problems", str(tmp_path / "none"), "--ids", "3", "--states", "200",
+                                  "--motions", "40", "--out", str(out)])
+    assert code == 0
+    data = json.loads((tmp_path / "prim.json").read_text())
+    summary = data["summary"]
+    assert 0 < summary["colliding states"] < 1 and summary["state_is_valid free"] > 0
+    assert summary["certify_motion free (per motion)"] > 0 and "CPU" in data["machine"]
+    assert "certify_motion colliding" in (tmp_path / "prim.md").read_text()
 
 
 def test_network_speed_tiny(tmp_path):

@@ -1,5 +1,6 @@
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ import pytest
 from armfilter.exact import ExactChecker
 from armfilter.features import LayoutMismatchError
 from armfilter.moveit import read_request
-from armfilter.paths import DENSE_STEP, check_path, segment_states
+from armfilter.paths import DENSE_STEP, check_path, densify, segment_states
 from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
 from conftest import mbm_dir
@@ -15,6 +16,7 @@ from planners import PlanningInputError, make_setup, plan
 from planners import ompl_compat as oc
 from planners.motion import StepMotionValidator
 from planners.sampler import PrefilterSampler
+from planners.setup import repair
 
 MBM = mbm_dir()
 needs_mbm = pytest.mark.skipif(MBM is None, reason="MotionBenchMaker problems not found")
@@ -229,3 +231,64 @@ def test_demo_problem_is_valid_and_the_demo_runs(panda, tmp_path):
     for mode in DEMO_MODES:
         assert mode in out.stdout
     assert (tmp_path / "d.png").stat().st_size > 20_000
+
+
+@needs_mbm
+def test_runs_are_paired_and_independent_of_what_ran_before(panda):
+    """A seed fixes the search's samples whatever ran earlier in the process (OMPL's own
+    generator is seeded once per process); so plain OMPL and the safe mode, with the same seed,
+    grow the same tree, and the safe mode's extra checks are its gate's and repair's only."""
+    scene, start, goal = problem(panda, "box", 2)
+    checker = ExactChecker(panda, scene)
+    first = plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=3)
+    plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=4)  # moves OMPL's generator
+    again = plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=3)
+    other = plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=4)
+    assert np.array_equal(first.path, again.path) and first.exact_checks == again.exact_checks
+    assert not np.array_equal(first.path, other.path)
+    # A new checker: certificates the report-only check of `first` left in the cache would hide the gate's cost.
+    safe = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), seed=3)
+    assert safe.repaired_segments == 0 and safe.dense_check.states_checked > 0
+    assert np.array_equal(safe.path, first.path)
+    gate = safe.dense_check.states_checked + len(safe.path) - 2  # the gate, and the waypoints once
+    assert safe.exact_checks - first.exact_checks == gate
+
+
+def test_search_bounds_are_validated_and_honoured(panda):
+    scene = Scene.random(0)
+    checker = ExactChecker(panda, scene)
+    free = panda.sample(200, 3)
+    free = free[checker.is_valid(free)]
+    a = free[0]
+    near = np.clip(a + np.random.default_rng(0).uniform(-0.4, 0.4, (50, 7)), panda.lower, panda.upper)
+    b = near[checker.is_valid(near)][0]
+    lo, hi = np.minimum(a, b) - 0.2, np.maximum(a, b) + 0.2
+    lo, hi = np.maximum(lo, panda.lower), np.minimum(hi, panda.upper)
+    with pytest.raises(ValueError, match="bounds must be two arrays of 7"):
+        make_setup(panda, scene, a, b, checker=checker, bounds=(lo[:6], hi))
+    with pytest.raises(ValueError, match="lower < upper"):
+        make_setup(panda, scene, a, b, checker=checker, bounds=(hi, lo))
+    with pytest.raises(ValueError, match="inside the joint limits"):
+        make_setup(panda, scene, a, b, checker=checker, bounds=(panda.lower - 1, panda.upper))
+    setup = make_setup(panda, scene, a, b, checker=checker, bounds=(lo, hi))
+    assert setup.solve(10.0)
+    states = np.array(oc.path_states(setup.getSolutionPath(), 7))
+    assert ((states >= lo - 1e-12) & (states <= hi + 1e-12)).all()
+    assert setup.armfilter.samplers  # the seeded uniform sampler was allocated for the search
+
+
+def test_repair_replaces_colliding_segments_with_certified_detours(panda):
+    """A straight path through obstacles comes back certified, with the same ends, and an
+    independent dense check (0.001 rad, depths) finds no penetration on it."""
+    scene = Scene.random(5)
+    checker = ExactChecker(panda, scene)
+    rng = np.random.default_rng(2)
+    a, b = random_motions(panda, 200, rng, checker)
+    blocked = [(x, y) for x, y in zip(a, b) if checker.first_collision(y[None]) < 0
+               and not checker.certify_motion(x, y).valid][:3]
+    assert len(blocked) == 3
+    for x, y in blocked:
+        path, repaired, check = repair(np.stack([x, y]), panda, scene, checker, time.perf_counter() + 20, seed=0)
+        assert path is not None and repaired >= 1 and check.valid
+        assert np.array_equal(path[0], x) and np.array_equal(path[-1], y)
+        assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0

@@ -1,0 +1,119 @@
+"""Cost of each exact primitive of ExactChecker, per state and per motion, free and colliding,
+on MotionBenchMaker scenes (or random paper scenes when the problems are absent).
+
+    python -m experiments.exact_primitives --families bookshelf_tall table_pick --ids 1-3 --out primitives
+
+For each scene: uniform states (split into free and colliding by the answer itself) and
+motions from free states up to --reach rad per joint away. Prints the machine and a table of
+microseconds per state (per motion for the motion checks); writes OUT.json and OUT.md.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from armfilter import Robot
+from armfilter.exact import ExactChecker
+from armfilter.io import write_atomic, write_json
+from armfilter.machine import this_machine
+from armfilter.paths import segment_states
+from armfilter.scene import Scene
+from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
+
+
+def per_item_us(fn, items) -> float:
+    """Mean wall-clock microseconds of fn(item) over items (one warm-up call first)."""
+    if len(items) == 0:
+        return float("nan")
+    fn(items[0])
+    t0 = time.perf_counter()
+    for item in items:
+        fn(item)
+    return (time.perf_counter() - t0) / len(items) * 1e6
+
+
+def split_by_answer(fn, items) -> tuple[float, float]:
+    """Mean microseconds of fn(item) where it answered True and where it answered False: each
+    item is timed on its own (once: a repeated motion would be answered from the cache)."""
+    times = {True: [], False: []}
+    for item in items:
+        t0 = time.perf_counter()
+        answer = bool(fn(item))
+        times[answer].append(time.perf_counter() - t0)
+    return tuple(statistics.fmean(times[k]) * 1e6 if times[k] else float("nan") for k in (True, False))
+
+
+def measure_scene(robot: Robot, scene: Scene, states: int, motions: int, reach: float, rng) -> dict:
+    with ExactChecker(robot, scene) as checker:
+        q = robot.sample(states, rng)
+        t0 = time.perf_counter()
+        valid = checker.is_valid(q, check_limits=False)
+        is_valid_us = (time.perf_counter() - t0) / len(q) * 1e6
+        t0 = time.perf_counter()
+        checker.depths(q, check_limits=False)
+        depths_us = (time.perf_counter() - t0) / len(q) * 1e6
+        free, colliding = q[valid], q[~valid]
+        a = free[:motions]
+        pairs = list(zip(a, np.clip(a + rng.uniform(-reach, reach, a.shape), robot.lower, robot.upper)))
+        certify_free, certify_colliding = split_by_answer(lambda p: checker.certify_motion(*p).valid, pairs)
+        discrete_free, discrete_colliding = split_by_answer(
+            lambda p: checker.first_collision(segment_states(*p, 0.01), check_limits=False) < 0, pairs)
+        certified = np.mean([checker.certify_motion(*p).valid for p in pairs])  # from the cache
+        return {
+            "state_is_valid free": per_item_us(checker.state_is_valid, free.tolist()),
+            "state_is_valid colliding": per_item_us(checker.state_is_valid, colliding.tolist()),
+            "is_valid (batch)": is_valid_us,
+            "depths (batch)": depths_us,
+            "certify_motion free (per motion)": certify_free,
+            "certify_motion colliding (per motion)": certify_colliding,
+            "discrete 0.01 rad free (per motion)": discrete_free,
+            "discrete 0.01 rad colliding (per motion)": discrete_colliding,
+            "colliding states": float(1 - valid.mean()),
+            "certified motions": float(certified),
+        }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
+    parser.add_argument("--families", nargs="*")
+    parser.add_argument("--ids", default="1-2")
+    parser.add_argument("--states", type=int, default=1000)
+    parser.add_argument("--motions", type=int, default=200)
+    parser.add_argument("--reach", type=float, default=0.5, help="radians per joint of the measured motions")
+    parser.add_argument("--out", help="output path without extension")
+    args = parser.parse_args(argv)
+    if args.states <= 0 or args.motions <= 0 or args.reach <= 0:
+        parser.error("--states, --motions and --reach must be positive")
+    robot = Robot.load("panda")
+    machine = this_machine().describe()
+    print(machine)
+    root = Path(args.problems)
+    scenes = ([(f"{fam} {i}", scene) for fam, i, scene, _, _ in mbm_problems(root, args.families, id_list(args.ids), robot)]
+              if root.is_dir() else [(f"random {i}", Scene.random(i)) for i in id_list(args.ids)])
+    rng = np.random.default_rng(0)
+    rows = []
+    for n, (name, scene) in enumerate(scenes):
+        rows.append({"scene": name, **measure_scene(robot, scene, args.states, args.motions, args.reach, rng)})
+        print(f"\rscene {n + 1}/{len(scenes)}", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    keys = [k for k in rows[0] if k != "scene"]
+    summary = {k: statistics.median(r[k] for r in rows if r[k] == r[k]) for k in keys}
+    lines = ["| primitive | us (median over scenes) |", "|---|---|"]
+    lines += [f"| {k} | {v:.1%} |" if k in ("colliding states", "certified motions") else f"| {k} | {v:.1f} |"
+              for k, v in summary.items()]
+    table = "\n".join(lines) + "\n"
+    print(table)
+    if args.out:
+        write_json(args.out + ".json", {"args": vars(args), "machine": machine, "summary": summary, "rows": rows})
+        write_atomic(args.out + ".md", table.encode())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
