@@ -1,4 +1,5 @@
-"""Planner-sized inference: FK, feature gather and the first layer in one compiled pass.
+"""Planner-sized inference: FK, feature gather and the sparse part of the first layer in one
+compiled pass.
 
 The first layer (1854 -> 256, no bias) holds most of the network's multiply-adds, and nearly
 every voxel input equals the free value f = FREE_DEPTH. With x = (pose and origin values p,
@@ -9,8 +10,9 @@ voxel values v) and W's columns split the same way,
 is exact and touches only the columns of non-free voxels. The pass reads the voxel grid's
 cache directly; a voxel not yet computed (or a patch outside the grid) sends the batch once
 through FeatureBuilder.prepare, which computes what is missing (or raises), and the pass runs
-again. LayerNorm and GELU follow in the same pass; the head (MLP, or the KAN's fused
-layers) runs as FastNet.head.
+again. W_p p, LayerNorm, GELU and an MLP head are compiled loops too (no BLAS: a BLAS thread
+pool made planner-sized batches 30x slower on a 2-core machine); a KAN head runs as
+FastNet.head.
 """
 from __future__ import annotations
 
@@ -26,10 +28,10 @@ from .features import FeatureBuilder
 from .model import CollisionDepthNet, FastNet
 
 PARALLEL_FROM = 256
-"""Batches of at least this many states run on all of numba's threads."""
+"""Batches of at least this many states run on several threads when the Prefilter has them."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _quaternion(r, out, at):
     """Rotation matrix -> (x, y, z, w) with w >= 0 at out[at:at + 4] (Shepperd, as
     armfilter.transforms.matrix_to_quaternion)."""
@@ -59,81 +61,163 @@ def _quaternion(r, out, at):
     out[at], out[at + 1], out[at + 2], out[at + 3] = x / norm, y / norm, z / norm, w / norm
 
 
-@numba.njit(cache=True)
-def _first_layer_row(q, offsets, terms, tool, ref, sizes, starts, values, max_index, resolution, free,
-                     w_t, free_sum, gamma, beta, eps, pos, rot, pose, corner, out):
-    """One state's first-layer output, LayerNorm and GELU into out (256,).
-    Returns 0, 1 if a needed voxel is not computed yet, 2 if a patch leaves the grid."""
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _erf(x):
+    """erf on float32 as a rational function of x clamped to [-4, 4] (where erf is 1 to float32
+    precision); error below 4e-7, and no libm call, so loops over it vectorize."""
+    x = min(max(x, np.float32(-4.0)), np.float32(4.0))
+    x2 = x * x
+    p = np.float32(-2.72614225801306e-10)
+    p = p * x2 + np.float32(2.77068142495902e-08)
+    p = p * x2 + np.float32(-2.10102402082508e-06)
+    p = p * x2 + np.float32(-5.69250639462346e-05)
+    p = p * x2 + np.float32(-7.34990630326855e-04)
+    p = p * x2 + np.float32(-2.95459980854025e-03)
+    p = p * x2 + np.float32(-1.60960333262415e-02)
+    q = np.float32(-1.45660718464996e-05)
+    q = q * x2 + np.float32(-2.13374055278905e-04)
+    q = q * x2 + np.float32(-1.68282697438203e-03)
+    q = q * x2 + np.float32(-7.37332916720468e-03)
+    q = q * x2 + np.float32(-1.42647390514189e-02)
+    return x * p / q
+
+
+@numba.njit(cache=True, error_model="numpy")
+def gelu_(z):
+    """GELU (the exact, erf form) in place on a 2-D float32 array."""
+    for n in range(z.shape[0]):
+        row = z[n]
+        for i in range(z.shape[1]):
+            row[i] = np.float32(0.5) * row[i] * (np.float32(1.0) + _erf(row[i] * np.float32(0.7071067811865476)))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def layer_norm_(z, gamma, beta, eps):
+    """LayerNorm over each row of a 2-D float32 array, in place."""
+    width = z.shape[1]
+    for n in range(z.shape[0]):
+        row = z[n]
+        mean = np.float32(0.0)
+        for i in range(width):
+            mean += row[i]
+        mean /= width
+        var = np.float32(0.0)
+        for i in range(width):
+            var += (row[i] - mean) ** 2
+        inv = np.float32(1.0 / math.sqrt(var / width + eps))
+        for i in range(width):
+            row[i] = (row[i] - mean) * inv * gamma[i] + beta[i]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _axpy(y, a, x, n):
+    for i in range(n):
+        y[i] += a * x[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gather_row(q, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
+                w_voxel, pos, rot, corner, pose, out):
+    """One state: its pose and origin values into pose (n_bodies * 10,), and the voxel part of
+    W x (the free sum already in out) added to out. Returns 0, 1 if a needed voxel is not
+    computed yet, 2 if a patch leaves the grid."""
     n_bodies = ref.shape[0]
     _frames(q, offsets, terms, tool, n_bodies, pos, rot)
     width = out.shape[0]
-    for i in range(width):
-        out[i] = free_sum[i]
     side = values.shape[0]
     for b in range(n_bodies):
+        p = 10 * b
         for a in range(3):
-            pose[a] = pos[b, a] + rot[b, a, 0] * ref[b, 0] + rot[b, a, 1] * ref[b, 1] + rot[b, a, 2] * ref[b, 2]
-        _quaternion(rot[b], pose, 3)
+            pose[p + a] = pos[b, a] + rot[b, a, 0] * ref[b, 0] + rot[b, a, 1] * ref[b, 1] + rot[b, a, 2] * ref[b, 2]
+        _quaternion(rot[b], pose, p + 3)
         s = sizes[b]
         half = (s - 1) // 2
-        c = starts[b]
         for a in range(3):
-            corner[a] = np.int64(np.rint(pose[a] / resolution)) - half + max_index
-            pose[7 + a] = (corner[a] - max_index) * resolution
+            corner[a] = np.int64(np.rint(pose[p + a] / resolution)) - half + max_index
+            pose[p + 7 + a] = (corner[a] - max_index) * resolution
             if corner[a] < 0 or corner[a] + s > side:
                 return 2
-        for k in range(10):
-            v = pose[k]
-            row = w_t[c + k]
-            for i in range(width):
-                out[i] += v * row[i]
-        c += 10
         for i in range(s):
             for j in range(s):
+                at = ((corner[0] + i) * side + corner[1] + j) * side + corner[2]  # flat position of the row
+                word, shift = at >> 6, at & 63
+                row = not_free[word] >> np.uint64(shift)
+                if shift + s > 64:
+                    row |= not_free[word + 1] << np.uint64(64 - shift)
+                if (row & ((np.uint64(1) << np.uint64(s)) - np.uint64(1))) == 0:
+                    continue  # the whole row is known free
+                c = starts[b] + (i * s + j) * s
                 for m in range(s):
                     v = values[corner[0] + i, corner[1] + j, corner[2] + m]
                     if v != free:
                         if v != v:  # NaN: not computed yet
                             return 1
-                        dv = np.float64(v) - np.float64(free)
-                        row = w_t[c]
-                        for t in range(width):
-                            out[t] += dv * row[t]
-                    c += 1
-    mean = 0.0
-    for i in range(width):
-        mean += out[i]
-    mean /= width
-    var = 0.0
-    for i in range(width):
-        var += (out[i] - mean) ** 2
-    inv = 1.0 / math.sqrt(var / width + eps)
-    for i in range(width):
-        h = (out[i] - mean) * inv * gamma[i] + beta[i]
-        out[i] = 0.5 * h * (1.0 + math.erf(h / math.sqrt(2.0)))
+                        _axpy(out, v - free, w_voxel[c + m], width)
     return 0
 
 
-def _first_layer_rows(qs, offsets, terms, tool, ref, sizes, starts, values, max_index, resolution, free,
-                      w_t, free_sum, gamma, beta, eps, out):
+def _matmul_add(a, w, out):
+    """out += a @ w for float32 a (N, K), w (K, M): four rows of a and four rows of w at a time,
+    so each loaded row of w serves four outputs and each output row is stored once per four
+    products (a BLAS-free matmul: no thread pool of its own, within 2x of BLAS at these sizes)."""
+    n_rows, depth = a.shape
+    n_out = w.shape[1]
+    for block in numba.prange((n_rows + 3) // 4):
+        n = 4 * block
+        if n + 4 <= n_rows:
+            o0, o1, o2, o3 = out[n], out[n + 1], out[n + 2], out[n + 3]
+            k = 0
+            while k + 4 <= depth:
+                w0, w1, w2, w3 = w[k], w[k + 1], w[k + 2], w[k + 3]
+                a00, a01, a02, a03 = a[n, k], a[n, k + 1], a[n, k + 2], a[n, k + 3]
+                a10, a11, a12, a13 = a[n + 1, k], a[n + 1, k + 1], a[n + 1, k + 2], a[n + 1, k + 3]
+                a20, a21, a22, a23 = a[n + 2, k], a[n + 2, k + 1], a[n + 2, k + 2], a[n + 2, k + 3]
+                a30, a31, a32, a33 = a[n + 3, k], a[n + 3, k + 1], a[n + 3, k + 2], a[n + 3, k + 3]
+                for j in range(n_out):
+                    v0, v1, v2, v3 = w0[j], w1[j], w2[j], w3[j]
+                    o0[j] += a00 * v0 + a01 * v1 + a02 * v2 + a03 * v3
+                    o1[j] += a10 * v0 + a11 * v1 + a12 * v2 + a13 * v3
+                    o2[j] += a20 * v0 + a21 * v1 + a22 * v2 + a23 * v3
+                    o3[j] += a30 * v0 + a31 * v1 + a32 * v2 + a33 * v3
+                k += 4
+            for k in range(k, depth):
+                for r in range(4):
+                    _axpy(out[n + r], a[n + r, k], w[k], n_out)
+        else:
+            for r in range(n, n_rows):
+                for k in range(depth):
+                    _axpy(out[r], a[r, k], w[k], n_out)
+
+
+def _gather_rows(qs, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
+                 w_voxel, pose, out):
+    """_gather_row for every state (rows of pose and out); returns the worst status."""
     n_bodies = ref.shape[0]
     status = np.zeros(max(qs.shape[0], 1), dtype=np.int64)
     for n in numba.prange(qs.shape[0]):
-        pos, rot, pose = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3)), np.empty(10)
+        pos, rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
         corner = np.empty(3, dtype=np.int64)
-        status[n] = _first_layer_row(qs[n], offsets, terms, tool, ref, sizes, starts, values, max_index,
-                                     resolution, free, w_t, free_sum, gamma, beta, eps, pos, rot, pose, corner,
-                                     out[n])
+        status[n] = _gather_row(qs[n], offsets, terms, tool, ref, sizes, starts, values, not_free, max_index,
+                                resolution, free, w_voxel, pos, rot, corner, pose[n], out[n])
     return status.max()
 
 
-_rows_serial = numba.njit(cache=True)(_first_layer_rows)
-_rows_parallel = numba.njit(cache=True, parallel=True)(_first_layer_rows)
+_gather_serial = numba.njit(cache=True, error_model="numpy")(_gather_rows)
+_gather_parallel = numba.njit(cache=True, parallel=True, error_model="numpy")(_gather_rows)
+_matmul_serial = numba.njit(cache=True, error_model="numpy", fastmath={"contract"})(_matmul_add)
+_matmul_parallel = numba.njit(cache=True, parallel=True, error_model="numpy", fastmath={"contract"})(_matmul_add)
 
 
 class SparsePredictor:
     """`predictor(qs)` -> (N, n_bodies) float32 depths, equal to FeatureBuilder + FastNet
-    (float32) within rounding. qs: validated (N, dof) float64 states."""
+    (float32) within 1e-5. qs: validated (N, dof) float64 states.
+
+    The forward pass, with p the pose and origin values, v the voxel values and f the free value:
+        z = W_p p + f * (sum of W's voxel columns) + sum over v != f of (v - f) W[:, c]
+        h = GELU(LayerNorm(z)); an MLP head: h = GELU(h @ W_l + b_l) per layer, the last without
+        GELU; a KAN head runs as FastNet.head (torch).
+    The compiled gather computes p and the sparse sum; the dense products are compiled matmuls.
+    """
 
     def __init__(self, net: CollisionDepthNet, features: FeatureBuilder):
         self.net, self.features = net.eval(), features
@@ -141,34 +225,49 @@ class SparsePredictor:
         self.offsets, self.terms, _, self.tool = robot.kinematic_arrays()
         self.ref = np.array([b.reference_offset for b in robot.bodies], dtype=np.float64)
         self.sizes = np.array(layout.patch_sizes, dtype=np.int64)
-        self.starts = np.array(layout.offsets, dtype=np.int64)
         with torch.no_grad():
-            w = net.project.weight.detach().double().numpy()  # (256, dim)
-        voxel = np.ones(layout.dim, dtype=bool)
-        for start in layout.offsets:
-            voxel[start:start + 10] = False
-        self.w_t = np.ascontiguousarray(w.T, dtype=np.float32)
-        self.free = np.float32(FREE_DEPTH)
-        self.free_sum = w[:, voxel].sum(axis=1) * np.float64(self.free)
-        self.gamma = net.norm.weight.detach().double().numpy()
-        self.beta = net.norm.bias.detach().double().numpy()
-        self.eps = float(net.norm.eps)
-        self.head = FastNet(net).head
+            w = net.project.weight.detach().double().numpy()  # (projection, dim)
+            pose = np.zeros(layout.dim, dtype=bool)
+            for start in layout.offsets:
+                pose[start:start + 10] = True
+            self.w_pose = np.ascontiguousarray(w[:, pose].T, dtype=np.float32)  # (n_bodies * 10, projection)
+            self.w_voxel = np.ascontiguousarray(w[:, ~pose].T, dtype=np.float32)  # (voxels, projection)
+            self.starts = np.array(layout.offsets, dtype=np.int64) - 10 * np.arange(len(layout.offsets))  # in w_voxel
+            self.free = np.float32(FREE_DEPTH)
+            self.free_sum = (w[:, ~pose].sum(axis=1) * FREE_DEPTH).astype(np.float32)
+            self.norm = tuple(t.detach().float().numpy().copy() for t in (net.norm.weight, net.norm.bias))
+            self.eps = np.float32(net.norm.eps)
+            self.mlp = ([(layer.weight.detach().float().numpy().T.copy(), layer.bias.detach().float().numpy().copy())
+                         for layer in net.head] if net.config.head == "mlp" else None)
+        self.kan_head = None if self.mlp else FastNet(net).head
 
-    def first_layer(self, qs: np.ndarray) -> np.ndarray:
-        """(N, projection) float32: GELU(LayerNorm(W x)) for the states' inputs x."""
+    def first_layer(self, qs: np.ndarray, parallel: bool = False) -> np.ndarray:
+        """(N, projection) float32: GELU(LayerNorm(W x)) for the states' inputs x; parallel:
+        on numba's threads."""
         qs = np.ascontiguousarray(qs, dtype=np.float64)
-        out = np.empty((len(qs), len(self.gamma)), dtype=np.float32)
-        kernel = _rows_parallel if len(qs) >= PARALLEL_FROM else _rows_serial
+        gather, matmul = (_gather_parallel, _matmul_parallel) if parallel else (_gather_serial, _matmul_serial)
         grid = self.features.grid
         for attempt in range(2):
-            status = kernel(qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, self.starts, grid.array,
-                            grid.max_index, grid.resolution, self.free, self.w_t, self.free_sum, self.gamma,
-                            self.beta, self.eps, out)
+            pose = np.empty((len(qs), len(self.w_pose)), dtype=np.float64)
+            z = np.repeat(self.free_sum[None], len(qs), axis=0)
+            status = gather(qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, self.starts, grid.array,
+                            grid.not_free_bits, grid.max_index, grid.resolution, self.free, self.w_voxel, pose, z)
             if status == 0:
-                return out
+                matmul(pose.astype(np.float32), self.w_pose, z)
+                layer_norm_(z, *self.norm, self.eps)
+                gelu_(z)
+                return z
             self.features.prepare(qs)  # computes missing voxels; raises for a patch outside the grid
         raise RuntimeError("voxels still missing after FeatureBuilder.prepare")  # a bug, not bad input
 
-    def __call__(self, qs: np.ndarray) -> np.ndarray:
-        return self.head(torch.from_numpy(self.first_layer(qs))).numpy()
+    def __call__(self, qs: np.ndarray, parallel: bool = False) -> np.ndarray:
+        h = self.first_layer(qs, parallel)
+        if self.mlp is None:
+            return self.kan_head(torch.from_numpy(h)).numpy()
+        matmul = _matmul_parallel if parallel else _matmul_serial
+        for i, (weight, bias) in enumerate(self.mlp):
+            h, z = np.repeat(bias[None], len(h), axis=0), h
+            matmul(z, weight, h)
+            if i < len(self.mlp) - 1:
+                gelu_(h)
+        return h

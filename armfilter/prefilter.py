@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from .checkpoint import load_model, read_checkpoint
-from .fastpath import SparsePredictor
+from .fastpath import PARALLEL_FROM, SparsePredictor
 from .machine import this_machine
 from .features import FeatureBuilder, FeatureLayout
 from .model import FastNet
@@ -41,8 +41,9 @@ class Prefilter:
             raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
         self.robot, self.precision, self.info = robot, precision, info or {}
         self.threads = threads
-        """Threads for predictions (torch and the gather kernel). 1 by default: planner batches
-        are small, and a thread pool competing with other busy threads stalls on every op."""
+        """Threads for a prediction of PARALLEL_FROM states or more (numba; torch too in
+        predict_reference), restored after the call; smaller batches run on one. 1 by default:
+        planner batches are small, and a thread pool competing with other busy threads stalls."""
         self.fast = FastNet(net, PRECISIONS[precision])
         self.grid = VoxelGrid(robot, Scene(()))
         self.features = FeatureBuilder(robot, self.grid)
@@ -92,7 +93,11 @@ class Prefilter:
         `predict_reference` within rounding."""
         start = time.perf_counter()
         qs = self.robot.validate(q)
-        out = self.sparse(qs)
+        if self.threads > 1 and len(qs) >= PARALLEL_FROM:  # setting thread counts costs more than a small batch
+            with _threads(self.threads):
+                out = self.sparse(qs, parallel=True)
+        else:
+            out = self.sparse(qs)
         self.network_seconds += time.perf_counter() - start
         self.predicted += len(qs)
         return out

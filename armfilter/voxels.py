@@ -77,6 +77,7 @@ class VoxelGrid:
     def clear(self) -> None:
         """Forget every computed value."""
         self._values = np.full((self.side,) * 3, np.nan, dtype=np.float32)
+        self._not_free = np.full((self._values.size + 63) // 64, np.uint64(2**64 - 1), dtype=np.uint64)
         self._complete: dict[int, np.ndarray] = {}  # block size -> blocks known to be fully computed
 
     def computed(self) -> int:
@@ -93,7 +94,7 @@ class VoxelGrid:
         flat = np.asarray(flat)
         if flat.shape != np.shape(values) or flat.ndim != 1 or (flat.size and (flat.min() < 0 or flat.max() >= self._values.size)):
             raise ValueError(f"voxel values do not fit a grid of side {self.side}")
-        self._values.reshape(-1)[flat] = values
+        self._store(flat, np.asarray(values, dtype=np.float32))
 
     # -------------------------------------------------------------- indices
     def index_of(self, points: np.ndarray) -> np.ndarray:
@@ -155,6 +156,23 @@ class VoxelGrid:
         view.flags.writeable = False
         return view
 
+    @property
+    def not_free_bits(self) -> np.ndarray:
+        """Bit i (word i // 64, bit i % 64) of this uint64 array is set unless the voxel at flat
+        position i of `array` is known to be free (FREE_DEPTH): a 1/32 size summary of `array`
+        that lets a reader skip free rows without touching the values. Read-only."""
+        view = self._not_free.view()
+        view.flags.writeable = False
+        return view
+
+    def _store(self, flat: np.ndarray, values: np.ndarray) -> None:
+        """Write values at distinct flat positions and keep not_free_bits in step."""
+        self._values.reshape(-1)[flat] = values
+        free = values == np.float32(FREE_DEPTH)
+        word, bit = flat >> 6, np.uint64(1) << (flat & 63).astype(np.uint64)
+        np.bitwise_and.at(self._not_free, word[free], ~bit[free])
+        np.bitwise_or.at(self._not_free, word[~free], bit[~free])
+
     def _flat(self, a: np.ndarray) -> np.ndarray:
         """Flat positions in the value array of array indices a (..., 3) (each in [0, side))."""
         return (a[..., 0] * self.side + a[..., 1]) * self.side + a[..., 2]
@@ -172,7 +190,7 @@ class VoxelGrid:
         else:
             missing = np.unique(missing)
         index = np.stack(np.unravel_index(missing, self._values.shape), axis=-1) - self.max_index
-        store[missing] = self.probe_depths(self.centres(index)).astype(np.float32)
+        self._store(missing, self.probe_depths(self.centres(index)).astype(np.float32))
         self.probes += int(missing.size)
 
     # -------------------------------------------------------------- probes

@@ -113,17 +113,3 @@ def test_state_is_valid_ignores_other_clients_contact_threshold(panda):
             assert [checker.state_is_valid(s) for s in q.tolist()] == reference.tolist()
         finally:
             pb.disconnect(other)
-
-
-def test_fast_prediction_path_equals_the_reference(panda):
-    from armfilter.prefilter import Prefilter
-
-    prefilter = Prefilter.load("panda", robot=panda, precision="float32")
-    for scene in scenes(panda)[:2]:
-        prefilter.set_scene(scene)
-        q = panda.sample(700, 5)  # cold: voxels are computed on the way
-        fast = prefilter.predict(q)
-        reference = prefilter.predict_reference(q)
-        assert np.abs(fast - reference).max() < 1e-5
-        for n in (1, 16, 300):  # serial and parallel kernels, warm grid
-            assert np.abs(prefilter.predict(q[:n]) - reference[:n]).max() < 1e-5

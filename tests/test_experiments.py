@@ -4,7 +4,7 @@ import json
 import pytest
 
 from conftest import mbm_dir
-from experiments import checker_speed, exact_primitives, network_speed, plan_benchmark
+from experiments import checker_speed, exact_primitives, network_speed, plan_benchmark, prediction_speed
 
 
 def test_checker_speed_tiny(tmp_path):
@@ -27,6 +27,14 @@ def test_exact_primitives_tiny(tmp_path):
     assert 0 < summary["colliding states"] < 1 and summary["state_is_valid free"] > 0
     assert summary["certify_motion free (per motion)"] > 0 and "CPU" in data["machine"]
     assert "certify_motion colliding" in (tmp_path / "prim.md").read_text()
+
+
+def test_prediction_speed_tiny(tmp_path):
+    out = tmp_path / "pred"
+    assert prediction_speed.main(["--batch", "1", "16", "--repeats", "2", "--out", str(out)]) == 0
+    rows = json.loads((tmp_path / "pred.json").read_text())["rows"]
+    assert [r["batch"] for r in rows] == [1, 16]
+    assert all(r["max_abs_difference"] < 1e-5 and r["predict_us_per_call"] > 0 for r in rows)
 
 
 def test_network_speed_tiny(tmp_path):

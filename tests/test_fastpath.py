@@ -1,0 +1,90 @@
+"""The compiled prediction path against the reference (dense features + torch), for the shipped
+MLP and a KAN head, serial and parallel, cold and warm grids; its pieces against oracles."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from armfilter.exact import FREE_DEPTH
+from armfilter.fastpath import PARALLEL_FROM, _matmul_serial, gelu_
+from armfilter.model import CollisionDepthNet, NetConfig
+from armfilter.prefilter import Prefilter
+from armfilter.scene import Scene
+from armfilter.voxels import VoxelGrid
+from conftest import mbm_dir
+
+
+def scenes():
+    out = [Scene.random(3), Scene.random(8)]
+    root = mbm_dir()
+    if root is not None:
+        out.append(Scene.from_moveit(root / "bookshelf_tall" / "scene0001.yaml"))
+    return out
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_shipped_model_fast_path_equals_the_reference(panda, threads):
+    prefilter = Prefilter.load("panda", robot=panda, precision="float32", threads=threads)
+    for scene in scenes()[:2]:
+        prefilter.set_scene(scene)
+        q = panda.sample(700, 5)  # cold: voxels are computed on the way
+        fast = prefilter.predict(q)
+        reference = prefilter.predict_reference(q)
+        assert np.abs(fast - reference).max() < 1e-5
+        for n in (1, 3, 16, PARALLEL_FROM + 1):  # warm grid; a batch of n % 4 != 0 takes the matmul's tail
+            assert np.abs(prefilter.predict(q[:n]) - reference[:n]).max() < 1e-5
+
+
+def test_kan_head_fast_path_equals_the_reference(panda):
+    torch.manual_seed(0)
+    net = CollisionDepthNet(NetConfig(head="kan"))
+    prefilter = Prefilter(net, panda)
+    prefilter.set_scene(scenes()[-1])
+    q = panda.sample(300, 1)
+    reference = prefilter.predict_reference(q)
+    assert np.abs(prefilter.predict(q) - reference).max() < 1e-5 * max(1.0, float(np.abs(reference).max()))
+
+
+def test_gelu_and_matmul_against_torch():
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 3, size=(7, 301)).astype(np.float32)
+    x[0, :5] = [0.0, -8.0, 8.0, 1e-6, -1e-6]
+    expected = torch.nn.functional.gelu(torch.from_numpy(x)).numpy()
+    gelu_(x)
+    assert np.abs(x - expected).max() < 2e-6
+    grid = np.linspace(-6, 6, 1201, dtype=np.float32)[None].copy()
+    gelu_(grid)
+    exact = [0.5 * v * (1 + math.erf(v / math.sqrt(2))) for v in np.linspace(-6, 6, 1201, dtype=np.float32).tolist()]
+    assert np.abs(grid[0] - np.array(exact)).max() < 2e-6  # the erf form, not the tanh approximation
+    for n, k, m in [(1, 3, 5), (6, 256, 128), (9, 80, 256)]:  # blocks of 4 rows and 4 k, and their tails
+        a = rng.normal(size=(n, k)).astype(np.float32)
+        w = rng.normal(size=(k, m)).astype(np.float32)
+        out = np.ones((n, m), dtype=np.float32)
+        _matmul_serial(a, w, out)
+        assert np.abs(out - (1 + a.astype(np.float64) @ w)).max() < 1e-3
+
+
+def test_not_free_bits_summarise_the_values(panda):
+    """Bit i is clear exactly where value i is known free, after lazy fills and imports."""
+    grid = VoxelGrid(panda, Scene.random(4))
+
+    def check():
+        values = grid.array.reshape(-1)
+        bits = np.unpackbits(grid.not_free_bits.view(np.uint8), bitorder="little")[:values.size].astype(bool)
+        assert np.array_equal(bits, ~(values == np.float32(FREE_DEPTH)))
+
+    check()
+    rng = np.random.default_rng(0)
+    grid.values(rng.integers(-30, 30, size=(4000, 3)))
+    check()
+    flat, values = grid.export_values()
+    other = VoxelGrid(panda, Scene.random(4))
+    other.import_values(flat, values)
+    assert np.array_equal(other.not_free_bits, grid.not_free_bits)
+    changed = values.copy()
+    changed[: len(changed) // 2] = 0.05  # free voxels overwritten as colliding: their bits come back
+    grid.import_values(flat, changed)
+    check()
+    grid.clear()
+    check()
