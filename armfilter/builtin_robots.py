@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pybullet_data
 
+from .errors import ArmfilterError
 from .io import write_atomic
 from .robot import Robot
 
@@ -16,7 +17,7 @@ PANDA_FINGER_OPENING = 0.065
 """Each finger joint's value, as in MotionBenchMaker's Panda problems (past the URDF's 0.04)."""
 
 
-class MissingExtraError(ImportError):
+class MissingExtraError(ArmfilterError, ImportError):
     """A built-in robot whose model ships in an optional extra that is not installed."""
 
 

@@ -9,6 +9,30 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ArmfilterError
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer > 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {value}")
+    return value
+
 
 def cmd_robots(args) -> int:
     from .builtin_robots import MissingExtraError
@@ -92,7 +116,7 @@ def cmd_show_voxels(args) -> int:
 
     robot = Robot.load(args.robot)
     if args.body not in robot.body_names:
-        raise ValueError(f"unknown body {args.body!r}; {robot.name} has {', '.join(robot.body_names)}")
+        raise ArmfilterError(f"unknown body {args.body!r}; {robot.name} has {', '.join(robot.body_names)}")
     b = robot.body_names.index(args.body)
     scene = load_scene(args.scene, args.seed)
     builder = FeatureBuilder(robot, VoxelGrid(robot, scene))
@@ -176,7 +200,7 @@ def cmd_evaluate(args) -> int:
 
         paths = sorted(Path(args.scenes).rglob("scene*.yaml"))
         if not paths:
-            raise ValueError(f"no scene*.yaml under {args.scenes}")
+            raise ArmfilterError(f"no scene*.yaml under {args.scenes}")
         preds, labels = [], []
         for i, path in enumerate(paths):
             scene = load_scene(str(path), 0)
@@ -188,7 +212,7 @@ def cmd_evaluate(args) -> int:
         results["scenes"] = {"folder": str(args.scenes), "scene_files": len(paths),
                              **report(np.concatenate(preds), np.concatenate(labels), bodies, args.threshold)}
     if not (args.data or args.scenes):
-        raise ValueError("give --data (a generated dataset) and/or --scenes (a folder of MoveIt scene YAML)")
+        raise ArmfilterError("give --data (a generated dataset) and/or --scenes (a folder of MoveIt scene YAML)")
     for key in ("dataset", "scenes"):
         if key in results:
             r = results[key]
@@ -219,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="check random states exactly in a scene and time it")
     p.add_argument("--robot", default="panda")
     p.add_argument("--seed", type=int, default=0, help="scene and state seed")
-    p.add_argument("--states", type=int, default=4096)
+    p.add_argument("--states", type=positive_int, default=4096)
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--json", help="write the report to this JSON file")
     p.set_defaults(func=cmd_check)
@@ -234,11 +258,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="panda")
     p.add_argument("--preset", choices=["small", "paper"], default="small",
                    help="small: 16 x 256; paper: 4096 environments x 2048 states")
-    p.add_argument("--envs", type=int, help="environments (overrides the preset)")
-    p.add_argument("--states", type=int, help="states per environment (overrides the preset)")
+    p.add_argument("--envs", type=positive_int, help="environments (overrides the preset)")
+    p.add_argument("--states", type=positive_int, help="states per environment (overrides the preset)")
     p.add_argument("--out", required=True, help="dataset folder; re-running resumes")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1)
     p.add_argument("--executor", choices=["local", "ray"], default="local")
     p.set_defaults(func=cmd_generate)
     p = sub.add_parser("export-raw", help="write a dataset in the paper's raw float32 record layout")
@@ -250,14 +274,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train the collision-depth network on a generated dataset")
     p.add_argument("--data", required=True)
     p.add_argument("--out", required=True, help="run folder: model.pt, checkpoint.pt, log.csv, loss.png")
-    p.add_argument("--epochs", type=int, default=20)
-    p.add_argument("--batch-size", type=int, default=1024)
-    p.add_argument("--lr", type=float, default=0.002)
+    p.add_argument("--epochs", type=positive_int, default=20)
+    p.add_argument("--batch-size", type=positive_int, default=1024)
+    p.add_argument("--lr", type=positive_float, default=0.002)
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     p.add_argument("--arch", choices=["kan", "mlp"], default="kan", help="the head after Linear-LayerNorm-GELU")
-    p.add_argument("--widths", type=int, nargs="+", default=[256, 128, 64, 8])
-    p.add_argument("--grid-size", type=int, default=4)
-    p.add_argument("--spline-order", type=int, default=2)
+    p.add_argument("--widths", type=positive_int, nargs="+", default=[256, 128, 64, 8])
+    p.add_argument("--grid-size", type=positive_int, default=4)
+    p.add_argument("--spline-order", type=positive_int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
     p.set_defaults(func=cmd_train)
@@ -267,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=["all", "train", "test"], default="test")
     p.add_argument("--split-seed", type=int, default=0)
     p.add_argument("--scenes", help="a folder of MoveIt scene YAML: states sampled there, labelled exactly")
-    p.add_argument("--states-per-scene", type=int, default=256)
+    p.add_argument("--states-per-scene", type=positive_int, default=256)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threshold", type=float, default=0.0)
     p.add_argument("--precision", choices=["float32", "bfloat16"], help="default: the model's own")
@@ -286,14 +310,24 @@ def add_plugin_commands(sub) -> None:
         ep.load()(sub)
 
 
+OUTPUTS = {"check": [("json", False)], "evaluate": [("json", False)], "show-voxels": [("out", False)],
+           "generate": [("out", True)], "export-raw": [("out", False)], "train": [("out", True)],
+           "demo": [("out", False)]}
+"""Per command, the output arguments checked before the command starts: (name, is a folder)."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Refused input (armfilter's own errors, a missing input file) is one line on stderr and
+    exit status 2; anything else is a bug and shows its traceback."""
+    from .io import check_output
+
     args = build_parser().parse_args(argv)
-    if any(getattr(args, name, None) is not None and getattr(args, name) <= 0 for name in ("states", "envs")):
-        print("armfilter: error: --states and --envs must be positive", file=sys.stderr)
-        return 2
     try:
+        for name, folder in OUTPUTS.get(args.command, []):
+            if getattr(args, name, None):
+                check_output(getattr(args, name), folder=folder)
         return args.func(args)
-    except (ValueError, FileNotFoundError, ImportError) as e:
+    except (ArmfilterError, FileNotFoundError) as e:
         print(f"armfilter: error: {e}", file=sys.stderr)
         return 2
 

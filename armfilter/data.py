@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import write_atomic, write_json
+from .errors import ArmfilterError
+from .io import check_output, write_atomic, write_json
 from .progress import Progress
 from .scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
 from .shards import SHARD_FORMAT, Shard, ShardError, read_shard, sha256, shard_bytes
@@ -35,7 +36,7 @@ MANIFEST = "manifest.json"
 EXECUTORS = ("local", "ray")
 
 
-class DatasetError(ValueError):
+class DatasetError(ArmfilterError):
     """A dataset folder that holds something else than what was asked for."""
 
 
@@ -49,7 +50,7 @@ class GenerationConfig:
 
     def __post_init__(self):
         if self.envs <= 0 or self.states <= 0:
-            raise ValueError(f"envs and states must be positive, got {self.envs}, {self.states}")
+            raise ArmfilterError(f"envs and states must be positive, got {self.envs}, {self.states}")
 
     def describe(self) -> dict:
         """Everything the shards depend on, including the generator's fixed choices."""
@@ -144,10 +145,13 @@ def generate(config: GenerationConfig, out: str | os.PathLike, workers: int = 1,
              progress: bool = True) -> dict:
     """Make (or complete) the dataset `config` in folder `out`; returns the manifest."""
     if executor not in EXECUTORS:
-        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+        raise ArmfilterError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+    if workers <= 0:
+        raise ArmfilterError(f"workers must be positive, got {workers}")
     out = Path(out)
+    check_output(out, folder=True)
+    manifest = _open_manifest(config, out)  # refuses a wrong robot or another dataset before anything is made
     out.mkdir(parents=True, exist_ok=True)
-    manifest = _open_manifest(config, out)
     todo = _verify(config, out, manifest)
     bar = Progress(config.envs * config.states, label="generate ") if progress else None
     if bar:

@@ -12,7 +12,8 @@ import numpy as np
 import torch
 
 from .data import MANIFEST, DatasetError, shard_name
-from .features import FeatureBuilder, FeatureLayout, LayoutMismatchError
+from .errors import ArmfilterError
+from .features import FeatureBuilder, FeatureLayout, require_robot
 from .robot import Robot
 from .scene import Scene
 from .shards import ShardError, read_shard, sha256
@@ -27,14 +28,22 @@ class Dataset:
         path = self.folder / MANIFEST
         if not path.is_file():
             raise DatasetError(f"{self.folder} is not a dataset: no {MANIFEST}")
-        self.manifest = json.loads(path.read_text())
-        made_for = self.manifest["robot"]
+        try:
+            self.manifest = json.loads(path.read_text())
+            made_for = self.manifest["robot"]
+            shards = self.manifest["shards"]
+            layout = self.manifest["layout"]
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as e:
+            raise DatasetError(f"{path}: not a dataset manifest ({type(e).__name__}: {e})") from None
+        missing = [entry.get("file", shard_name(int(k))) for k, entry in sorted(shards.items())
+                   if not (self.folder / shard_name(int(k))).is_file()]
+        if missing:
+            raise DatasetError(f"{self.folder}: {len(missing)} shard(s) the manifest lists are missing "
+                               f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''}); re-run the "
+                               f"generation to repair it")
         self.robot = robot or Robot.load(made_for["name"])
-        if self.robot.fingerprint != made_for["fingerprint"]:
-            raise LayoutMismatchError(f"{self.folder} was made for robot {made_for['name']!r} "
-                                      f"(fingerprint {made_for['fingerprint']}), not {self.robot.name!r} "
-                                      f"({self.robot.fingerprint})")
-        self.layout = FeatureLayout.from_dict(self.manifest["layout"])
+        require_robot(self.robot, made_for["name"], made_for["fingerprint"], f"dataset {self.folder}")
+        self.layout = FeatureLayout.from_dict(layout)
         grid = VoxelGrid(self.robot, Scene(()), resolution=self.layout.resolution,
                          probe_radius=self.layout.probe_radius, max_index=self.layout.max_index)
         self.builder = FeatureBuilder(self.robot, grid)
@@ -48,7 +57,7 @@ class Dataset:
     def split(self, test_fraction: float = 0.2, seed: int = 0) -> tuple[list[int], list[int]]:
         """(train, test) environment indices: a seeded split by environment, never by state."""
         if not 0 < test_fraction < 1:
-            raise ValueError(f"test_fraction must be in (0, 1), got {test_fraction}")
+            raise ArmfilterError(f"test_fraction must be in (0, 1), got {test_fraction}")
         order = np.random.default_rng(seed).permutation(self.envs)
         n_test = max(1, math.ceil(len(order) * test_fraction))
         return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
@@ -124,6 +133,6 @@ def read_raw(path: str | os.PathLike, input_dim: int = 1854, outputs: int = 8) -
     width = input_dim + outputs
     size = Path(path).stat().st_size
     if size % (4 * width):
-        raise ValueError(f"{path}: {size} bytes is not a whole number of {width}-float32 records")
+        raise ArmfilterError(f"{path}: {size} bytes is not a whole number of {width}-float32 records")
     records = np.memmap(path, dtype=np.float32, mode="r").reshape(-1, width)
     return records[:, :input_dim], records[:, input_dim:]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ArmfilterError
+
 SWEEP = np.round(np.arange(-0.01, 0.0201, 0.0005), 4)
 """Thresholds swept (metres): a body is flagged as colliding when its predicted depth exceeds it."""
 
@@ -25,7 +27,7 @@ def confusion(flagged: np.ndarray, colliding: np.ndarray) -> dict:
 def metrics(pred: np.ndarray, true: np.ndarray, bodies: tuple[str, ...], threshold: float = 0.0) -> dict:
     """MSE and confusion matrices at `threshold` for (N, n_bodies) predicted and exact depths."""
     if pred.shape != true.shape or pred.ndim != 2 or pred.shape[1] != len(bodies):
-        raise ValueError(f"predictions {pred.shape} and labels {true.shape} must both be (N, {len(bodies)})")
+        raise ArmfilterError(f"predictions {pred.shape} and labels {true.shape} must both be (N, {len(bodies)})")
     flagged, colliding = pred > threshold, true > 0
     err = (pred.astype(np.float64) - true) ** 2
     return {

@@ -10,10 +10,10 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
 import torch
 
 from .broadphase import BASE, OBSTACLE, SPHERE, Broadphase
+from .bullet import pb
 from .geometry import boxes_overlap
 from .motion_bound import pair_weights
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot

@@ -8,9 +8,9 @@ voxel values v) and W's columns split the same way,
     W x = W_p p + f * (sum of W's voxel columns) + sum over voxels with v != f of (v - f) W[:, c]
 
 is exact and touches only the columns of non-free voxels. The pass reads the voxel grid's
-cache directly; a voxel not yet computed (or a patch outside the grid) sends the batch once
-through FeatureBuilder.prepare, which computes what is missing (or raises), and the pass runs
-again. W_p p, LayerNorm, GELU and an MLP head are compiled loops too (no BLAS: a BLAS thread
+cache directly; a voxel not yet computed sends the batch's patches once through
+VoxelGrid.prepare_blocks, which computes what is missing, and the pass runs again (a patch
+outside the grid: FeatureBuilder.prepare raises the error). W_p p, LayerNorm, GELU and an MLP head are compiled loops too (no BLAS: a BLAS thread
 pool made planner-sized batches 30x slower on a 2-core machine); a KAN head runs as
 FastNet.head.
 """
@@ -117,10 +117,11 @@ def _axpy(y, a, x, n):
 
 @numba.njit(cache=True, error_model="numpy")
 def _gather_row(q, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
-                w_voxel, pos, rot, corner, pose, out):
-    """One state: its pose and origin values into pose (n_bodies * 10,), and the voxel part of
-    W x (the free sum already in out) added to out. Returns 0, 1 if a needed voxel is not
-    computed yet, 2 if a patch leaves the grid."""
+                w_voxel, pos, rot, corners, pose, out):
+    """One state: its pose and origin values into pose (n_bodies * 10,), its patch corners (as
+    indices into values) into corners (n_bodies, 3), and the voxel part of W x (the free sum
+    already in out) added to out. Returns 0, 1 if a needed voxel is not computed yet, 2 if a
+    patch leaves the grid."""
     n_bodies = ref.shape[0]
     _frames(q, offsets, terms, tool, n_bodies, pos, rot)
     width = out.shape[0]
@@ -130,16 +131,16 @@ def _gather_row(q, offsets, terms, tool, ref, sizes, starts, values, not_free, m
         for a in range(3):
             pose[p + a] = pos[b, a] + rot[b, a, 0] * ref[b, 0] + rot[b, a, 1] * ref[b, 1] + rot[b, a, 2] * ref[b, 2]
         _quaternion(rot[b], pose, p + 3)
-        s = sizes[b]
-        half = (s - 1) // 2
         for a in range(3):
-            corner[a] = np.int64(np.rint(pose[p + a] / resolution)) - half + max_index
-            pose[p + 7 + a] = (corner[a] - max_index) * resolution
-            if corner[a] < 0 or corner[a] + s > side:
+            corners[b, a] = np.int64(np.rint(pose[p + a] / resolution)) - (sizes[b] - 1) // 2 + max_index
+            pose[p + 7 + a] = (corners[b, a] - max_index) * resolution
+            if corners[b, a] < 0 or corners[b, a] + sizes[b] > side:
                 return 2
+    for b in range(n_bodies):
+        s, x, y, z = sizes[b], corners[b, 0], corners[b, 1], corners[b, 2]
         for i in range(s):
             for j in range(s):
-                at = ((corner[0] + i) * side + corner[1] + j) * side + corner[2]  # flat position of the row
+                at = ((x + i) * side + y + j) * side + z  # flat position of the row
                 word, shift = at >> 6, at & 63
                 row = not_free[word] >> np.uint64(shift)
                 if shift + s > 64:
@@ -148,7 +149,7 @@ def _gather_row(q, offsets, terms, tool, ref, sizes, starts, values, not_free, m
                     continue  # the whole row is known free
                 c = starts[b] + (i * s + j) * s
                 for m in range(s):
-                    v = values[corner[0] + i, corner[1] + j, corner[2] + m]
+                    v = values[x + i, y + j, z + m]
                     if v != free:
                         if v != v:  # NaN: not computed yet
                             return 1
@@ -190,15 +191,14 @@ def _matmul_add(a, w, out):
 
 
 def _gather_rows(qs, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
-                 w_voxel, pose, out):
-    """_gather_row for every state (rows of pose and out); returns the worst status."""
+                 w_voxel, pose, corners, out):
+    """_gather_row for every state (rows of pose, corners and out); returns the worst status."""
     n_bodies = ref.shape[0]
     status = np.zeros(max(qs.shape[0], 1), dtype=np.int64)
     for n in numba.prange(qs.shape[0]):
         pos, rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
-        corner = np.empty(3, dtype=np.int64)
         status[n] = _gather_row(qs[n], offsets, terms, tool, ref, sizes, starts, values, not_free, max_index,
-                                resolution, free, w_voxel, pos, rot, corner, pose[n], out[n])
+                                resolution, free, w_voxel, pos, rot, corners[n], pose[n], out[n])
     return status.max()
 
 
@@ -247,18 +247,23 @@ class SparsePredictor:
         qs = np.ascontiguousarray(qs, dtype=np.float64)
         gather, matmul = (_gather_parallel, _matmul_parallel) if parallel else (_gather_serial, _matmul_serial)
         grid = self.features.grid
+        pose = np.empty((len(qs), len(self.w_pose)), dtype=np.float64)
+        corners = np.empty((len(qs), len(self.sizes), 3), dtype=np.int64)
         for attempt in range(2):
-            pose = np.empty((len(qs), len(self.w_pose)), dtype=np.float64)
             z = np.repeat(self.free_sum[None], len(qs), axis=0)
             status = gather(qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, self.starts, grid.array,
-                            grid.not_free_bits, grid.max_index, grid.resolution, self.free, self.w_voxel, pose, z)
+                            grid.not_free_bits, grid.max_index, grid.resolution, self.free, self.w_voxel, pose,
+                            corners, z)
             if status == 0:
                 matmul(pose.astype(np.float32), self.w_pose, z)
                 layer_norm_(z, *self.norm, self.eps)
                 gelu_(z)
                 return z
-            self.features.prepare(qs)  # computes missing voxels; raises for a patch outside the grid
-        raise RuntimeError("voxels still missing after FeatureBuilder.prepare")  # a bug, not bad input
+            if status == 2:
+                self.features.prepare(qs)  # raises VoxelIndexError, naming the voxel outside the grid
+            for size in np.unique(self.sizes):  # compute the missing voxels of every patch
+                grid.prepare_blocks(corners[:, self.sizes == size].reshape(-1, 3) - grid.max_index, int(size))
+        raise RuntimeError("voxels still missing after VoxelGrid.prepare_blocks")  # a bug, not bad input
 
     def __call__(self, qs: np.ndarray, parallel: bool = False) -> np.ndarray:
         h = self.first_layer(qs, parallel)

@@ -14,6 +14,7 @@ import numba
 import numpy as np
 import torch
 
+from .errors import ArmfilterError
 from .robot import Robot
 from .voxels import VoxelGrid, probe_radius_for
 
@@ -22,8 +23,16 @@ PATCH_SIZES = (3, 5, 7)
 POSE_DIM, ORIGIN_DIM = 7, 3  # _assemble writes these two blocks
 
 
-class LayoutMismatchError(ValueError):
+class LayoutMismatchError(ArmfilterError):
     """Features, data or a model made for another robot or input layout."""
+
+
+def require_robot(robot: Robot, made_for_name: str, made_for_fingerprint: str, what: str) -> None:
+    """Raise LayoutMismatchError unless `what` (a model, dataset, grid, prefilter) was made for
+    a robot with `robot`'s fingerprint: the one check every consumer of robot-bound data uses."""
+    if made_for_fingerprint != robot.fingerprint:
+        raise LayoutMismatchError(f"{what} was made for robot {made_for_name!r} (fingerprint {made_for_fingerprint}), "
+                                  f"not {robot.name!r} ({robot.fingerprint})")
 
 
 def default_patch_sizes(robot: Robot) -> tuple[int, ...]:
@@ -60,7 +69,7 @@ class FeatureLayout:
         """The layout for `robot` and a VoxelGrid made with the same parameters (its defaults)."""
         sizes = tuple(patch_sizes) if patch_sizes is not None else default_patch_sizes(robot)
         if len(sizes) != len(robot.bodies) or any(s not in PATCH_SIZES for s in sizes):
-            raise ValueError(f"patch_sizes must give one of {PATCH_SIZES} for each of {len(robot.bodies)} bodies, "
+            raise ArmfilterError(f"patch_sizes must give one of {PATCH_SIZES} for each of {len(robot.bodies)} bodies, "
                              f"got {sizes}")
         return cls(robot.name, robot.fingerprint, robot.body_names, sizes, float(resolution), "sphere",
                    probe_radius_for(resolution, probe_radius), int(max_index))
@@ -104,8 +113,7 @@ class FeatureBuilder:
     """`builder(q)` -> (N, layout.dim) float32 inputs: batched FK, index arithmetic, patch gathers."""
 
     def __init__(self, robot: Robot, grid: VoxelGrid, patch_sizes: tuple[int, ...] | None = None):
-        if grid.robot is not robot and grid.robot.fingerprint != robot.fingerprint:
-            raise LayoutMismatchError("the voxel grid was made for another robot")
+        require_robot(robot, grid.robot.name, grid.robot.fingerprint, "the voxel grid")
         self.robot, self.grid = robot, grid
         self.layout = FeatureLayout.for_grid(robot, grid, patch_sizes)
         self._sizes, self._offsets = np.array(self.layout.patch_sizes), np.array(self.layout.offsets)
@@ -134,7 +142,7 @@ class FeatureBuilder:
         if out is None:
             out = np.empty((n, layout.dim), dtype=np.float32)
         elif out.shape != (n, layout.dim) or out.dtype != np.float32 or not out.flags.c_contiguous:
-            raise ValueError(f"out must be a C-contiguous float32 array of shape {(n, layout.dim)}")
+            raise ArmfilterError(f"out must be a C-contiguous float32 array of shape {(n, layout.dim)}")
         _assemble(poses, corners, grid.array, self._sizes, self._offsets, grid.max_index, grid.resolution, out)
         return torch.from_numpy(out).to(q.device) if torch.is_tensor(q) else out
 

@@ -1,9 +1,38 @@
-"""Files that are never seen half-written: write to a temporary name, then rename."""
+"""Files that are never seen half-written (write to a temporary name, then rename), and output
+paths checked before the work that fills them starts."""
 from __future__ import annotations
 
 import json
 import os
 from pathlib import Path
+
+from .errors import ArmfilterError
+
+
+class OutputPathError(ArmfilterError):
+    """An output path that cannot be written."""
+
+
+def check_output(path: str | os.PathLike, folder: bool = False) -> Path:
+    """Refuse, before any work, an output that cannot be written: a file (or, with folder=True,
+    a folder) at `path`, creatable by this process. Creates nothing."""
+    path = Path(path)
+    if path.exists():
+        if folder and not path.is_dir():
+            raise OutputPathError(f"{path}: exists and is not a folder")
+        if not folder and path.is_dir():
+            raise OutputPathError(f"{path}: is a folder, not a file")
+        if not os.access(path, os.W_OK):
+            raise OutputPathError(f"{path}: not writable")
+        return path
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputPathError(f"cannot write {path}: {parent} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputPathError(f"cannot write {path}: {parent} is not writable")
+    return path
 
 
 def write_atomic(path: str | os.PathLike, data: bytes) -> None:

@@ -17,6 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .errors import ArmfilterError
+
 HEADS = ("kan", "mlp")
 
 
@@ -31,9 +33,9 @@ class NetConfig:
 
     def __post_init__(self):
         if self.head not in HEADS:
-            raise ValueError(f"head must be one of {HEADS}, got {self.head!r}")
+            raise ArmfilterError(f"head must be one of {HEADS}, got {self.head!r}")
         if self.widths[0] != self.projection:
-            raise ValueError(f"the head's first width {self.widths[0]} must equal the projection {self.projection}")
+            raise ArmfilterError(f"the head's first width {self.widths[0]} must equal the projection {self.projection}")
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -136,7 +138,7 @@ class FastNet:
 
     def __init__(self, net: CollisionDepthNet, dtype: torch.dtype = torch.float32):
         if dtype not in (torch.float32, torch.bfloat16):
-            raise ValueError(f"dtype must be float32 or bfloat16, got {dtype}")
+            raise ArmfilterError(f"dtype must be float32 or bfloat16, got {dtype}")
         self.net, self.dtype = net.eval(), dtype
         with torch.no_grad():
             self.weights = [layer.fused_weight() if isinstance(layer, KANLinear) else None for layer in net.head]

@@ -1,6 +1,7 @@
 """Readers for MoveIt planning-scene and motion-plan-request YAML (as MotionBenchMaker writes)."""
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,7 @@ class MotionRequest:
 def _load_yaml(path: Path) -> dict:
     try:
         data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
         raise SceneFormatError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
         raise SceneFormatError(f"{path}: expected a mapping at the top level")
@@ -55,6 +56,23 @@ def _primitive(kind: str, dims, path: Path, where: str) -> tuple[float, ...]:
     return tuple(dims[:expected])
 
 
+def _as_format_errors(what: str):
+    """Turn what a malformed file makes the reader trip over (a list where a mapping belongs, a
+    string where numbers do) into a SceneFormatError naming the file; our own messages pass."""
+    def wrap(read):
+        @functools.wraps(read)
+        def reader(path, *args):
+            try:
+                return read(Path(path), *args)
+            except SceneFormatError:
+                raise
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+                raise SceneFormatError(f"{path}: malformed {what} ({type(e).__name__}: {e})") from None
+        return reader
+    return wrap
+
+
+@_as_format_errors("MoveIt planning scene")
 def read_scene(path: Path) -> Scene:
     data = _load_yaml(path)
     objects = _get(data, ["world", "collision_objects"], path, "world.collision_objects")
@@ -109,9 +127,9 @@ def _read_acm(acm, path: Path) -> frozenset:
     )
 
 
-def read_request(path: str | Path, joint_names: tuple[str, ...]) -> MotionRequest:
+@_as_format_errors("MoveIt motion plan request")
+def read_request(path: Path, joint_names: tuple[str, ...]) -> MotionRequest:
     """Start (start_state.joint_state) and goal (goal_constraints[0].joint_constraints) values."""
-    path = Path(path)
     data = _load_yaml(path)
     names = _get(data, ["start_state", "joint_state", "name"], path, "start_state.joint_state.name")
     positions = _get(data, ["start_state", "joint_state", "position"], path, "start_state.joint_state.position")

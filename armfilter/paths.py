@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ArmfilterError
+
 DENSE_STEP = 0.01
 """Radians: the largest change of any joint between two checked states of a dense check."""
 
@@ -43,7 +45,7 @@ class PathCheck:
 def check_path(checker, path, guarantee: str = "continuous", max_step: float = DENSE_STEP) -> PathCheck:
     """Exact validation of every segment of a waypoint path (K, dof), as `guarantee` says."""
     if guarantee not in GUARANTEES:
-        raise ValueError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
+        raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
     path = np.asarray(path, dtype=np.float64)
     before = checker.checks
     if len(path) == 1:

@@ -11,7 +11,8 @@ import numba
 import numpy as np
 import torch
 
-from .checkpoint import load_model, read_checkpoint
+from .checkpoint import CheckpointError, load_model, read_checkpoint
+from .errors import ArmfilterError
 from .fastpath import PARALLEL_FROM, SparsePredictor
 from .machine import this_machine
 from .features import FeatureBuilder, FeatureLayout
@@ -38,7 +39,7 @@ class Prefilter:
 
     def __init__(self, net, robot: Robot, precision: str = "float32", info: dict | None = None, threads: int = 1):
         if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+            raise ArmfilterError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
         self.robot, self.precision, self.info = robot, precision, info or {}
         self.threads = threads
         """Threads for a prediction of PARALLEL_FROM states or more (numba; torch too in
@@ -46,6 +47,7 @@ class Prefilter:
         planner batches are small, and a thread pool competing with other busy threads stalls."""
         self.fast = FastNet(net, PRECISIONS[precision])
         self.grid = VoxelGrid(robot, Scene(()))
+        self._has_scene = False
         self.features = FeatureBuilder(robot, self.grid)
         self.sparse = SparsePredictor(net, self.features)
         self.threshold = float(self.info.get("threshold", 0.0))
@@ -61,7 +63,7 @@ class Prefilter:
         shipped = shipped_models()
         path = shipped[model] if isinstance(model, str) and model in shipped else Path(model)
         if not path.is_file():
-            raise FileNotFoundError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
+            raise CheckpointError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
         payload = read_checkpoint(path)
         robot = robot or Robot.load(payload["robot"]["name"])
         net, payload = load_model(path, robot, FeatureLayout.for_robot(robot), payload)
@@ -77,7 +79,15 @@ class Prefilter:
         return self.grid.scene
 
     def set_scene(self, scene: Scene) -> None:
+        if not isinstance(scene, Scene):
+            raise ArmfilterError(f"set_scene takes an armfilter Scene, got {type(scene).__name__}")
         self.grid.scene = scene
+        self._has_scene = True
+
+    def _require_scene(self) -> None:
+        if not self._has_scene:
+            raise ArmfilterError("no scene: call Prefilter.set_scene(scene) before predicting "
+                                 "(Scene(()) for an empty one)")
 
     def warm_up(self, states: int = 8192, seed: int = 0) -> float:
         """Fill the scene's voxel grid over the arm's reach (by predicting `states` uniform
@@ -92,6 +102,7 @@ class Prefilter:
         The compiled sparse path (armfilter.fastpath), float32 weights, equal to
         `predict_reference` within rounding."""
         start = time.perf_counter()
+        self._require_scene()
         qs = self.robot.validate(q)
         if self.threads > 1 and len(qs) >= PARALLEL_FROM:  # setting thread counts costs more than a small batch
             with _threads(self.threads):
@@ -104,6 +115,7 @@ class Prefilter:
 
     def predict_reference(self, q) -> np.ndarray:
         """The same predictions through the full 1854-value inputs and FastNet in `precision`."""
+        self._require_scene()
         n = len(q)
         if len(self._buffer) < n:
             self._buffer = np.zeros((n, self.features.layout.dim), dtype=np.float32)

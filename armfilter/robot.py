@@ -19,6 +19,7 @@ import numpy as np
 import torch
 import yourdfpy
 
+from .errors import ArmfilterError
 from .transforms import axis_rotation_terms, matrix_to_quaternion
 
 ARM_JOINT_TYPES = ("revolute", "continuous")
@@ -26,11 +27,11 @@ LIMIT_TOLERANCE = 1e-9
 """Radians by which a joint value may pass its limit and still count as within it."""
 
 
-class UnknownRobotError(ValueError):
+class UnknownRobotError(ArmfilterError):
     """A robot name that is not built in."""
 
 
-class InvalidStateError(ValueError):
+class InvalidStateError(ArmfilterError):
     """Joint states with the wrong shape, non-finite values or values outside the limits."""
 
 
@@ -267,7 +268,7 @@ class _RobotBuilder:
             self.child_joints[j.parent].append(j)
         unknown = set(joint_values) - set(self.joints)
         if unknown:
-            raise ValueError(f"{path}: joint_values names joints not in the URDF: {sorted(unknown)}")
+            raise ArmfilterError(f"{path}: joint_values names joints not in the URDF: {sorted(unknown)}")
         self.joint_values = joint_values
 
     def has_geometry(self, link: str) -> bool:
@@ -353,15 +354,15 @@ class _RobotBuilder:
         if tip_link is None:
             arm_children = [j.child for j in self.joints.values() if j.type in ARM_JOINT_TYPES]
             if not arm_children:
-                raise ValueError(f"{self.path}: no revolute joints")
+                raise ArmfilterError(f"{self.path}: no revolute joints")
             tip_link = max(arm_children, key=lambda c: sum(j.type in ARM_JOINT_TYPES for j in self.chain_to(c)))
         if tip_link not in self.links:
-            raise ValueError(f"{self.path}: tip link {tip_link!r} is not in the URDF")
+            raise ArmfilterError(f"{self.path}: tip link {tip_link!r} is not in the URDF")
         chain = self.chain_to(tip_link)
         arm = [j for j in chain if j.type in ARM_JOINT_TYPES]
         missing_limits = [j.name for j in arm if j.limit is None or j.limit.lower is None or j.limit.upper is None]
         if missing_limits:
-            raise ValueError(f"{self.path}: arm joints without limits: {missing_limits}")
+            raise ArmfilterError(f"{self.path}: arm joints without limits: {missing_limits}")
 
         # Steps: the fixed part from one arm joint's child frame to the next joint's axis.
         root = (self.chain_to(tip_link)[0].parent) if chain else tip_link
@@ -389,7 +390,7 @@ class _RobotBuilder:
         for p in extra_pairs:
             for link in p:
                 if link not in self.links:
-                    raise ValueError(f"{self.path}: allowed pair names unknown link {link!r}")
+                    raise ArmfilterError(f"{self.path}: allowed pair names unknown link {link!r}")
         for link in self.links:
             if not self.has_geometry(link):
                 continue
@@ -448,7 +449,7 @@ class _RobotBuilder:
     def make_body(self, name: str, links: tuple[str, ...]) -> Body:
         pts = self.points_in_frame(links[0], links)
         if len(pts) == 0:
-            raise ValueError(f"{self.path}: body {name!r} has no collision geometry")
+            raise ArmfilterError(f"{self.path}: body {name!r} has no collision geometry")
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return Body(name=name, links=links, reference_offset=(lo + hi) / 2, extent=hi - lo)
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ArmfilterError
 from .geometry import boxes_overlap
 from .io import write_json
 
@@ -25,8 +26,19 @@ BASE_KEEP_OUT = ((-0.15, -0.15, 0.0), (0.15, 0.15, 0.4))
 buries the first joints (a scene in which every state collides teaches nothing)."""
 
 
-class SceneFormatError(ValueError):
+class SceneFormatError(ArmfilterError):
     """A scene or request file, or scene dictionary, that cannot be read; names file and field."""
+
+
+def _numbers(raw) -> tuple[float, ...] | None:
+    """raw as a tuple of floats, or None when it is not a sequence of real numbers (a string, a
+    boolean or a nested list is not)."""
+    if isinstance(raw, (str, bytes, dict)) or not hasattr(raw, "__iter__"):
+        return None
+    items = list(raw)
+    if not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) for v in items):
+        return None
+    return tuple(float(v) for v in items)
 
 
 @dataclass(frozen=True)
@@ -40,14 +52,15 @@ class Obstacle:
     name: str = ""
 
     def __post_init__(self):
-        if self.kind not in KINDS:
+        if not isinstance(self.name, str):
+            raise SceneFormatError(f"obstacle name must be a string, got {self.name!r}")
+        if not isinstance(self.kind, str) or self.kind not in KINDS:
             raise SceneFormatError(f"obstacle {self.name!r}: kind {self.kind!r} is not one of {sorted(KINDS)}")
         for attr, length in (("size", KINDS[self.kind]), ("position", 3), ("orientation", 4)):
-            value = tuple(float(v) for v in getattr(self, attr))
-            if len(value) != length or not all(math.isfinite(v) for v in value):
-                raise SceneFormatError(
-                    f"obstacle {self.name!r}: {attr} must be {length} finite numbers, got {getattr(self, attr)!r}"
-                )
+            raw = getattr(self, attr)
+            value = _numbers(raw)
+            if value is None or len(value) != length or not all(math.isfinite(v) for v in value):
+                raise SceneFormatError(f"obstacle {self.name!r}: {attr} must be {length} finite numbers, got {raw!r}")
             object.__setattr__(self, attr, value)
         if min(self.size) <= 0:
             raise SceneFormatError(f"obstacle {self.name!r}: size must be positive, got {self.size}")
@@ -95,7 +108,7 @@ class Scene:
                 ob = make()
                 if keep_out is None or not obstacle_overlaps_box(ob, *keep_out):
                     return ob
-            raise ValueError(f"could not place an obstacle outside the keep-out box {keep_out}")
+            raise ArmfilterError(f"could not place an obstacle outside the keep-out box {keep_out}")
 
         def box():
             return Obstacle("box", tuple(rng.uniform(0.01, 0.5, 3)), tuple(rng.uniform(lo, hi)),
@@ -127,18 +140,29 @@ class Scene:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "scene") -> Scene:
-        try:
-            obstacles = tuple(Obstacle(**o) for o in data["obstacles"])
-            ws = data.get("workspace", PAPER_WORKSPACE)
-            workspace = (tuple(float(v) for v in ws[0]), tuple(float(v) for v in ws[1]))
-            pairs = frozenset(frozenset(p) for p in data.get("allowed_pairs", []))
-        except KeyError as e:
-            raise SceneFormatError(f"{source}: missing field {e.args[0]!r}") from None
-        except (TypeError, IndexError) as e:
-            raise SceneFormatError(f"{source}: malformed scene: {e}") from None
-        if any(len(p) != 2 for p in pairs):
-            raise SceneFormatError(f"{source}: allowed_pairs must hold pairs of two different links")
-        return cls(obstacles, workspace, pairs, str(data.get("name", "")))
+        """A scene from its JSON form (to_dict); SceneFormatError names the field at fault."""
+        if not isinstance(data, dict):
+            raise SceneFormatError(f"{source}: a scene must be a JSON object with 'obstacles', got {type(data).__name__}")
+        unknown = sorted(set(data) - SCENE_FIELDS)
+        if unknown:
+            raise SceneFormatError(f"{source}: unknown field(s) {unknown}; a scene has {sorted(SCENE_FIELDS)}")
+        if "obstacles" not in data:
+            raise SceneFormatError(f"{source}: missing field 'obstacles'")
+        if not isinstance(data["obstacles"], list):
+            raise SceneFormatError(f"{source}: 'obstacles' must be a list of obstacles, got {data.get('obstacles')!r}")
+        obstacles = tuple(_obstacle_from_dict(o, f"{source}: obstacles[{i}]") for i, o in enumerate(data["obstacles"]))
+        ws = data.get("workspace", PAPER_WORKSPACE)
+        corners = [_numbers(c) for c in ws] if isinstance(ws, (list, tuple)) and len(ws) == 2 else None
+        if corners is None or any(c is None or len(c) != 3 for c in corners):
+            raise SceneFormatError(f"{source}: workspace must be two corners of 3 numbers each, got {ws!r}")
+        pairs = data.get("allowed_pairs", [])
+        if not isinstance(pairs, list) or not all(
+                isinstance(p, list) and len(p) == 2 and all(isinstance(n, str) for n in p) and p[0] != p[1]
+                for p in pairs):
+            raise SceneFormatError(f"{source}: allowed_pairs must be a list of pairs of two different link names")
+        if not isinstance(data.get("name", ""), str):
+            raise SceneFormatError(f"{source}: name must be a string, got {data['name']!r}")
+        return cls(obstacles, (corners[0], corners[1]), frozenset(frozenset(p) for p in pairs), data.get("name", ""))
 
     def save(self, path: str | os.PathLike) -> None:
         """Write as JSON (to a temporary name, then renamed)."""
@@ -148,7 +172,7 @@ class Scene:
     def load(cls, path: str | os.PathLike) -> Scene:
         try:
             data = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as e:
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise SceneFormatError(f"{path}: not valid JSON: {e}") from None
         return cls.from_dict(data, str(path))
 
@@ -159,6 +183,25 @@ class Scene:
         from .moveit import read_scene
 
         return read_scene(Path(scene_yaml))
+
+
+SCENE_FIELDS = {"name", "workspace", "allowed_pairs", "obstacles"}
+OBSTACLE_FIELDS = {"kind": True, "size": True, "position": True, "orientation": False, "name": False}
+"""An obstacle's JSON fields, and whether each is required."""
+
+
+def _obstacle_from_dict(entry, where: str) -> Obstacle:
+    if not isinstance(entry, dict):
+        raise SceneFormatError(f"{where}: an obstacle must be an object with kind, size and position, got {entry!r}")
+    missing = [k for k, required in OBSTACLE_FIELDS.items() if required and k not in entry]
+    unknown = sorted(set(entry) - set(OBSTACLE_FIELDS))
+    if missing or unknown:
+        problem = f"missing field(s) {missing}" if missing else f"unknown field(s) {unknown}"
+        raise SceneFormatError(f"{where}: {problem}; an obstacle has {list(OBSTACLE_FIELDS)}")
+    try:
+        return Obstacle(**entry)
+    except SceneFormatError as e:
+        raise SceneFormatError(f"{where}: {e}") from None
 
 
 def random_quaternion(rng: np.random.Generator) -> np.ndarray:

@@ -24,13 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ArmfilterError
 from .scene import Scene
 
 SHARD_FORMAT = 1
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
-class ShardError(ValueError):
+class ShardError(ArmfilterError):
     """A shard file that is incomplete, corrupt or from another dataset."""
 
 

@@ -14,7 +14,8 @@ import torch.nn.functional as F
 
 from .checkpoint import read_checkpoint, save_model
 from .dataset import Dataset
-from .io import write_atomic, write_json
+from .errors import ArmfilterError
+from .io import check_output, write_atomic, write_json
 from .model import CollisionDepthNet, NetConfig
 from .progress import Progress
 
@@ -36,7 +37,7 @@ def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda: no CUDA device is available")
+        raise ArmfilterError("--device cuda: no CUDA device is available")
     return torch.device(name)
 
 
@@ -54,8 +55,11 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
           config: TrainConfig = TrainConfig(), resume: bool = False, progress: bool = True) -> dict:
     """Train a CollisionDepthNet on a dataset; writes RUN/model.pt, checkpoint.pt, log.csv/json, loss.png."""
     run = Path(run_dir)
-    run.mkdir(parents=True, exist_ok=True)
-    data = Dataset(data_dir)
+    check_output(run, folder=True)
+    data = Dataset(data_dir)  # every shard the manifest lists is checked to be there
+    checkpoint = run / "checkpoint.pt"
+    if resume and not checkpoint.is_file():
+        raise ArmfilterError(f"--resume: {checkpoint} does not exist (nothing to resume; leave out --resume to start)")
     device = pick_device(config.device)
     torch.manual_seed(config.seed)
     net = CollisionDepthNet(net_config).to(device)
@@ -63,11 +67,10 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
     train_envs, test_envs = data.split(config.test_fraction, config.split_seed)
     log, first_epoch = [], 0
-    checkpoint = run / "checkpoint.pt"
-    if resume and checkpoint.is_file():
+    if resume:
         state = read_checkpoint(checkpoint)
         if state["info"]["train_config"] != asdict(config) or state["net"] != net_config.to_dict():
-            raise ValueError(f"{checkpoint} was made with other settings; resume with the same ones or a new --out")
+            raise ArmfilterError(f"{checkpoint} was made with other settings; resume with the same ones or a new --out")
         net.load_state_dict(state["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
@@ -76,6 +79,7 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
             "train_envs": len(train_envs), "test_envs": len(test_envs),
             "train_states": sum(data.manifest["shards"][str(k)]["states"] for k in train_envs),
             "test_states": sum(data.manifest["shards"][str(k)]["states"] for k in test_envs)}
+    run.mkdir(parents=True, exist_ok=True)
     for epoch in range(first_epoch, config.epochs):
         net.train()
         start = time.perf_counter()

@@ -16,9 +16,10 @@ against).
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
 from numpy.lib.stride_tricks import sliding_window_view
 
+from .bullet import pb
+from .errors import ArmfilterError
 from .exact import FREE_DEPTH, PybulletWorld
 from .geometry import signed_distance
 from .robot import Robot
@@ -32,7 +33,7 @@ def probe_radius_for(resolution: float, probe_radius: float | None = None) -> fl
     return float(resolution / 2 if probe_radius is None else probe_radius)
 
 
-class VoxelIndexError(IndexError, ValueError):
+class VoxelIndexError(ArmfilterError, IndexError):
     """A voxel index outside the grid's range."""
 
 
@@ -42,9 +43,9 @@ class VoxelGrid:
     def __init__(self, robot: Robot, scene: Scene, resolution: float = 0.04, probe_radius: float | None = None,
                  max_index: int = 75, method: str = "analytic"):
         if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+            raise ArmfilterError(f"method must be one of {METHODS}, got {method!r}")
         if not resolution > 0 or not max_index > 0:
-            raise ValueError(f"resolution and max_index must be positive, got {resolution}, {max_index}")
+            raise ArmfilterError(f"resolution and max_index must be positive, got {resolution}, {max_index}")
         self.robot = robot
         self.resolution = float(resolution)
         self.probe_radius = probe_radius_for(resolution, probe_radius)
@@ -93,7 +94,7 @@ class VoxelGrid:
         """Put values computed earlier for this grid's scene (see `export_values`) into the cache."""
         flat = np.asarray(flat)
         if flat.shape != np.shape(values) or flat.ndim != 1 or (flat.size and (flat.min() < 0 or flat.max() >= self._values.size)):
-            raise ValueError(f"voxel values do not fit a grid of side {self.side}")
+            raise ArmfilterError(f"voxel values do not fit a grid of side {self.side}")
         self._store(flat, np.asarray(values, dtype=np.float32))
 
     # -------------------------------------------------------------- indices

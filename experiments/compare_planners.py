@@ -18,11 +18,13 @@ from pathlib import Path
 
 import planners
 from armfilter import Robot
+from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
 from armfilter.io import write_atomic
 from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
 from experiments.ompl_log import logs_to_sqlite
+from experiments.run_statistics import time_statistics
 from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
 from planners import ompl_compat as oc
 
@@ -37,7 +39,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, 
     import ompl.tools as ot
 
     if any("BIT" in name for name in args.planners):
-        raise ValueError("BIT*-family planners crash ompl 1.7.0's Benchmark at process exit; see DEFAULT_PLANNERS")
+        raise ArmfilterError("BIT*-family planners crash ompl 1.7.0's Benchmark at process exit; see DEFAULT_PLANNERS")
     logs = []
     prefilter.set_scene(scene)
     prefilter.warm_up()
@@ -75,9 +77,9 @@ def summary(database: Path) -> tuple[str, dict]:
         table.setdefault((planner.replace("geometric_", ""), experiment.rsplit("-", 1)[1]), []).append((seconds, solved))
     lines = ["| planner | variant | runs | solved | mean s | median s |", "|---|---|---|---|---|---|"]
     for (planner, variant), runs in sorted(table.items()):
-        times = sorted(t for t, _ in runs)
+        times = time_statistics(t for t, _ in runs)
         lines.append(f"| {planner} | {variant} | {len(runs)} | {sum(bool(s) for _, s in runs) / len(runs):.0%} | "
-                     f"{sum(times) / len(times):.3f} | {times[len(times) // 2]:.3f} |")
+                     f"{times['mean_s']:.3f} | {times['median_s']:.3f} |")
     return "\n".join(lines) + "\n", table
 
 

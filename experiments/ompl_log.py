@@ -7,6 +7,8 @@ import math
 import sqlite3
 from pathlib import Path
 
+from armfilter.errors import ArmfilterError
+
 SCHEMA = [
     "CREATE TABLE IF NOT EXISTS experiments (id INTEGER PRIMARY KEY AUTOINCREMENT, name VARCHAR(512), totaltime REAL,"
     " timelimit REAL, memorylimit REAL, runcount INTEGER, version VARCHAR(128), hostname VARCHAR(1024), cpuinfo TEXT,"
@@ -22,7 +24,31 @@ SCHEMA = [
 ]
 
 
-class LogFormatError(ValueError):
+def create_views(con) -> None:
+    """The two views OMPL's ompl_benchmark_statistics.py adds and Planner Arena reads, computed
+    as that script computes them: bestPlannerConfigsPerExperiment (plannerid, experimentid,
+    avg_solved, avg_total_time) and bestPlannerConfigs (plannerid, avg_solved, avg_total_time),
+    one row per planner name (and experiment): one of its configurations, picked by SQLite's
+    MIN(avg_solved) as in OMPL's query, with that configuration's mean success and mean time,
+    rows ordered by success (descending), then time. A run's time includes its simplification
+    time when the runs record one."""
+    columns = {r[1] for r in con.execute("PRAGMA table_info(runs)")}
+    total = "runs.time + runs.simplification_time" if "simplification_time" in columns else "runs.time"
+    per_run = (f"SELECT runs.plannerid AS plannerid, plannerConfigs.name AS plannerName, runs.experimentid AS "
+               f"experimentid, runs.solved AS solved, {total} AS total_time FROM runs "
+               f"JOIN plannerConfigs ON plannerConfigs.id = runs.plannerid")
+    for view, keys in (("bestPlannerConfigsPerExperiment", ["experimentid"]), ("bestPlannerConfigs", [])):
+        group = ", ".join(["plannerid"] + keys)
+        per_config = (f"SELECT plannerid, plannerName, {''.join(k + ', ' for k in keys)}AVG(solved) AS avg_solved, "
+                      f"AVG(total_time) AS avg_total_time FROM ({per_run}) GROUP BY {group}")
+        best = (f"SELECT plannerid, {''.join(k + ', ' for k in keys)}MIN(avg_solved) AS avg_solved, avg_total_time "
+                f"FROM ({per_config}) GROUP BY {', '.join(['plannerName'] + keys)} "
+                f"ORDER BY avg_solved DESC, avg_total_time ASC")
+        con.execute(f"DROP VIEW IF EXISTS {view}")
+        con.execute(f"CREATE VIEW {view} AS {best}")
+
+
+class LogFormatError(ArmfilterError):
     """An OMPL benchmark log that does not have the expected layout; names file and line."""
 
 
@@ -148,6 +174,7 @@ def logs_to_sqlite(logs: list[str | Path], database: str | Path) -> int:
                         cols = ["runid"] + [_column(n) for n in sample]
                         con.execute(f"INSERT OR IGNORE INTO progress ({', '.join(cols)}) VALUES "
                                     f"({', '.join('?' * len(cols))})", [run_id] + list(sample.values()))
+        create_views(con)
         con.commit()
     finally:
         con.close()

@@ -28,6 +28,7 @@ from armfilter.paths import max_penetration
 from armfilter.moveit import read_request
 from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
+from experiments.run_statistics import time_statistics
 
 DEFAULT_PROBLEMS = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
 DEFAULT_MODES = ["exact-default", "exact", "prefilter", "lazy", "lazy+prefilter"]
@@ -87,10 +88,8 @@ def summarize(runs: list[dict], modes: list[str]) -> dict:
             times = [r["seconds"] for r in mine]
             solved = [r for r in mine if r["solved"]]
             entry = {
-                "runs": len(mine), "success_rate": len(solved) / max(len(mine), 1),
+                **time_statistics(times), "success_rate": len(solved) / max(len(mine), 1),
                 "invalid_paths": sum(1 for r in solved if not r["dense_valid"]),
-                "median_s": statistics.median(times), "mean_s": statistics.fmean(times),
-                "p95_s": float(np.percentile(times, 95)),
                 "mean_exact_checks": statistics.fmean(r["exact_checks"] for r in mine),
                 "mean_network_s": statistics.fmean(r["network_seconds"] for r in mine),
             }

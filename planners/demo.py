@@ -24,8 +24,10 @@ DEMO_MODES = ("exact-default", "exact", "prefilter", "lazy")
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="plan a built-in shelf problem with plain OMPL and with the plugin")
-    p.add_argument("--seeds", type=int, default=3, help="plans per mode (the table shows medians)")
-    p.add_argument("--timeout", type=float, default=20.0)
+    from armfilter.cli import positive_float, positive_int
+
+    p.add_argument("--seeds", type=positive_int, default=3, help="plans per mode (the table shows medians)")
+    p.add_argument("--timeout", type=positive_float, default=20.0)
     p.add_argument("--out", default="demo.png", help="PNG of the scene and the plugin's path")
     p.set_defaults(func=run)
 

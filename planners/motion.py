@@ -71,26 +71,38 @@ class CertifiedMotionValidator(MotionValidator):
 
 class NetworkMotionValidator(MotionValidator):
     """The lazy search's motion check: the states segment_states puts on the motion (no joint
-    moving more than max_step between neighbours), predicted in one batch; valid when no
-    body's predicted depth exceeds `threshold`. Not exact: `plan` verifies what it returns."""
+    moving more than max_step between neighbours) are predicted in one batch; those with a
+    predicted depth above `threshold` are checked exactly, most deeply predicted first, and
+    the motion is invalid only if one of them is confirmed in collision. A false alarm costs
+    one exact check, never a blocked motion; a missed collision is left to `plan`'s exact gate
+    (not exact: `plan` verifies and repairs what it returns)."""
 
-    def __init__(self, si, prefilter: Prefilter, max_step: float, threshold: float):
+    def __init__(self, si, prefilter: Prefilter, checker: ExactChecker, max_step: float, threshold: float):
         super().__init__(si)
-        self.prefilter, self.max_step, self.threshold = prefilter, max_step, threshold
+        self.prefilter, self.checker, self.max_step, self.threshold = prefilter, checker, max_step, threshold
         self._dof = prefilter.robot.dof
         self.motions = 0
+        self.confirmations = 0
+        """Exact checks of states the network flagged."""
+        self.false_alarms = 0
+        """Flagged states the exact check found free."""
 
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
         self.motions += 1
         a = read_state(s1, self._dof)
         states = segment_states(a, read_state(s2, self._dof), self.max_step)
-        colliding = np.flatnonzero(self.prefilter.predict(states).max(axis=1) > self.threshold)
-        if len(colliding) == 0:
-            return True
-        if last_valid is not None:
-            k = int(colliding[0])
-            set_last_valid(last_valid, states[k - 1].tolist() if k else a, k / len(states))
-        return False
+        depth = self.prefilter.predict(states).max(axis=1)
+        flagged = np.flatnonzero(depth > self.threshold)
+        if last_valid is None:  # any order finds the answer: deepest first finds a collision soonest
+            flagged = flagged[np.argsort(-depth[flagged], kind="stable")]
+        for k in flagged.tolist():
+            self.confirmations += 1
+            if not self.checker.state_is_valid(states[k].tolist()):
+                if last_valid is not None:
+                    set_last_valid(last_valid, states[k - 1].tolist() if k else a, k / len(states))
+                return False
+            self.false_alarms += 1
+        return True
 
 
 @lru_cache(maxsize=4096)

@@ -17,6 +17,8 @@ from __future__ import annotations
 import sys
 import warnings
 
+from armfilter.errors import ArmfilterError
+
 
 def _import_ompl():
     if "ompl.util" in sys.modules:
@@ -119,7 +121,7 @@ def planner(name: str, si):
     """A geometric planner by its OMPL class name (RRTConnect, RRT, PRM, LazyPRM, BITstar, KPIECE1, ...)."""
     cls = getattr(og, name, None)
     if cls is None or not isinstance(cls, type) or not issubclass(cls, ob.Planner):
-        raise ValueError(f"{name!r} is not an OMPL geometric planner in ompl {OMPL_VERSION}")
+        raise ArmfilterError(f"{name!r} is not an OMPL geometric planner in ompl {OMPL_VERSION}")
     return cls(si)
 
 

@@ -6,11 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
-from armfilter.features import LayoutMismatchError
+from armfilter.features import require_robot
 from armfilter.paths import DENSE_STEP, GUARANTEES, PathCheck, check_path, path_length
 from armfilter.prefilter import Prefilter
-from armfilter.robot import LIMIT_TOLERANCE, Robot
+from armfilter.robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from armfilter.scene import Scene
 
 from . import ompl_compat as oc
@@ -23,8 +24,8 @@ MODES = {
              "what fails is re-planned with certified motions",
     "exact-default": "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
     "prefilter": "as exact, with samples from PrefilterSampler",
-    "lazy": "the network decides motions in the search (states stay exact); the path is shortened with network "
-            "checks, then the exact gate verifies it and what fails is re-planned exactly",
+    "lazy": "the network decides motions in the search (the states it flags are confirmed exactly); the path is "
+            "shortened with those checks, then the exact gate verifies it and what fails is re-planned exactly",
     "lazy+prefilter": "lazy, with samples from PrefilterSampler",
 }
 NETWORK_MODES = ("prefilter", "lazy", "lazy+prefilter")
@@ -32,12 +33,15 @@ LAZY_SEARCH_SHARE = 0.25
 """The share of `plan`'s timeout the lazy modes' network-decided search may use before an exact
 search takes over with the rest (so a misleading network costs time, never completeness)."""
 LAZY_THRESHOLD = 0.0
-"""Metres: in the lazy modes a motion is predicted in collision when any state on it has a
-predicted depth above this (0: predicted touching; the gate catches the rest)."""
+"""Metres: in the lazy modes a state on a motion whose predicted depth is above this is checked
+exactly (0: predicted touching; what the network misses, the gate catches)."""
 
 SEARCH_CHECKS = ("ompl", "step", "certified")
 SEARCH_STEP = 0.05
 """Radians per joint between the states a motion is checked at by search_check="step"."""
+LAZY_STEP = 0.1
+"""Radians per joint between the states the lazy modes predict on a motion (on MotionBenchMaker
+problems 0.1 planned faster than 0.05: fewer predictions, and the gate catches what falls between)."""
 REPAIR_MARGINS = (0.4, 1.6, None)
 """Radians added on each side of a failing segment's joint-space bounding box for the repair's
 successive searches (None: the joint limits)."""
@@ -48,7 +52,7 @@ DEFAULT_RANGE = 1.0
 plans about 4x slower on MotionBenchMaker problems."""
 
 
-class PlanningInputError(ValueError):
+class PlanningInputError(ArmfilterError):
     """A start or goal that cannot be planned from or to: wrong size, out of bounds, in collision."""
 
 
@@ -70,16 +74,13 @@ class PlanningContext:
 
 
 def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.ndarray:
-    q = np.asarray(q, dtype=np.float64)
-    if q.shape != (robot.dof,):
-        raise PlanningInputError(f"{name} must have {robot.dof} joint values for {robot.name}, got shape {q.shape}")
-    if not np.isfinite(q).all():
-        raise PlanningInputError(f"{name} has non-finite values: {q.tolist()}")
-    outside = np.flatnonzero((q < robot.lower) | (q > robot.upper))
-    if len(outside):
-        j = outside[0]
-        raise PlanningInputError(f"{name}: {robot.joint_names[j]} = {q[j]:.6g} is outside the state space bounds "
-                                 f"[{robot.lower[j]:.6g}, {robot.upper[j]:.6g}]")
+    try:
+        qs = robot.validate(q)
+    except InvalidStateError as e:
+        raise PlanningInputError(f"{name}: {e}") from None
+    if np.ndim(q) != 1:
+        raise PlanningInputError(f"{name} must be one state of {robot.dof} joint values, got shape {np.shape(q)}")
+    q = qs[0]
     if checker.first_collision(q[None]) >= 0:
         depth = checker.depths(q[None])[0]
         b = int(np.argmax(depth))
@@ -87,20 +88,44 @@ def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.nda
     return q
 
 
+SAMPLER_OPTIONS = ("batch", "threshold", "segment_points", "keep", "uniform_fraction", "local_batch", "record")
+"""The PrefilterSampler options make_setup passes on (its keyword arguments but the bound ones)."""
+
+
+def _check_sampler_options(mode: str, options: dict) -> None:
+    """Refuse, when make_setup is called, options the mode would not use or the sampler does
+    not know (rather than from inside OMPL when it first allocates a sampler)."""
+    if not options:
+        return
+    if not mode.endswith("prefilter"):
+        raise ArmfilterError(f"options {sorted(options)} are PrefilterSampler options; mode {mode!r} has no "
+                             f"prefilter sampler (use 'prefilter' or 'lazy+prefilter')")
+    unknown = sorted(set(options) - set(SAMPLER_OPTIONS))
+    if unknown:
+        raise ArmfilterError(f"unknown option(s) {unknown}: make_setup takes {list(SAMPLER_OPTIONS)} for the sampler")
+    for name in ("batch", "keep", "local_batch"):
+        if name in options and not (isinstance(options[name], int) and options[name] > 0):
+            raise ArmfilterError(f"{name} must be a positive integer, got {options[name]!r}")
+    if "segment_points" in options and not (isinstance(options["segment_points"], int) and options["segment_points"] >= 0):
+        raise ArmfilterError(f"segment_points must be a non-negative integer, got {options['segment_points']!r}")
+    if "uniform_fraction" in options and not 0 <= options["uniform_fraction"] <= 1:
+        raise ArmfilterError(f"uniform_fraction must be in [0, 1], got {options['uniform_fraction']!r}")
+
+
 def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     lower, upper = (np.asarray(b, dtype=np.float64) for b in bounds)
     if lower.shape != (robot.dof,) or upper.shape != (robot.dof,):
-        raise ValueError(f"bounds must be two arrays of {robot.dof} joint values, got shapes {lower.shape}, {upper.shape}")
+        raise ArmfilterError(f"bounds must be two arrays of {robot.dof} joint values, got shapes {lower.shape}, {upper.shape}")
     if not (np.isfinite(lower).all() and np.isfinite(upper).all() and (lower < upper).all()):
-        raise ValueError(f"bounds must be finite with lower < upper, got {lower.tolist()}, {upper.tolist()}")
+        raise ArmfilterError(f"bounds must be finite with lower < upper, got {lower.tolist()}, {upper.tolist()}")
     if (lower < robot.lower - LIMIT_TOLERANCE).any() or (upper > robot.upper + LIMIT_TOLERANCE).any():
-        raise ValueError("bounds must lie inside the joint limits")
+        raise ArmfilterError("bounds must lie inside the joint limits")
     return lower, upper
 
 
 def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
                prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
-               guarantee: str = "continuous", search_check: str = "ompl", max_step: float = SEARCH_STEP,
+               guarantee: str = "continuous", search_check: str = "ompl", max_step: float | None = None,
                checker: ExactChecker | None = None, lazy_threshold: float = LAZY_THRESHOLD,
                bounds: tuple | None = None, **sampler_options):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
@@ -119,22 +144,22 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     for each setup, so a run does not depend on what ran before it in the process.
     """
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+        raise ArmfilterError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
     if guarantee not in GUARANTEES:
-        raise ValueError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
+        raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
     if search_check not in SEARCH_CHECKS:
-        raise ValueError(f"search_check must be one of {SEARCH_CHECKS}, got {search_check!r}")
+        raise ArmfilterError(f"search_check must be one of {SEARCH_CHECKS}, got {search_check!r}")
     if checker is None:
         checker = ExactChecker(robot, scene)
     elif checker.scene is not scene:
         checker.scene = scene
+    _check_sampler_options(mode, sampler_options)
     start = _check_endpoint("start", start, robot, checker)
     goal = _check_endpoint("goal", goal, robot, checker)
     uses_network = mode in NETWORK_MODES
     if uses_network:
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
-        if prefilter.robot.fingerprint != robot.fingerprint:
-            raise LayoutMismatchError(f"the prefilter is for robot {prefilter.robot.name!r}, not {robot.name!r}")
+        require_robot(robot, prefilter.robot.name, prefilter.robot.fingerprint, "the prefilter")
         prefilter.set_scene(scene)
     oc.seed(seed + 1)  # OMPL takes 0 as "no seed"; our own samplers are seeded per setup below
     lower, upper = (robot.lower, robot.upper) if bounds is None else _check_bounds(bounds, robot)
@@ -145,10 +170,10 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     setup.setStateValidityChecker(validity)
     motion = None
     if mode.startswith("lazy"):
-        motion = NetworkMotionValidator(si, prefilter, max_step, lazy_threshold)
+        motion = NetworkMotionValidator(si, prefilter, checker, max_step or LAZY_STEP, lazy_threshold)
     elif mode != "exact-default" and search_check != "ompl":
         motion = (CertifiedMotionValidator(si, checker) if search_check == "certified"
-                  else StepMotionValidator(si, checker, max_step))
+                  else StepMotionValidator(si, checker, max_step or SEARCH_STEP))
     if motion is not None:
         si.setMotionValidator(motion)
     context = PlanningContext(robot, scene, mode, guarantee, checker, validity, motion,
@@ -253,6 +278,8 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
     """
+    if not 0 < timeout < float("inf"):
+        raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
     oc.quiet()
     setup = make_setup(robot, scene, start, goal, mode, planner, **options)
     ctx = setup.armfilter

@@ -97,6 +97,33 @@ def test_compare_planners_writes_ompl_logs_and_a_planner_arena_database(tmp_path
     assert con.execute("SELECT count(*) FROM runs WHERE solved = 1").fetchone()[0] == 8
     assert con.execute("SELECT count(*) FROM enums WHERE name = 'status'").fetchone()[0] > 5
     assert "| RRTConnect | prefilter | 2 |" in (tmp_path / "summary.md").read_text()
+    # The schema OMPL's benchmark documentation gives, and the views its statistics script adds.
+    schema = {
+        "experiments": {"id", "name", "totaltime", "timelimit", "memorylimit", "runcount", "version", "hostname",
+                        "cpuinfo", "date", "seed", "setup"},
+        "plannerConfigs": {"id", "name", "settings"},
+        "enums": {"name", "value", "description"},
+        "runs": {"id", "experimentid", "plannerid", "time", "solved", "status"},
+        "progress": {"runid", "time"},
+        "bestPlannerConfigsPerExperiment": {"plannerid", "experimentid", "avg_solved", "avg_total_time"},
+        "bestPlannerConfigs": {"plannerid", "avg_solved", "avg_total_time"},
+    }
+    for table, columns in schema.items():
+        have = {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
+        assert columns <= have, (table, columns - have)
+    views = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'view'")}
+    assert views == {"bestPlannerConfigsPerExperiment", "bestPlannerConfigs"}
+    # One row per planner name: one of its configurations, with its mean success and time (search plus
+    # simplification, as OMPL counts it).
+    stats = {pid: (solved, seconds) for pid, solved, seconds in
+             con.execute("SELECT plannerid, AVG(solved), AVG(time + simplification_time) FROM runs GROUP BY plannerid")}
+    names = dict(con.execute("SELECT id, name FROM plannerConfigs"))
+    best = con.execute("SELECT plannerid, avg_solved, avg_total_time FROM bestPlannerConfigs").fetchall()
+    assert sorted(names[pid] for pid, _, _ in best) == sorted(set(names.values()))
+    for pid, solved, seconds in best:
+        assert (solved, seconds) == pytest.approx(stats[pid])
+    per_experiment = con.execute("SELECT count(*) FROM bestPlannerConfigsPerExperiment").fetchone()[0]
+    assert per_experiment == 2 * 2  # 2 planners x 2 experiments
     bad = tmp_path / "bad.log"
     bad.write_text("\n".join(logs[0].read_text().splitlines()[:3]))
     with pytest.raises(LogFormatError, match="bad.log"):

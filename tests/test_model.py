@@ -95,7 +95,7 @@ def test_checkpoint_round_trip_and_refusals(tmp_path, panda, xarm7, features):
     with torch.no_grad():
         assert torch.equal(loaded(x), net(x))
     assert payload["info"]["note"] == "test"
-    with pytest.raises(LayoutMismatchError, match="trained for robot 'panda'"):
+    with pytest.raises(LayoutMismatchError, match="was made for robot 'panda'"):
         load_model(path, xarm7)
     other = FeatureLayout.from_dict({**layout.to_dict(), "patch_sizes": [3] * 8})
     with pytest.raises(LayoutMismatchError, match="patch_sizes"):

@@ -162,13 +162,13 @@ def test_bad_inputs_fail_before_planning(panda, xarm7):
     free = free[checker.is_valid(free)]
     colliding = panda.sample(200, 4)
     colliding = colliding[~checker.is_valid(colliding)]
-    with pytest.raises(PlanningInputError, match="start must have 7 joint values"):
+    with pytest.raises(PlanningInputError, match=r"start: joint states must have shape \(N, 7\)"):
         make_setup(panda, scene, free[0][:6], free[1], checker=checker)
-    with pytest.raises(PlanningInputError, match="goal: panda_joint4 = 0.5 is outside"):
+    with pytest.raises(PlanningInputError, match="goal: joint state 0: panda_joint4 = 0.5 is outside"):
         make_setup(panda, scene, free[0], np.array([0, 0, 0, 0.5, 0, 1, 0]), checker=checker)
     with pytest.raises(PlanningInputError, match="start is in collision"):
         make_setup(panda, scene, colliding[0], free[1], checker=checker)
-    with pytest.raises(LayoutMismatchError, match="trained for robot 'panda'"):
+    with pytest.raises(LayoutMismatchError, match="was made for robot 'panda'"):
         Prefilter.load("panda", robot=xarm7)
     with pytest.raises(ValueError, match="mode must be one of"):
         make_setup(panda, scene, free[0], free[1], mode="fast", checker=checker)
@@ -292,3 +292,56 @@ def test_repair_replaces_colliding_segments_with_certified_detours(panda):
         assert path is not None and repaired >= 1 and check.valid
         assert np.array_equal(path[0], x) and np.array_equal(path[-1], y)
         assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
+
+
+def blind(prefilter, depth: float):
+    """The prefilter with its network replaced by a constant prediction (a network that sees
+    nothing, depth -0.01, or that flags everything, depth > 0)."""
+    prefilter.sparse = lambda qs, parallel=False: np.full((len(qs), 8), depth, dtype=np.float32)
+    return prefilter
+
+
+def thin_plate_problem(panda):
+    """A 3 mm plate between two valid states whose straight motion crosses it."""
+    from armfilter.scene import Obstacle
+
+    scene = Scene((Obstacle("box", (0.6, 0.6, 0.003), (0.45, 0.0, 0.45), name="plate"),))
+    checker = ExactChecker(panda, scene)
+    rng = np.random.default_rng(7)
+    q = panda.sample(3000, rng)
+    q = q[checker.is_valid(q)]
+    for a, b in zip(q[::2], q[1::2]):
+        if not checker.certify_motion(a, b).valid and np.abs(b - a).max() < 2.0:
+            return scene, checker, a, b
+    raise AssertionError("no crossing motion found")
+
+
+@pytest.mark.parametrize("depth", [-0.01, 0.05])
+def test_lazy_mode_is_safe_with_a_network_that_is_always_wrong(panda, depth):
+    """A network that misses every obstacle (the thin plate it cannot see) or flags every state:
+    the lazy mode still returns only paths that pass the exact gate and a dense depth check."""
+    scene, checker, start, goal = thin_plate_problem(panda)
+    prefilter = blind(Prefilter.load("panda", robot=panda), depth)
+    for seed in range(3):
+        result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
+                      timeout=20)
+        assert result.solved
+        assert result.dense_check.valid and check_path(ExactChecker(panda, scene), result.path).valid
+        assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0
+    # The straight motion through the plate: a blind network accepts it (the gate is what
+    # protects the result); one that flags everything has each state confirmed exactly.
+    setup = make_setup(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker)
+    space, motion = setup.getStateSpace(), setup.armfilter.motion
+    accepted = motion.checkMotion(oc.new_state(space, start), oc.new_state(space, goal))
+    assert accepted == (depth < 0)
+    assert (motion.confirmations > 0) == (depth > 0)
+
+
+def test_lazy_mode_with_the_shipped_model_on_a_thin_plate(panda):
+    scene, checker, start, goal = thin_plate_problem(panda)
+    prefilter = Prefilter.load("panda", robot=panda)
+    for seed in range(3):
+        result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
+                      timeout=20)
+        assert result.solved and result.dense_check.valid
+        assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0

@@ -1,0 +1,301 @@
+"""Bad input gets a clear error of armfilter's own (never a silent wrong answer, never a raw
+traceback from somewhere else); one test per case found trying armfilter as a new user, and a
+fuzz test over malformed scene files and states."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from armfilter.checkpoint import CheckpointError, read_checkpoint
+from armfilter.cli import main
+from armfilter.data import GenerationConfig, generate, shard_name
+from armfilter.errors import ArmfilterError
+from armfilter.exact import ExactChecker
+from armfilter.prefilter import Prefilter
+from armfilter.scene import Scene, SceneFormatError
+from conftest import REPO
+from experiments.run_statistics import time_statistics
+from planners import make_setup, plan
+from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
+
+SHIPPED = REPO / "armfilter" / "models" / "panda.pt"
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "armfilter.cli", *args], capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("data")
+    generate(GenerationConfig("panda", envs=3, states=32), out, progress=False)
+    return out
+
+
+# 1 -------------------------------------------------------------- damaged files are refused
+def test_a_damaged_model_is_refused_not_used(tmp_path):
+    raw = bytearray(SHIPPED.read_bytes())
+    middle = len(raw) // 2
+    raw[middle:middle + 2000] = np.random.default_rng(0).integers(0, 256, 2000, dtype=np.uint8).tobytes()
+    damaged = tmp_path / "corrupt.pt"
+    damaged.write_bytes(bytes(raw))
+    with pytest.raises(CheckpointError, match="corrupt.pt: damaged"):
+        Prefilter.load(damaged)
+    out = cli("evaluate", "--model", str(damaged), "--scenes", str(tmp_path))
+    assert out.returncode == 2 and "damaged" in out.stderr and out.stdout == ""
+    one_byte = bytearray(SHIPPED.read_bytes())
+    one_byte[middle] ^= 0x01
+    (tmp_path / "flip.pt").write_bytes(bytes(one_byte))
+    with pytest.raises(CheckpointError):
+        read_checkpoint(tmp_path / "flip.pt")
+
+
+def test_an_untrusted_pickle_is_not_unpickled(tmp_path):
+    path = tmp_path / "pickled.pt"
+    torch.save({"kind": "armfilter.collision_depth_net", "payload": Scene}, path)  # a class, not plain data
+    with pytest.raises(CheckpointError, match="does not unpickle them"):
+        read_checkpoint(path)
+
+
+# 3, 6, 7 ------------------------------------------------------- train refuses bad input up front
+def test_train_resume_without_a_checkpoint_is_an_error(dataset, tmp_path):
+    run = tmp_path / "run"
+    out = cli("train", "--data", str(dataset), "--out", str(run), "--resume", "--epochs", "1")
+    assert out.returncode == 2 and "--resume" in out.stderr and "does not exist" in out.stderr
+    assert not run.exists()
+
+
+def test_train_with_a_missing_shard_fails_before_training(dataset, tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    for p in dataset.iterdir():
+        (data / p.name).write_bytes(p.read_bytes())
+    (data / shard_name(1)).unlink()
+    run = tmp_path / "run"
+    out = cli("train", "--data", str(data), "--out", str(run), "--epochs", "1")
+    assert out.returncode == 2 and "missing" in out.stderr and shard_name(1) in out.stderr
+    assert "epoch" not in out.stdout and not run.exists()
+
+
+def test_generate_for_an_unknown_robot_leaves_nothing_behind(tmp_path):
+    out = cli("generate", "--robot", "ur5", "--out", str(tmp_path / "D"))
+    assert out.returncode == 2 and "unknown robot 'ur5'" in out.stderr
+    assert not (tmp_path / "D").exists()
+
+
+@pytest.mark.parametrize("command", [
+    ["generate", "--envs", "1", "--states", "4", "--out", "{bad}"],
+    ["train", "--data", "{data}", "--out", "{bad}"],
+    ["show-voxels", "--out", "{bad}/v.png"],
+    ["check", "--states", "8", "--json", "{bad}/r.json"],
+    ["evaluate", "--scenes", "{data}", "--json", "{bad}/e.json"],
+    ["export-raw", "--data", "{data}", "--out", "{bad}/x.bin"],
+    ["demo", "--seeds", "1", "--out", "{bad}/d.png"],
+])
+def test_unwritable_outputs_are_refused_before_the_work(command, dataset, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("a file, not a folder")
+    args = [a.format(bad=f"{afile}/d", data=dataset) for a in command]
+    out = cli(*args)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.startswith("armfilter: error: cannot write") and "afile is a file" in out.stderr
+    assert "Traceback" not in out.stderr and out.stdout == ""  # refused before any report was printed
+
+
+# 4, 5 ---------------------------------------------------------- misuse of the Python API
+def test_predict_before_set_scene_is_an_error(panda):
+    prefilter = Prefilter.load("panda", robot=panda)
+    with pytest.raises(ArmfilterError, match="call Prefilter.set_scene"):
+        prefilter.predict(panda.sample(4, 0))
+    prefilter.set_scene(Scene(()))
+    assert prefilter.predict(panda.sample(4, 0)).shape == (4, 8)
+
+
+@pytest.mark.parametrize("timeout", [-1, 0, float("nan"), float("inf")])
+def test_plan_refuses_a_timeout_that_is_not_positive(panda, timeout):
+    with pytest.raises(ArmfilterError, match="timeout must be a positive number"):
+        plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, timeout=timeout)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["demo", "--seeds", "0"], "--seeds: must be a positive integer, got 0"),
+    (["generate", "--out", "x", "--workers", "0"], "--workers: must be a positive integer, got 0"),
+    (["generate", "--out", "x", "--workers", "-3"], "--workers: must be a positive integer, got -3"),
+    (["check", "--states", "-5"], "--states: must be a positive integer, got -5"),
+])
+def test_command_line_numbers_are_checked_with_the_options_name(args, message):
+    out = cli(*args)
+    assert out.returncode == 2 and message in out.stderr
+
+
+# 8 --------------------------------------------------------------- messages that name the fault
+@pytest.mark.parametrize("content, message", [
+    ({"obstacles": [{"kind": "box", "name": "b"}]}, "obstacles[0]: missing field(s) ['size', 'position']"),
+    ([{"kind": "box"}], "a scene must be a JSON object with 'obstacles', got list"),
+    ({"obstacles": [{"kind": "box", "size": "big", "position": [0, 0, 0]}]}, "size must be 3 finite numbers, got 'big'"),
+    ({"obstacles": [{"kind": "box", "size": [1, 1, 1], "position": [0, 0, 0], "colour": "red"}]},
+     "unknown field(s) ['colour']"),
+])
+def test_scene_file_errors_name_the_file_and_field(tmp_path, content, message):
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(content))
+    with pytest.raises(SceneFormatError) as e:
+        Scene.load(path)
+    assert str(path) in str(e.value) and message in str(e.value)
+
+
+def test_a_text_file_given_as_a_model_gets_one_clear_line(tmp_path):
+    path = tmp_path / "notes.pt"
+    path.write_text("not a model\n")
+    out = cli("evaluate", "--model", str(path), "--scenes", str(tmp_path))
+    assert out.returncode == 2
+    assert out.stderr.strip() == f"armfilter: error: {path}: not a readable checkpoint (not a complete torch archive)"
+
+
+# 9 --------------------------------------------------------------- bugs are not dressed as input errors
+def test_the_command_line_shows_a_traceback_for_a_bug(monkeypatch):
+    import armfilter.cli
+
+    def broken(args):
+        raise ValueError("an internal bug")
+
+    monkeypatch.setattr(armfilter.cli, "cmd_robots", broken)
+    with pytest.raises(ValueError, match="an internal bug"):
+        main(["robots"])
+
+
+# 13 -------------------------------------------------------------- options checked when given
+def test_make_setup_checks_sampler_options_at_once(panda):
+    checker = ExactChecker(panda, DEMO_SCENE)
+    with pytest.raises(ArmfilterError, match=r"unknown option\(s\) \['bacth'\]"):
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter", checker=checker, bacth=64)
+    with pytest.raises(ArmfilterError, match="mode 'exact' has no prefilter sampler"):
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker, batch=64)
+    with pytest.raises(ArmfilterError, match="batch must be a positive integer"):
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter", checker=checker, batch=0)
+
+
+# 14 -------------------------------------------------------------- one place for each rule
+def test_the_robot_fingerprint_is_compared_in_one_place():
+    sources = [p for p in list((REPO / "armfilter").rglob("*.py")) + list((REPO / "planners").rglob("*.py"))]
+    comparing = [p.name for p in sources if "fingerprint !=" in p.read_text() or "!= robot.fingerprint" in p.read_text()]
+    assert comparing == ["features.py"]
+
+
+# 15 -------------------------------------------------------------- one median
+def test_the_median_of_an_even_number_of_runs_is_the_middle_mean():
+    stats = time_statistics([0.107, 0.909])
+    assert stats["median_s"] == pytest.approx(0.508) and stats["mean_s"] == pytest.approx(0.508)
+    assert time_statistics([3.0, 1.0, 2.0])["median_s"] == 2.0
+
+
+# fuzz ------------------------------------------------------------ malformed files and states
+def malformed_scenes(rng, n):
+    """n malformed scene documents: valid ones with one part broken in one of many ways."""
+    good = Scene.random(0).to_dict()
+    junk = [None, True, 0, -1, 1e400, "x", "", [], {}, [1], [[1, 2, 3]], {"a": 1}, float("nan"), [None] * 3,
+            "1,2,3", [1, 2], [1, 2, 3, 4, 5], [0, 0, 0, 0], [True, False, True]]
+    for k in range(n):
+        doc = json.loads(json.dumps(good))
+        target = rng.integers(6)
+        value = junk[rng.integers(len(junk))]
+        if target == 0:
+            doc = value
+        elif target == 1:
+            doc["obstacles"] = value
+        elif target == 2:
+            doc["workspace"] = value
+        elif target == 3:
+            doc["allowed_pairs"] = value
+        else:
+            ob = doc["obstacles"][rng.integers(len(doc["obstacles"]))]
+            field = ["kind", "size", "position", "orientation", "name", "extra"][rng.integers(6)]
+            if rng.random() < 0.2:
+                ob.pop(field, None)
+            else:
+                ob[field] = value
+        yield doc
+
+
+def moveit_form(doc):
+    """A malformed scene document in the shape of a MoveIt planning scene (a YAML mapping)."""
+    if not isinstance(doc, dict) or not isinstance(doc.get("obstacles"), list):
+        return {"world": {"collision_objects": doc}}
+    objects = []
+    for ob in doc["obstacles"]:
+        if not isinstance(ob, dict):
+            objects.append(ob)
+            continue
+        objects.append({"id": ob.get("name"), "primitives": [{"type": ob.get("kind"), "dimensions": ob.get("size")}],
+                        "primitive_poses": [{"position": ob.get("position"), "orientation": ob.get("orientation")}]})
+    return {"world": {"collision_objects": objects}, "allowed_collision_matrix": doc.get("allowed_pairs")}
+
+
+def test_fuzz_malformed_scene_files_get_only_scene_format_errors(tmp_path):
+    rng = np.random.default_rng(0)
+    outcomes = {"refused": 0, "accepted": 0}
+    for k, doc in enumerate(malformed_scenes(rng, 120)):
+        for suffix, text in ((".json", json.dumps(doc)), (".yaml", yaml.safe_dump(moveit_form(doc)))):
+            path = tmp_path / f"s{k}{suffix}"
+            path.write_text(text)
+            try:
+                scene = Scene.load(path) if suffix == ".json" else Scene.from_moveit(path)
+            except SceneFormatError as e:
+                assert str(path) in str(e) or "obstacle" in str(e)
+                outcomes["refused"] += 1
+            else:
+                # Accepted only if it is a real scene: every obstacle a finite, positive primitive.
+                for ob in scene.obstacles:
+                    assert np.isfinite(ob.size).all() and min(ob.size) > 0 and np.isfinite(ob.position).all()
+                outcomes["accepted"] += 1
+    for k, raw in enumerate([b"\xff\xfe\x00garbage", b"{", b"[1, 2", b"key: [unclosed", b"\t- : -"]):
+        for suffix in (".json", ".yaml"):
+            path = tmp_path / f"raw{k}{suffix}"
+            path.write_bytes(raw)
+            with pytest.raises(SceneFormatError):
+                Scene.load(path) if suffix == ".json" else Scene.from_moveit(path)
+            outcomes["refused"] += 1
+    assert sum(outcomes.values()) >= 200 and outcomes["refused"] >= 150
+
+
+def test_fuzz_malformed_states_get_only_invalid_state_errors_or_false(panda):
+    from armfilter.robot import InvalidStateError
+
+    checker = ExactChecker(panda, Scene.random(1))
+    prefilter = Prefilter.load("panda", robot=panda)
+    prefilter.set_scene(checker.scene)
+    rng = np.random.default_rng(1)
+    good = panda.sample(1, 0)[0]
+    bad_values = [np.nan, np.inf, -np.inf, 1e300, -1e300, 7.0, -7.0]
+    cases = []
+    for k in range(200):
+        q = good.copy()
+        kind = k % 5
+        if kind == 0:
+            q[rng.integers(7)] = bad_values[rng.integers(len(bad_values))]
+            cases.append(q.tolist())
+        elif kind == 1:
+            cases.append(q[: rng.integers(0, 7)].tolist() if rng.random() < 0.5 else q.tolist() + [0.0])
+        elif kind == 2:
+            cases.append(["a"] * 7 if rng.random() < 0.5 else [None] * 7)
+        elif kind == 3:
+            cases.append([q.tolist(), q.tolist()])  # two states where one is expected (a batch elsewhere)
+        else:
+            q[rng.integers(7)] = panda.upper[0] + rng.uniform(0.01, 3)  # outside a limit
+            cases.append(q.tolist())
+    for values in cases:
+        try:
+            answer = checker.state_is_valid(values)
+        except InvalidStateError:
+            pass
+        else:
+            assert answer is False, values  # never True for an invalid state
+        if values and isinstance(values[0], list):
+            continue  # a batch of two valid states for the batch calls
+        for call in (lambda: checker.is_valid(np.array(values, dtype=object)), lambda: prefilter.predict(values)):
+            with pytest.raises(ArmfilterError):
+                call()
