@@ -96,6 +96,10 @@ class Prefilter:
         self.predict(self.robot.sample(states, seed))
         return time.perf_counter() - start
 
+    PREDICT_PRECISION = "float32"
+    """The precision of `predict` (the compiled path); `precision` applies to predict_reference
+    and `fast` (the batched torch path that evaluation uses)."""
+
     def predict(self, q) -> np.ndarray:
         """(N, n_bodies) float32 predicted depths for joint states q (N, dof).
 

@@ -21,6 +21,7 @@ from armfilter import Robot
 from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
 from armfilter.io import write_atomic
+from armfilter.machine import this_machine
 from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
 from experiments.ompl_log import logs_to_sqlite
@@ -113,6 +114,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     robot = Robot.load("panda")
     prefilter = Prefilter.load("panda", robot=robot)
+    machine = this_machine().describe(threads=prefilter.threads, precision=prefilter.PREDICT_PRECISION)
+    print(machine)
     checker = ExactChecker(robot, Scene(()))
     logs = []
     for family, i, scene, start, goal in mbm_problems(Path(args.problems), args.families, id_list(args.ids), robot):
@@ -125,7 +128,7 @@ def main(argv=None) -> int:
     database.unlink(missing_ok=True)
     runs = logs_to_sqlite(logs, database)
     table_md, table = summary(database)
-    write_atomic(out / "summary.md", table_md.encode())
+    write_atomic(out / "summary.md", f"{machine}\n\n{table_md}".encode())
     figure(table, out / "summary.png")
     print(table_md)
     print(f"{runs} runs from {len(logs)} logs in {database} (open it in Planner Arena)")

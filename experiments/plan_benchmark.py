@@ -190,7 +190,7 @@ def main(argv=None) -> int:
 
     robot = Robot.load("panda")
     prefilter = Prefilter.load(args.model, robot=robot)
-    machine = this_machine().describe(threads=prefilter.threads, precision=prefilter.precision)
+    machine = this_machine().describe(threads=prefilter.threads, precision=prefilter.PREDICT_PRECISION)
     print(machine)
     root = Path(args.problems)
     problems = list(mbm_problems(root, args.families, id_list(args.ids), robot) if root.is_dir()

@@ -46,7 +46,7 @@ def run(args) -> int:
     checker = ExactChecker(robot, DEMO_SCENE)
     from armfilter.machine import this_machine
 
-    print(this_machine().describe(threads=prefilter.threads, precision=prefilter.precision))
+    print(this_machine().describe(threads=prefilter.threads, precision=prefilter.PREDICT_PRECISION))
     print(f"Panda, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): hand from the lower to the "
           f"upper shelf compartment; RRT-Connect, {args.seeds} seeds per mode, medians")
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")

@@ -97,6 +97,7 @@ def test_compare_planners_writes_ompl_logs_and_a_planner_arena_database(tmp_path
     assert con.execute("SELECT count(*) FROM runs WHERE solved = 1").fetchone()[0] == 8
     assert con.execute("SELECT count(*) FROM enums WHERE name = 'status'").fetchone()[0] > 5
     assert "| RRTConnect | prefilter | 2 |" in (tmp_path / "summary.md").read_text()
+    assert (tmp_path / "summary.md").read_text().startswith("CPU: ")
     # The schema OMPL's benchmark documentation gives, and the views its statistics script adds.
     schema = {
         "experiments": {"id", "name", "totaltime", "timelimit", "memorylimit", "runcount", "version", "hostname",
