@@ -429,6 +429,11 @@ class ExactChecker:
                 todo.append((mid + r, hi))
         return MotionCertificate(True, None, self.checks - before)
 
+    def forget_certificates(self) -> None:
+        """Drop the remembered certified motions (a benchmark does this between runs, so no run
+        is answered from another's certificates)."""
+        self._certified.clear()
+
     def certified_fraction(self, a, b) -> float:
         """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:
         all of it; 0.0 when the start itself collides), by stepping from the start."""

@@ -51,9 +51,13 @@ def run(args) -> int:
           f"upper shelf compartment; RRT-Connect, {args.seeds} seeds per mode, medians")
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")
     best = None
+    def run_once(mode: str, seed: int):
+        checker.forget_certificates()  # each run pays for its own gate
+        return plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, checker=checker,
+                    timeout=args.timeout, seed=seed)
+
     for mode in DEMO_MODES:
-        results = [plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, checker=checker,
-                        timeout=args.timeout, seed=s) for s in range(args.seeds)]
+        results = [run_once(mode, s) for s in range(args.seeds)]
         solved = [r for r in results if r.solved]
         valid = sum(r.dense_check.valid for r in solved)
         print(f"{mode:20s} {len(solved):>3d}/{len(results):<3d} {np.median([r.planning_seconds for r in results]):8.3f} "

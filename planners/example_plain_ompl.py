@@ -73,7 +73,9 @@ def main(argv: list[str]) -> int:
     for i in range(robot.dof):
         start[i], goal[i] = float(start_values[i]), float(goal_values[i])
     setup.setStartAndGoalStates(start, goal)
-    setup.setPlanner(og.RRTConnect(si))
+    rrt = og.RRTConnect(si)
+    rrt.setRange(1.0)  # radians; OMPL's default for the Panda (2.68) plans several times slower here
+    setup.setPlanner(rrt)
     solved = setup.solve(10.0) and setup.haveExactSolutionPath()
     if not solved:
         print("no path found in 10 s")

@@ -32,6 +32,10 @@ NETWORK_MODES = ("prefilter", "lazy", "lazy+prefilter")
 LAZY_SEARCH_SHARE = 0.25
 """The share of `plan`'s timeout the lazy modes' network-decided search may use before an exact
 search takes over with the rest (so a misleading network costs time, never completeness)."""
+LAZY_AFTER = 0.05
+"""Seconds the lazy modes search with exact motion checks before the network decides motions:
+problems an exact search solves at once never pay for predictions (or for repairing what the
+network missed), and the network takes over where the search is long."""
 LAZY_THRESHOLD = 0.0
 """Metres: in the lazy modes a state on a motion whose predicted depth is above this is checked
 exactly (0: predicted touching; what the network misses, the gate catches)."""
@@ -269,8 +273,25 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     return None, repaired, dense
 
 
+def _lazy_search(setup, budget: float, lazy_after: float) -> tuple[bool, bool]:
+    """The lazy modes' search: exact (OMPL's own motion validator, as plain OMPL) for the first
+    `lazy_after` seconds, then, if no path was found, the same planner goes on (its trees kept)
+    with the network deciding motions, until `budget` seconds in all.
+    Returns (solved, whether the network decided motions)."""
+    si, network = setup.getSpaceInformation(), setup.armfilter.motion
+    start = time.perf_counter()
+    if lazy_after > 0:
+        si.setMotionValidator(oc.ob.DiscreteMotionValidator(si))
+        solved = bool(setup.solve(min(lazy_after, budget))) and setup.haveExactSolutionPath()
+        si.setMotionValidator(network)
+        if solved:
+            return True, False
+    remaining = budget - (time.perf_counter() - start)
+    return remaining > 0 and bool(setup.solve(remaining)) and setup.haveExactSolutionPath(), True
+
+
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
-         timeout: float = 10.0, simplify: bool = False, **options) -> PlanResult:
+         timeout: float = 10.0, simplify: bool = False, lazy_after: float = LAZY_AFTER, **options) -> PlanResult:
     """Plan, verify the path with the exact gate and repair what fails; the path comes back as
     a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
     found) returns only paths that pass armfilter.paths.check_path with the setup's guarantee.
@@ -287,11 +308,14 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
     pf = ctx.prefilter
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     t0 = time.perf_counter()
-    status = setup.solve(timeout * LAZY_SEARCH_SHARE if mode.startswith("lazy") else timeout)
-    solved = bool(status) and setup.haveExactSolutionPath()
+    network_decided = False
+    if mode.startswith("lazy"):
+        solved, network_decided = _lazy_search(setup, timeout * LAZY_SEARCH_SHARE, lazy_after)
+    else:
+        solved = bool(setup.solve(timeout)) and setup.haveExactSolutionPath()
     if solved and simplify:
         setup.simplifySolution()
-    elif solved and mode.startswith("lazy"):  # one cheap shortcut pass, with network motion checks
+    elif solved and network_decided:  # one cheap shortcut pass, with network motion checks
         oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
     path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
     repaired, dense, fell_back = 0, None, False

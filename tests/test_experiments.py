@@ -49,12 +49,15 @@ def test_network_speed_tiny(tmp_path):
 def test_plan_benchmark_tiny(tmp_path):
     out = tmp_path / "bench"
     code = plan_benchmark.main(["--problems", str(mbm_dir()), "--families", "table_under_pick", "--ids", "1",
-                                "--seeds", "1", "--modes", "exact", "prefilter", "--timeout", "20", "--out", str(out)])
+                                "--seeds", "1", "--modes", "exact-default", "exact", "prefilter", "--timeout", "20",
+                                "--out", str(out)])
     assert code == 0
     data = json.loads((tmp_path / "bench.json").read_text())
-    assert {r["mode"] for r in data["runs"]} == {"exact", "prefilter"}
+    assert {r["mode"] for r in data["runs"]} == {"exact-default", "exact", "prefilter"}
+    # Each run pays for its own gate: the same path certified by an earlier run is certified again.
+    assert all(r["gate_states"] > 0 for r in data["runs"] if r["mode"] == "exact")
     for r in data["runs"]:
-        assert r["solved"] and r["dense_valid"]
+        assert r["solved"] and (r["dense_valid"] or r["mode"] == "exact-default")
     entry = data["summary"]["all"]["prefilter"]
     assert {"success_rate", "median_s", "mean_s", "p95_s", "speedup_mean", "speedup_median_ci95"} <= set(entry)
     assert (tmp_path / "bench.png").stat().st_size > 5000

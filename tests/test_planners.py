@@ -149,7 +149,7 @@ def test_every_returned_path_is_densely_valid(panda, prefilter, family):
     for i, mode in [(1, "exact"), (2, "prefilter"), (3, "lazy"), (4, "lazy+prefilter")]:
         scene, start, goal = problem(panda, family, i)
         result = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker,
-                      timeout=20, seed=i)
+                      timeout=20, seed=i, lazy_after=0)  # lazy modes: the network decides from the start
         if result.solved:
             assert result.dense_check.valid, (family, i, mode, result.dense_check)
             assert np.allclose(result.path[0], start) and np.allclose(result.path[-1], goal)
@@ -324,7 +324,7 @@ def test_lazy_mode_is_safe_with_a_network_that_is_always_wrong(panda, depth):
     prefilter = blind(Prefilter.load("panda", robot=panda), depth)
     for seed in range(3):
         result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
-                      timeout=20)
+                      timeout=20, lazy_after=0)  # the network decides from the start
         assert result.solved
         assert result.dense_check.valid and check_path(ExactChecker(panda, scene), result.path).valid
         assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0
@@ -342,6 +342,22 @@ def test_lazy_mode_with_the_shipped_model_on_a_thin_plate(panda):
     prefilter = Prefilter.load("panda", robot=panda)
     for seed in range(3):
         result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
-                      timeout=20)
+                      timeout=20, lazy_after=0)  # the network decides from the start
         assert result.solved and result.dense_check.valid
         assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0
+
+
+@needs_mbm
+def test_lazy_hands_over_to_the_network_only_when_the_exact_search_is_slow(panda, prefilter):
+    """An easy problem solved by the exact phase: the lazy mode returns exact's path and makes no
+    prediction; with lazy_after=0 the network decides from the start; with a long exact phase
+    the network is never asked."""
+    scene, start, goal = problem(panda, "table_pick", 1)
+    exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), seed=0)
+    assert exact.solved and exact.planning_seconds < 1.0
+    long_exact_phase = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, seed=0, lazy_after=5.0,
+                            checker=ExactChecker(panda, scene))
+    assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
+    network = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, seed=0, lazy_after=0,
+                   checker=ExactChecker(panda, scene))
+    assert network.solved and network.dense_check.valid and network.network_states > 0

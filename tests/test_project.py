@@ -4,6 +4,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 from conftest import REPO
 
 
@@ -45,8 +47,12 @@ def test_every_python_block_of_the_readme_runs_as_written(tmp_path):
     assert "Info:" not in out.stdout  # OMPL's log lines are off in the example
 
 
-def test_plain_ompl_example_file_plans_and_certifies(tmp_path):
+@pytest.mark.parametrize("problems", ["mbm", "none"])
+def test_plain_ompl_example_file_plans_and_certifies(tmp_path, problems):
+    """On the MBM problem when the files are there, on the built-in demo problem when not."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
+    if problems == "none":
+        env["ARMFILTER_MBM"] = str(tmp_path / "absent")
     out = subprocess.run([sys.executable, "-m", "planners.example_plain_ompl"], cwd=tmp_path, capture_output=True,
                          text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
