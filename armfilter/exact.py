@@ -15,7 +15,8 @@ import torch
 from .broadphase import BASE, OBSTACLE, SPHERE, Broadphase
 from .bullet import pb
 from .geometry import boxes_overlap
-from .motion_bound import pair_weights
+from .motion_bound import (body_joint, certified_stretches, growth_terms, joint_radii, local_rates, pair_moving_body,
+                           pair_starts, pair_weights, stretch)
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from .scene import Obstacle, Scene
 
@@ -118,6 +119,17 @@ def _motion_key(a, b) -> bytes:
 
 
 @dataclass(frozen=True)
+class _Motion:
+    """A straight motion a -> a + delta and its per-pair bound terms (see ExactChecker._reach)."""
+    a: np.ndarray
+    delta: np.ndarray
+    abs_delta: np.ndarray
+    span: float
+    speed: np.ndarray
+    rise: np.ndarray
+
+
+@dataclass(frozen=True)
 class MotionCertificate:
     valid: bool
     """True: no state of the whole motion penetrates anything (continuous, not sampled)."""
@@ -156,6 +168,10 @@ class ExactChecker:
         self.pair_queries = 0
         """Number of exact (pybullet) pair distance queries so far."""
         self._lower, self._upper = robot.lower - LIMIT_TOLERANCE, robot.upper + LIMIT_TOLERANCE
+        self._radii = joint_radii(robot)
+        self._joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))], dtype=np.int64)
+        self._axes = robot.kinematic_arrays()[2]
+        self._rates = np.empty((robot.dof + 1, len(robot.bodies)))
         self.scene = scene
 
     @property
@@ -202,7 +218,10 @@ class ExactChecker:
                 queries.append([(la, self.world.robot_id, lb) for la, lb in self._self_pairs[(first, second)]])
         self._queries = queries
         self._weights = pair_weights(self.robot, self.broadphase.pairs)
+        self._starts = pair_starts(self.robot, self.broadphase.pairs)
+        self._moving = pair_moving_body(self.broadphase.pairs)
         self._gap_buffer = np.empty(len(queries))
+        self._rate_buffer, self._bound_buffer = np.empty(len(queries)), np.empty(len(queries))
 
     def __enter__(self):
         return self
@@ -352,36 +371,43 @@ class ExactChecker:
         return not self._collides(q, self.broadphase.gaps(q, self._gap_buffer))
 
     # ------------------------------------------------------------------ certified motions
-    def _reach(self, a: np.ndarray, delta: np.ndarray, speed: np.ndarray, t: float, need: float) -> float:
+    def _reach(self, motion: _Motion, t: float, need: float) -> float:
         """How far (in t) around the state a + t * delta the motion is certified, at most
-        `need`; -1 at a penetration. speed[p]: pair p's distance change per unit of t."""
+        `need`; -1 at a penetration. A pair at distance d is certified for every tau with
+        min(speed tau, A tau + B tau^2 / 2) <= d (armfilter.motion_bound)."""
         self.checks += 1
-        q = a + t * delta
-        enough = need * speed
-        gaps = self.broadphase.gaps(q, self._gap_buffer, enough)
-        short = np.flatnonzero(gaps < enough)
+        q = motion.a + t * motion.delta
+        speed, rise = motion.speed, motion.rise
+        gaps = self.broadphase.gaps(q, self._gap_buffer, need * speed)
+        bp = self.broadphase
+        local_rates(bp._pos, bp._rot, bp._centre, bp.half, self._axes, self._radii, self._joint_of,
+                    motion.abs_delta, self._rates)
+        rate, bound = self._rate_buffer, self._bound_buffer
+        certified_stretches(gaps, speed, rise, self._rates, self._starts, self._moving, rate, bound)
+        short = np.flatnonzero(bound < need)
         if len(short) == 0:
             return need
         self.world.set_state(q.tolist())
-        bound = gaps[short] / speed[short]  # what each pair's box bound certifies
         reach = need
-        for k in np.argsort(bound):
-            if bound[k] >= reach:  # this and every later pair certify `reach` already
-                break
+        for k in np.argsort(bound[short]):
             p = short[k]
-            cap = float(reach * speed[p])
+            if bound[p] >= reach:  # this and every later pair certify `reach` already
+                break
+            cap = float(min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach))
             d = self._distance(p, cap)
             if d < 0.0:
                 return -1.0
             if d < cap:
-                reach = max(d, gaps[p]) / speed[p]
+                reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
         return reach
 
-    def _motion(self, a, b):
+    def _motion(self, a, b) -> _Motion:
         a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
         delta = b - a
-        speed = np.maximum(self._weights @ np.abs(delta), 1e-12)  # metres per unit of t, per pair
-        return a, delta, float(np.abs(delta).max()), speed
+        abs_delta = np.abs(delta)
+        speed = np.maximum(self._weights @ abs_delta, 1e-12)  # metres per unit of t, per pair
+        rise = growth_terms(self._radii, self._joint_of, abs_delta)[self._starts, self._moving]
+        return _Motion(a, delta, abs_delta, float(abs_delta.max()), speed, rise)
 
     def certify_motion(self, a, b) -> MotionCertificate:
         """Whether no state on the straight joint-space motion a -> b penetrates anything
@@ -398,31 +424,31 @@ class ExactChecker:
         key = _motion_key(a, b)
         if key in self._certified:
             return MotionCertificate(True, None, 0)
-        a, delta, span, speed = self._motion(a, b)
+        motion = self._motion(a, b)
         before = self.checks
-        certificate = self._certify(a, delta, span, speed)
+        certificate = self._certify(motion)
         if certificate.valid:
             if len(self._certified) >= CERTIFIED_CACHE:
                 self._certified.clear()
             self._certified.add(key)
         return MotionCertificate(certificate.valid, certificate.collision_at, self.checks - before)
 
-    def _certify(self, a, delta, span, speed) -> MotionCertificate:
+    def _certify(self, motion: _Motion) -> MotionCertificate:
         before = self.checks
-        r_end = self._reach(a, delta, speed, 1.0, 1.0)
+        r_end = self._reach(motion, 1.0, 1.0)
         if r_end < 0:
             return MotionCertificate(False, 1.0, self.checks - before)
         if r_end >= 1.0:
             return MotionCertificate(True, None, self.checks - before)
-        r_start = self._reach(a, delta, speed, 0.0, 1.0 - r_end)
+        r_start = self._reach(motion, 0.0, 1.0 - r_end)
         if r_start < 0:
             return MotionCertificate(False, 0.0, self.checks - before)
         todo = deque([(r_start, 1.0 - r_end)] if r_start < 1.0 - r_end else [])
         while todo:
             lo, hi = todo.popleft()
             mid, half = (lo + hi) / 2, (hi - lo) / 2
-            r = self._reach(a, delta, speed, mid, half)
-            if r < half and r * span < CERTIFY_RESOLUTION:  # a penetration (r < 0) or a graze
+            r = self._reach(motion, mid, half)
+            if r < half and r * motion.span < CERTIFY_RESOLUTION:  # a penetration (r < 0) or a graze
                 return MotionCertificate(False, mid, self.checks - before)
             if r < half:
                 todo.append((lo, mid - r))
@@ -437,11 +463,11 @@ class ExactChecker:
     def certified_fraction(self, a, b) -> float:
         """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:
         all of it; 0.0 when the start itself collides), by stepping from the start."""
-        a, delta, span, speed = self._motion(a, b)
+        motion = self._motion(a, b)
         t = 0.0
         while t < 1.0:
-            r = self._reach(a, delta, speed, t, 1.0 - t)
-            if r * span < CERTIFY_RESOLUTION:
+            r = self._reach(motion, t, 1.0 - t)
+            if r * motion.span < CERTIFY_RESOLUTION:
                 return t
             t += r
         return 1.0

@@ -15,9 +15,19 @@ body's bounding box (whose farthest corner bounds every point of the body), grow
   radii[j, b] = |offset_{j+1} - (offset_{j+1} . a_j) a_j|
                 + sum_{i=j+2..k} |offset_i| + max over corners |v|       (j < k)
 with v in the frame of b's joint k, a_j joint j's axis in its own frame.
+
+At a checked state the bound is tightened with the configuration there (`local_rates`): the
+distance of a body's points from axis j is at most its box's farthest distance d_j from the
+axis now, plus what the joints between j and the body can add while the motion goes on,
+c_j = sum_{j<i<=k} radii[i, b] |dq_i| per unit of t. Over a stretch of length tau on either side
+no point moves farther than A tau + B tau^2 / 2, with A = sum_j |dq_j| min(d_j, radii[j, b]) and
+B = sum_j |dq_j| c_j, nor farther than the configuration-independent bound.
 """
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from .broadphase import SELF, SHAPE_MARGIN
@@ -64,3 +74,77 @@ def pair_weights(robot, pairs) -> np.ndarray:
         else:
             w[p] = radii[:, first]
     return w
+
+
+def pair_starts(robot, pairs) -> np.ndarray:
+    """(P,) the first joint that moves pair p's bodies relative to each other (0 for a body
+    against a static object; the joint after a's own for two bodies a < b)."""
+    return np.array([body_joint(robot, first) + 1 if kind == SELF else 0 for kind, first, _ in pairs], dtype=np.int64)
+
+
+def pair_moving_body(pairs) -> np.ndarray:
+    """(P,) the body whose motion pair p's bound measures (the later body of a self pair)."""
+    return np.array([second if kind == SELF else first for kind, first, second in pairs], dtype=np.int64)
+
+
+def growth_terms(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray) -> np.ndarray:
+    """(dof + 1, n_bodies) suffix sums over joints j >= s of |dq_j| c_j (B above), per motion."""
+    dof, n_bodies = radii.shape
+    out = np.zeros((dof + 1, n_bodies))
+    for b in range(n_bodies):
+        k = joint_of[b]
+        for j in range(k, -1, -1):
+            c = float(radii[j + 1:k + 1, b] @ abs_delta[j + 1:k + 1])
+            out[j, b] = out[j + 1, b] + abs_delta[j] * c
+    return out
+
+
+@numba.njit(cache=True)
+def local_rates(pos, rot, centre, half, axes, radii, joint_of, abs_delta, out):
+    """out[s, b] = sum over joints s <= j <= joint_of[b] of |dq_j| min(d_j, radii[j, b]) (A
+    above), with d_j the largest distance of a corner of body b's box (centre, rot[b], half,
+    grown by SHAPE_MARGIN) from joint j's axis at the state whose frames are pos, rot; the
+    distance from a line is convex, so no point of the box is farther than its farthest corner."""
+    dof = axes.shape[0]
+    corners = np.empty((8, 3))
+    for b in range(centre.shape[0]):
+        k = 0
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                for sz in (-1.0, 1.0):
+                    hx, hy, hz = sx * (half[b, 0] + SHAPE_MARGIN), sy * (half[b, 1] + SHAPE_MARGIN), sz * (half[b, 2] + SHAPE_MARGIN)
+                    for a in range(3):
+                        corners[k, a] = centre[b, a] + rot[b, a, 0] * hx + rot[b, a, 1] * hy + rot[b, a, 2] * hz
+                    k += 1
+        acc = 0.0
+        out[dof, b] = 0.0
+        for j in range(dof - 1, -1, -1):
+            if j <= joint_of[b]:
+                u0 = rot[j, 0, 0] * axes[j, 0] + rot[j, 0, 1] * axes[j, 1] + rot[j, 0, 2] * axes[j, 2]
+                u1 = rot[j, 1, 0] * axes[j, 0] + rot[j, 1, 1] * axes[j, 1] + rot[j, 1, 2] * axes[j, 2]
+                u2 = rot[j, 2, 0] * axes[j, 0] + rot[j, 2, 1] * axes[j, 1] + rot[j, 2, 2] * axes[j, 2]
+                far = 0.0
+                for c in range(8):
+                    v0, v1, v2 = corners[c, 0] - pos[j, 0], corners[c, 1] - pos[j, 1], corners[c, 2] - pos[j, 2]
+                    along = v0 * u0 + v1 * u1 + v2 * u2
+                    far = max(far, v0 * v0 + v1 * v1 + v2 * v2 - along * along)
+                acc += abs_delta[j] * min(math.sqrt(far), radii[j, b])
+            out[j, b] = acc
+
+
+@numba.njit(cache=True)
+def certified_stretches(gaps, speed, rise, rates, starts, moving, rate, out):
+    """Per pair: rate[p] = A (from local_rates' table) and out[p] = the largest tau with
+    min(speed tau, A tau + rise tau^2 / 2) <= max(gaps[p], 0)."""
+    for p in range(gaps.shape[0]):
+        a = rates[starts[p], moving[p]]
+        rate[p] = a
+        out[p] = stretch(max(gaps[p], 0.0), speed[p], a, rise[p])
+
+
+@numba.njit(cache=True)
+def stretch(d, speed, rate, rise):
+    """The largest tau with min(speed tau, rate tau + rise tau^2 / 2) <= d, for d >= 0: how far
+    on either side of a state a pair at distance d is certified."""
+    quadratic = rate + math.sqrt(rate * rate + 2.0 * rise * d)
+    return max(d / speed, 2.0 * d / quadratic if quadratic > 0.0 else math.inf)

@@ -1,6 +1,7 @@
 """The fast exact primitives against independent references: box bounds vs pybullet's closest
 points, the motion bound vs brute-force point displacements, yes/no answers vs depths."""
 import numpy as np
+import torch
 import pybullet as pb
 import pytest
 
@@ -77,6 +78,66 @@ def test_motion_bound_covers_brute_force_displacements(any_robot):
                     moved = np.linalg.norm(surface_points(checker, body) - start[body], axis=1).max()
                     assert moved <= bound[body] + 1e-9, (body, t, moved, bound[body])
     assert all(radii[body_joint(robot, b) + 1:, b].sum() == 0 for b in range(len(robot.bodies)))
+
+
+def box_points(robot, q, rng_points):
+    """World positions, by torch FK (robot.frames), of points given in each body's box
+    coordinates (-1..1 per axis: corners and interior points)."""
+    pos, rot = (x[0].numpy() for x in robot.frames(torch.as_tensor(np.asarray(q)[None])))
+    out = []
+    for b, body in enumerate(robot.bodies):
+        local = body.reference_offset + rng_points * np.asarray(body.extent) / 2
+        out.append(local @ rot[b].T + pos[b])
+    return out, pos, rot
+
+
+def test_configuration_bound_covers_brute_force_displacements(any_robot):
+    """The bound at a checked state (motion_bound.local_rates, growth_terms) against brute
+    force: no point of a body's box moves farther from its place at q(t0), within
+    |t - t0| <= tau, than A tau + B tau^2 / 2; for two bodies a < b, relative to a's frame, with
+    the joints after a's. (That the boxes hold the collision geometry is the box-bound test.)"""
+    from armfilter.motion_bound import growth_terms, local_rates
+
+    robot = any_robot
+    rng = np.random.default_rng(2)
+    radii = joint_radii(robot)
+    joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))])
+    axes = robot.kinematic_arrays()[2]
+    n = len(robot.bodies)
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+    points = np.concatenate([signs, rng.uniform(-1, 1, size=(40, 3))])
+    tight = 0
+    with ExactChecker(robot, Scene(())) as checker:
+        bp = checker.broadphase
+        for _ in range(40):
+            a = robot.sample(1, rng)[0]
+            b = np.clip(a + rng.uniform(-1.0, 1.0, size=robot.dof), robot.lower, robot.upper)
+            abs_delta = np.abs(b - a)
+            t0 = rng.uniform(0, 1)
+            bp.gaps(a + t0 * (b - a), np.empty(len(bp.pairs)))  # leaves the frames at q(t0) in bp
+            rates = np.empty((robot.dof + 1, n))
+            local_rates(bp._pos, bp._rot, bp._centre, bp.half, axes, radii, joint_of, abs_delta, rates)
+            growth = growth_terms(radii, joint_of, abs_delta)
+            start, pos0, rot0 = box_points(robot, a + t0 * (b - a), points)
+            for tau in (0.01, 0.05, 0.2, 0.5):
+                for t in (t0 - tau, t0 + tau):
+                    if not 0 <= t <= 1:
+                        continue
+                    now, pos, rot = box_points(robot, a + t * (b - a), points)
+                    for body in range(n):
+                        moved = np.linalg.norm(now[body] - start[body], axis=1).max()
+                        static = radii[:, body] @ abs_delta * tau
+                        bound = min(rates[0, body] * tau + growth[0, body] * tau ** 2 / 2, static)
+                        assert moved <= bound + 1e-9, (body, tau, moved, bound)
+                        tight += bound < 0.8 * static
+                        for first in range(body):  # relative to an earlier body's frame
+                            s = body_joint(robot, first) + 1
+                            rel0 = (start[body] - pos0[first]) @ rot0[first]
+                            rel = (now[body] - pos[first]) @ rot[first]
+                            moved = np.linalg.norm(rel - rel0, axis=1).max()
+                            bound = rates[s, body] * tau + growth[s, body] * tau ** 2 / 2
+                            assert moved <= bound + 1e-9, (first, body, tau, moved, bound)
+    assert tight > 100  # the configuration bound is much tighter in many cases
 
 
 def test_yes_no_answers_equal_depths(panda):
