@@ -138,9 +138,11 @@ def cmd_show_voxels(args) -> int:
 
 def cmd_generate(args) -> int:
     from .data import PRESETS, GenerationConfig, generate, print_summary
+    from .scene_families import parse_mix
 
     preset = PRESETS[args.preset]
-    config = GenerationConfig(args.robot, args.envs or preset["envs"], args.states or preset["states"], args.seed)
+    config = GenerationConfig(args.robot, args.envs or preset["envs"], args.states or preset["states"], args.seed,
+                              scenes=parse_mix(args.scenes))
     try:
         manifest = generate(config, args.out, workers=args.workers, executor=args.executor)
     except KeyboardInterrupt:
@@ -264,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1)
     p.add_argument("--executor", choices=["local", "ray"], default="local")
+    p.add_argument("--scenes", default="paper", metavar="MIX",
+                   help="scene families and shares, e.g. paper=0.4,shelf=0.2,table=0.2,bin=0.2 "
+                        "(armfilter.scene_families; default: the paper's random scenes only)")
     p.set_defaults(func=cmd_generate)
     p = sub.add_parser("export-raw", help="write a dataset in the paper's raw float32 record layout")
     p.add_argument("--data", required=True)

@@ -1,6 +1,7 @@
 """Dataset generation: one shard per random environment, deterministic, resumable, local or Ray.
 
-Shard k depends only on (seed, k, robot, config): its scene is Scene.random(scene_seed(seed, k))
+Shard k depends only on (seed, k, robot, config): its scene is drawn from the family the
+config's scene mix gives it (default: the paper's Scene.random) with seed scene_seed(seed, k),
 and its states are drawn from numpy's PCG64 seeded with (seed, k, 1). Every shard is written to
 a temporary name and renamed when complete; `manifest.json` records the config, the robot, the
 feature layout and each shard's checksum and statistics. Running the same generation again
@@ -24,6 +25,7 @@ from .errors import ArmfilterError
 from .io import check_output, write_atomic, write_json
 from .progress import Progress
 from .scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
+from .scene_families import family_of_shard, family_scene
 from .shards import SHARD_FORMAT, Shard, ShardError, read_shard, sha256, shard_bytes
 
 PRESETS = {"small": {"envs": 16, "states": 256}, "paper": {"envs": 4096, "states": 2048}}
@@ -40,6 +42,10 @@ class DatasetError(ArmfilterError):
     """A dataset folder that holds something else than what was asked for."""
 
 
+PAPER_SCENES = (("paper", 1.0),)
+"""The default scene mix: the paper's random scenes only."""
+
+
 @dataclass(frozen=True)
 class GenerationConfig:
     robot: str
@@ -47,15 +53,27 @@ class GenerationConfig:
     states: int
     seed: int = 0
     resolution: float = 0.04
+    scenes: tuple[tuple[str, float], ...] = PAPER_SCENES
+    """The scene families (armfilter.scene_families) shards draw from and their shares."""
 
     def __post_init__(self):
         if self.envs <= 0 or self.states <= 0:
             raise ArmfilterError(f"envs and states must be positive, got {self.envs}, {self.states}")
+        from .scene_families import FAMILIES
+
+        if not self.scenes or any(name not in FAMILIES or not share > 0 for name, share in self.scenes):
+            raise ArmfilterError(f"scenes must be (family, share) pairs with families from {FAMILIES} and "
+                                 f"positive shares, got {self.scenes!r}")
 
     def describe(self) -> dict:
-        """Everything the shards depend on, including the generator's fixed choices."""
-        return {**asdict(self), "shard_format": SHARD_FORMAT, "workspace": PAPER_WORKSPACE,
-                "keep_out": BASE_KEEP_OUT, "generator": "Scene.random"}
+        """Everything the shards depend on, including the generator's fixed choices. The paper's
+        scenes alone are described as before scene families existed (old datasets still match)."""
+        out = {**asdict(self), "shard_format": SHARD_FORMAT, "workspace": PAPER_WORKSPACE,
+               "keep_out": BASE_KEEP_OUT, "generator": "Scene.random"}
+        del out["scenes"]
+        if self.scenes != PAPER_SCENES:
+            out.update(generator="armfilter.scene_families", scenes=[list(p) for p in self.scenes])
+        return out
 
     @property
     def digest(self) -> str:
@@ -106,7 +124,8 @@ def make_shard(config: GenerationConfig, k: int) -> tuple[int, bytes, dict]:
     ctx = _worker_context(config)
     robot, checker, grid, builder = ctx["robot"], ctx["checker"], ctx["grid"], ctx["builder"]
     start = time.perf_counter()
-    scene = Scene.random(scene_seed(config.seed, k))
+    family = family_of_shard(config.scenes, config.seed, k)
+    scene = family_scene(family, scene_seed(config.seed, k))
     q = robot.sample(config.states, np.random.default_rng([config.seed, k, 1]))
     checker.scene = scene
     depths = checker.depths(q)
@@ -118,9 +137,13 @@ def make_shard(config: GenerationConfig, k: int) -> tuple[int, bytes, dict]:
     index, value = grid.export_values()
     meta = {"format": SHARD_FORMAT, "index": k, "config": config.digest, "robot": robot.fingerprint,
             "scene_seed": scene_seed(config.seed, k), "probes": probes}
+    if config.scenes != PAPER_SCENES:
+        meta["scene_family"] = family
     data = shard_bytes(Shard(meta, scene, q, depths, index, value))
     stats = shard_stats(depths, probes)
     stats["seconds"] = {"labels": labelled - start, "voxels_and_write": time.perf_counter() - labelled}
+    if config.scenes != PAPER_SCENES:
+        stats["scene_family"] = family
     return k, data, stats
 
 
