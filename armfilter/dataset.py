@@ -13,6 +13,7 @@ import torch
 
 from .data import MANIFEST, DatasetError, shard_name
 from .errors import ArmfilterError
+from .fastpath import SparseInputs, sparse_inputs
 from .features import FeatureBuilder, FeatureLayout, require_robot
 from .robot import Robot
 from .scene import Scene
@@ -62,8 +63,8 @@ class Dataset:
         n_test = max(1, math.ceil(len(order) * test_fraction))
         return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
 
-    def load(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Environment k: inputs (S, dim) float32, labels (S, n_bodies) float32, states (S, dof)."""
+    def _open(self, k: int):
+        """Shard k checked against the manifest, with its scene and voxels in the builder's grid."""
         entry = self.manifest["shards"].get(str(k))
         path = self.folder / shard_name(k)
         if entry is None or not path.is_file() or sha256(path) != entry["sha256"]:
@@ -72,7 +73,18 @@ class Dataset:
         grid = self.builder.grid
         grid.scene = shard.scene
         grid.import_values(shard.voxel_index, shard.voxel_value)
+        return shard
+
+    def load(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Environment k: inputs (S, dim) float32, labels (S, n_bodies) float32, states (S, dof)."""
+        shard = self._open(k)
         return self.builder(shard.q), shard.depths.astype(np.float32), shard.q
+
+    def load_sparse(self, k: int) -> tuple[SparseInputs, np.ndarray]:
+        """Environment k's inputs without their free voxels (armfilter.fastpath.SparseInputs) and
+        its labels: what training reads, several times cheaper to build than `load`'s."""
+        shard = self._open(k)
+        return sparse_inputs(self.builder, shard.q), shard.depths.astype(np.float32)
 
     def arrays(self, envs: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """All inputs and labels of `envs`, concatenated."""
@@ -80,27 +92,34 @@ class Dataset:
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
     def batches(self, envs: list[int], batch_size: int = 1024, shuffle: bool = True, seed: int = 0,
-                pool: int = 8) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
-        """(inputs, labels) torch batches over `envs`.
+                pool: int = 8, sparse: bool = False) -> Iterator[tuple]:
+        """(inputs, labels) batches over `envs`: torch (B, dim) float32 inputs, or with sparse=True
+        SparseInputs (what training reads: no free voxel is built), and torch labels.
 
         With shuffle, environments come in a seeded random order and the states of `pool`
         environments at a time are mixed, so every batch draws from several environments.
         """
         rng = np.random.default_rng(seed)
         order = rng.permutation(envs) if shuffle else list(envs)
-        carry_x, carry_y = np.zeros((0, self.layout.dim), np.float32), np.zeros((0, len(self.layout.bodies)), np.float32)
+        carry = None
         for start in range(0, len(order), pool):
-            x, y = self.arrays(list(order[start:start + pool]))
-            x, y = np.concatenate([carry_x, x]), np.concatenate([carry_y, y])
-            if shuffle:
-                perm = rng.permutation(len(x))
-                x, y = x[perm], y[perm]
-            full = len(x) // batch_size * batch_size
+            group = [self.load_sparse(k) if sparse else self.load(k)[:2] for k in order[start:start + pool]]
+            parts = ([carry] if carry is not None else []) + group
+            x = SparseInputs.concatenate([p[0] for p in parts]) if sparse else np.concatenate([p[0] for p in parts])
+            y = np.concatenate([p[1] for p in parts])
+            rows = rng.permutation(len(y)) if shuffle else np.arange(len(y))
+            full = len(y) // batch_size * batch_size
             for b in range(0, full, batch_size):
-                yield torch.from_numpy(x[b:b + batch_size]), torch.from_numpy(y[b:b + batch_size])
-            carry_x, carry_y = x[full:], y[full:]
-        if len(carry_x):
-            yield torch.from_numpy(carry_x), torch.from_numpy(carry_y)
+                yield _select(x, rows[b:b + batch_size], sparse), torch.from_numpy(y[rows[b:b + batch_size]])
+            carry = (_select(x, rows[full:], sparse, torch_out=False), y[rows[full:]])
+        if carry is not None and len(carry[1]):
+            yield _select(carry[0], np.arange(len(carry[1])), sparse), torch.from_numpy(carry[1])
+
+
+def _select(x, rows: np.ndarray, sparse: bool, torch_out: bool = True):
+    if sparse:
+        return x.take(rows)
+    return torch.from_numpy(x[rows]) if torch_out else x[rows]
 
 
 # ---------------------------------------------------------------------- the paper's raw layout

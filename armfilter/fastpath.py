@@ -17,6 +17,7 @@ FastNet.head.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -116,16 +117,12 @@ def _axpy(y, a, x, n):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _gather_row(q, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
-                w_voxel, pos, rot, corners, pose, out):
-    """One state: its pose and origin values into pose (n_bodies * 10,), its patch corners (as
-    indices into values) into corners (n_bodies, 3), and the voxel part of W x (the free sum
-    already in out) added to out. Returns 0, 1 if a needed voxel is not computed yet, 2 if a
-    patch leaves the grid."""
+def _place(q, offsets, terms, tool, ref, sizes, max_index, resolution, side, pos, rot, corners, pose):
+    """One state's pose and origin values into pose (n_bodies * 10,) and its patch corners (as
+    indices into the voxel array) into corners (n_bodies, 3). Returns 0, or 2 if a patch
+    leaves the grid."""
     n_bodies = ref.shape[0]
     _frames(q, offsets, terms, tool, n_bodies, pos, rot)
-    width = out.shape[0]
-    side = values.shape[0]
     for b in range(n_bodies):
         p = 10 * b
         for a in range(3):
@@ -136,7 +133,17 @@ def _gather_row(q, offsets, terms, tool, ref, sizes, starts, values, not_free, m
             pose[p + 7 + a] = (corners[b, a] - max_index) * resolution
             if corners[b, a] < 0 or corners[b, a] + sizes[b] > side:
                 return 2
-    for b in range(n_bodies):
+    return 0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _not_free(values, not_free, corners, sizes, starts, free, cols, vals):
+    """The voxel inputs of one state (patches at `corners`) that differ from the free value:
+    their columns among the voxel inputs into cols and their value minus the free one into
+    vals. Returns how many, or -1 if a needed voxel is not computed yet."""
+    side = values.shape[0]
+    count = 0
+    for b in range(sizes.shape[0]):
         s, x, y, z = sizes[b], corners[b, 0], corners[b, 1], corners[b, 2]
         for i in range(s):
             for j in range(s):
@@ -152,9 +159,52 @@ def _gather_row(q, offsets, terms, tool, ref, sizes, starts, values, not_free, m
                     v = values[x + i, y + j, z + m]
                     if v != free:
                         if v != v:  # NaN: not computed yet
-                            return 1
-                        _axpy(out, v - free, w_voxel[c + m], width)
-    return 0
+                            return -1
+                        cols[count], vals[count] = c + m, v - free
+                        count += 1
+    return count
+
+
+def _gather_rows(qs, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
+                 w_voxel, pose, corners, out):
+    """Per state: pose and corners (_place) and the voxel part of W x added to its row of out
+    (the free sum already there). Returns the worst status: 0, 1 (a voxel not computed yet) or
+    2 (a patch outside the grid)."""
+    n_bodies = ref.shape[0]
+    status = np.zeros(max(qs.shape[0], 1), dtype=np.int64)
+    width = out.shape[1]
+    for n in numba.prange(qs.shape[0]):
+        pos, rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
+        cols, vals = np.empty(w_voxel.shape[0], dtype=np.int64), np.empty(w_voxel.shape[0], dtype=np.float32)
+        status[n] = _place(qs[n], offsets, terms, tool, ref, sizes, max_index, resolution, values.shape[0], pos, rot,
+                           corners[n], pose[n])
+        if status[n] == 0:
+            count = _not_free(values, not_free, corners[n], sizes, starts, free, cols, vals)
+            if count < 0:
+                status[n] = 1
+            for e in range(count):
+                _axpy(out[n], vals[e], w_voxel[cols[e]], width)
+    return status.max()
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sparse_rows(qs, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
+                 pose, counts, cols, vals):
+    """Per state n: pose[n], and its counts[n] non-free voxel inputs in cols[n], vals[n].
+    Returns the worst status, as _gather_rows."""
+    n_bodies = ref.shape[0]
+    worst = 0
+    pos, rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
+    corners = np.empty((n_bodies, 3), dtype=np.int64)
+    for n in range(qs.shape[0]):
+        status = _place(qs[n], offsets, terms, tool, ref, sizes, max_index, resolution, values.shape[0], pos, rot,
+                        corners, pose[n])
+        if status == 0:
+            counts[n] = _not_free(values, not_free, corners, sizes, starts, free, cols[n], vals[n])
+            if counts[n] < 0:
+                status = 1
+        worst = max(worst, status)
+    return worst
 
 
 def _matmul_add(a, w, out):
@@ -190,18 +240,6 @@ def _matmul_add(a, w, out):
                     _axpy(out[r], a[r, k], w[k], n_out)
 
 
-def _gather_rows(qs, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
-                 w_voxel, pose, corners, out):
-    """_gather_row for every state (rows of pose, corners and out); returns the worst status."""
-    n_bodies = ref.shape[0]
-    status = np.zeros(max(qs.shape[0], 1), dtype=np.int64)
-    for n in numba.prange(qs.shape[0]):
-        pos, rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
-        status[n] = _gather_row(qs[n], offsets, terms, tool, ref, sizes, starts, values, not_free, max_index,
-                                resolution, free, w_voxel, pos, rot, corners[n], pose[n], out[n])
-    return status.max()
-
-
 _gather_serial = numba.njit(cache=True, error_model="numpy")(_gather_rows)
 _gather_parallel = numba.njit(cache=True, parallel=True, error_model="numpy")(_gather_rows)
 _matmul_serial = numba.njit(cache=True, error_model="numpy", fastmath={"contract"})(_matmul_add)
@@ -225,16 +263,13 @@ class SparsePredictor:
         self.offsets, self.terms, _, self.tool = robot.kinematic_arrays()
         self.ref = np.array([b.reference_offset for b in robot.bodies], dtype=np.float64)
         self.sizes = np.array(layout.patch_sizes, dtype=np.int64)
+        pose_columns, voxel_columns, self.starts = layout_columns(layout)
         with torch.no_grad():
             w = net.project.weight.detach().double().numpy()  # (projection, dim)
-            pose = np.zeros(layout.dim, dtype=bool)
-            for start in layout.offsets:
-                pose[start:start + 10] = True
-            self.w_pose = np.ascontiguousarray(w[:, pose].T, dtype=np.float32)  # (n_bodies * 10, projection)
-            self.w_voxel = np.ascontiguousarray(w[:, ~pose].T, dtype=np.float32)  # (voxels, projection)
-            self.starts = np.array(layout.offsets, dtype=np.int64) - 10 * np.arange(len(layout.offsets))  # in w_voxel
+            self.w_pose = np.ascontiguousarray(w[:, pose_columns].T, dtype=np.float32)  # (n_bodies * 10, projection)
+            self.w_voxel = np.ascontiguousarray(w[:, voxel_columns].T, dtype=np.float32)  # (voxels, projection)
             self.free = np.float32(FREE_DEPTH)
-            self.free_sum = (w[:, ~pose].sum(axis=1) * FREE_DEPTH).astype(np.float32)
+            self.free_sum = (w[:, voxel_columns].sum(axis=1) * FREE_DEPTH).astype(np.float32)
             self.norm = tuple(t.detach().float().numpy().copy() for t in (net.norm.weight, net.norm.bias))
             self.eps = np.float32(net.norm.eps)
             self.mlp = ([(layer.weight.detach().float().numpy().T.copy(), layer.bias.detach().float().numpy().copy())
@@ -276,3 +311,62 @@ class SparsePredictor:
             if i < len(self.mlp) - 1:
                 gelu_(h)
         return h
+
+
+@dataclass(frozen=True)
+class SparseInputs:
+    """Network inputs of N states without the free voxels: pose (N, n_bodies * 10) float32 (the
+    pose and origin values, body by body), counts (N,) int64, and, state after state, the
+    counts[n] voxel inputs that differ from the free value: cols (M,) int64 their columns among
+    the voxel inputs, vals (M,) float32 their values (M = counts.sum())."""
+
+    pose: np.ndarray
+    counts: np.ndarray
+    cols: np.ndarray
+    vals: np.ndarray
+
+    def take(self, rows: np.ndarray) -> SparseInputs:
+        """The inputs of states `rows`, in that order."""
+        ends = np.cumsum(self.counts)
+        counts = self.counts[rows]
+        first = np.repeat(ends[rows] - counts, counts)
+        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        return SparseInputs(self.pose[rows], counts, self.cols[first + within], self.vals[first + within])
+
+    @staticmethod
+    def concatenate(parts: list[SparseInputs]) -> SparseInputs:
+        return SparseInputs(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("pose", "counts", "cols", "vals")))
+
+
+def layout_columns(layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pose columns (n_bodies * 10,), the voxel columns and each body's first index among the
+    voxel columns, for a FeatureLayout."""
+    pose = np.zeros(layout.dim, dtype=bool)
+    for start in layout.offsets:
+        pose[start:start + 10] = True
+    starts = np.array(layout.offsets, dtype=np.int64) - 10 * np.arange(len(layout.offsets))
+    return np.flatnonzero(pose), np.flatnonzero(~pose), starts
+
+
+def sparse_inputs(builder: FeatureBuilder, q) -> SparseInputs:
+    """SparseInputs of states q from `builder`'s grid, computing missing voxels first."""
+    robot, layout, grid = builder.robot, builder.layout, builder.grid
+    qs = np.ascontiguousarray(robot.validate(q), dtype=np.float64)
+    offsets, terms, _, tool = robot.kinematic_arrays()
+    ref = np.array([b.reference_offset for b in robot.bodies], dtype=np.float64)
+    sizes = np.array(layout.patch_sizes, dtype=np.int64)
+    pose_columns, voxel_columns, starts = layout_columns(layout)
+    pose = np.empty((len(qs), len(pose_columns)), dtype=np.float64)
+    counts = np.empty(len(qs), dtype=np.int64)
+    cols = np.empty((len(qs), len(voxel_columns)), dtype=np.int64)
+    vals = np.empty((len(qs), len(voxel_columns)), dtype=np.float32)
+    for attempt in range(2):
+        status = _sparse_rows(qs, offsets, terms, tool, ref, sizes, starts, grid.array, grid.not_free_bits,
+                              grid.max_index, grid.resolution, np.float32(FREE_DEPTH), pose, counts, cols, vals)
+        if status == 0:
+            break
+        builder.prepare(qs)  # computes missing voxels; raises for a patch outside the grid
+    else:
+        raise RuntimeError("voxels still missing after FeatureBuilder.prepare")  # a bug, not bad input
+    used = np.arange(cols.shape[1])[None, :] < counts[:, None]
+    return SparseInputs(pose.astype(np.float32), counts, cols[used], vals[used] + np.float32(FREE_DEPTH))

@@ -9,12 +9,15 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
 from .checkpoint import read_checkpoint, save_model
 from .dataset import Dataset
 from .errors import ArmfilterError
+from .exact import FREE_DEPTH
+from .fastpath import SparseInputs, layout_columns
 from .io import check_output, write_atomic, write_json
 from .model import CollisionDepthNet, NetConfig
 from .progress import Progress
@@ -41,12 +44,37 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+class SparseForward:
+    """The network on Dataset.batches(sparse=True) batches: the dense inputs are scattered from
+    the sparse ones in torch (cheap), so they are never assembled through FeatureBuilder, whose
+    FK and patch copies dominated an epoch; equals net(dense inputs)."""
+
+    def __init__(self, net: CollisionDepthNet, layout, device: torch.device):
+        pose_columns, voxel_columns, _ = layout_columns(layout)
+        self.net, self.device = net, device
+        self.pose_columns = torch.as_tensor(pose_columns, device=device)
+        self.dim = layout.dim
+        self.voxel_columns = torch.as_tensor(voxel_columns, device=device)
+
+    def __call__(self, inputs: SparseInputs) -> torch.Tensor:
+        return self.net(self.dense(inputs))
+
+    def dense(self, inputs: SparseInputs) -> torch.Tensor:
+        """The (N, dim) inputs: free everywhere but at the pose values and the non-free voxels."""
+        d, n = self.device, len(inputs.counts)
+        x = torch.full((n, self.dim), FREE_DEPTH, dtype=torch.float32, device=d)
+        x[:, self.pose_columns] = torch.from_numpy(inputs.pose).to(d)
+        rows = torch.from_numpy(np.repeat(np.arange(n), inputs.counts)).to(d)
+        x[rows, self.voxel_columns[torch.from_numpy(inputs.cols).to(d)]] = torch.from_numpy(inputs.vals).to(d)
+        return x
+
+
 @torch.no_grad()
-def dataset_mse(net: CollisionDepthNet, data: Dataset, envs: list[int], device: torch.device) -> float:
-    net.eval()
+def dataset_mse(forward: SparseForward, data: Dataset, envs: list[int]) -> float:
+    forward.net.eval()
     total, count = 0.0, 0
-    for x, y in data.batches(envs, batch_size=8192, shuffle=False):
-        total += F.mse_loss(net(x.to(device)), y.to(device), reduction="sum").item()
+    for inputs, y in data.batches(envs, batch_size=8192, shuffle=False, sparse=True):
+        total += F.mse_loss(forward(inputs), y.to(forward.device), reduction="sum").item()
         count += y.numel()
     return total / max(count, 1)
 
@@ -63,6 +91,7 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     device = pick_device(config.device)
     torch.manual_seed(config.seed)
     net = CollisionDepthNet(net_config).to(device)
+    forward = SparseForward(net, data.layout, device)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
     train_envs, test_envs = data.split(config.test_fraction, config.split_seed)
@@ -85,21 +114,22 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
         start = time.perf_counter()
         bar = Progress(info["train_states"], label=f"epoch {epoch + 1}/{config.epochs} ") if progress else None
         total, count = 0.0, 0
-        for x, y in data.batches(train_envs, config.batch_size, shuffle=True, seed=config.seed * 1000 + epoch):
-            x, y = x.to(device), y.to(device)
-            loss = F.mse_loss(net(x), y)
+        for inputs, y in data.batches(train_envs, config.batch_size, shuffle=True, seed=config.seed * 1000 + epoch,
+                                      sparse=True):
+            y = y.to(device)
+            loss = F.mse_loss(forward(inputs), y)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            total += loss.item() * len(x)
-            count += len(x)
+            total += loss.item() * len(y)
+            count += len(y)
             if bar:
-                bar.update(len(x))
+                bar.update(len(y))
         if bar:
             bar.close()
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step()
-        test_mse = dataset_mse(net, data, test_envs, device)
+        test_mse = dataset_mse(forward, data, test_envs)
         log.append({"epoch": epoch, "lr": lr, "train_mse": total / max(count, 1), "test_mse": test_mse,
                     "seconds": time.perf_counter() - start})
         print(f"epoch {epoch + 1}: train MSE {log[-1]['train_mse']:.3e}, test MSE {test_mse:.3e}, "

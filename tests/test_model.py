@@ -117,3 +117,34 @@ def test_shipped_model_loads_and_predicts(panda):
     assert depths.shape == (100, 8) and depths.dtype == np.float32
     info = prefilter.info
     assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000
+
+
+@pytest.mark.parametrize("head", ["mlp", "kan"])
+def test_sparse_training_inputs_give_the_dense_networks_outputs_and_gradients(panda, tmp_path, head):
+    """Dataset.batches(sparse=True) through SparseForward: the same inputs as the dense batches
+    (FeatureBuilder), so the same outputs and weight gradients, on a generated dataset."""
+    from armfilter.data import GenerationConfig, generate
+    from armfilter.dataset import Dataset
+    from armfilter.train import SparseForward
+
+    generate(GenerationConfig("panda", envs=3, states=40, seed=5), tmp_path, progress=False)
+    data = Dataset(tmp_path)
+    torch.manual_seed(0)
+    net = CollisionDepthNet(NetConfig(head=head))
+    forward = SparseForward(net, data.layout, torch.device("cpu"))
+    dense = list(data.batches(data.envs, batch_size=50, shuffle=True, seed=3))
+    sparse = list(data.batches(data.envs, batch_size=50, shuffle=True, seed=3, sparse=True))
+    assert len(dense) == len(sparse) == 3
+    for (x, y), (inputs, y2) in zip(dense, sparse):
+        assert torch.equal(y, y2)
+        assert (forward.dense(inputs) - x).abs().max() < 1e-6  # the same inputs, up to FK rounding
+        net.zero_grad()
+        reference = net(x)
+        torch.nn.functional.mse_loss(reference, y).backward()
+        grads = [p.grad.clone() for p in net.parameters()]
+        net.zero_grad()
+        out = forward(inputs)
+        torch.nn.functional.mse_loss(out, y).backward()
+        assert (out - reference).abs().max() < 1e-5
+        for g, p in zip(grads, net.parameters()):
+            assert (p.grad - g).abs().max() <= 1e-5 * max(1.0, float(g.abs().max()))
