@@ -87,6 +87,7 @@ def pair_moving_body(pairs) -> np.ndarray:
     return np.array([second if kind == SELF else first for kind, first, second in pairs], dtype=np.int64)
 
 
+@numba.njit(cache=True)
 def growth_terms(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray) -> np.ndarray:
     """(dof + 1, n_bodies) suffix sums over joints j >= s of |dq_j| c_j (B above), per motion."""
     dof, n_bodies = radii.shape
@@ -94,7 +95,9 @@ def growth_terms(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray)
     for b in range(n_bodies):
         k = joint_of[b]
         for j in range(k, -1, -1):
-            c = float(radii[j + 1:k + 1, b] @ abs_delta[j + 1:k + 1])
+            c = 0.0
+            for i in range(j + 1, k + 1):
+                c += radii[i, b] * abs_delta[i]
             out[j, b] = out[j + 1, b] + abs_delta[j] * c
     return out
 
