@@ -185,6 +185,12 @@ class Broadphase:
         _gaps(q, *self._args(), self._zero if enough is None else enough, self._pos, self._rot, self._centre, out)
         return out
 
+    @property
+    def frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Body frame positions, rotations and box centres at the state of the last `gaps` call
+        (views, overwritten by the next one)."""
+        return self._pos, self._rot, self._centre
+
     def gaps_batch(self, qs: np.ndarray) -> np.ndarray:
         """(N, P) lower bounds for states qs (N, dof) float64 (enough = 0)."""
         out = np.empty((len(qs), len(self.pairs)))

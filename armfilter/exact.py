@@ -379,8 +379,7 @@ class ExactChecker:
         q = motion.a + t * motion.delta
         speed, rise = motion.speed, motion.rise
         gaps = self.broadphase.gaps(q, self._gap_buffer, need * speed)
-        bp = self.broadphase
-        local_rates(bp._pos, bp._rot, bp._centre, bp.half, self._axes, self._radii, self._joint_of,
+        local_rates(*self.broadphase.frames, self.broadphase.half, self._axes, self._radii, self._joint_of,
                     motion.abs_delta, self._rates)
         rate, bound = self._rate_buffer, self._bound_buffer
         certified_stretches(gaps, speed, rise, self._rates, self._starts, self._moving, rate, bound)

@@ -116,7 +116,7 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
             t0 = rng.uniform(0, 1)
             bp.gaps(a + t0 * (b - a), np.empty(len(bp.pairs)))  # leaves the frames at q(t0) in bp
             rates = np.empty((robot.dof + 1, n))
-            local_rates(bp._pos, bp._rot, bp._centre, bp.half, axes, radii, joint_of, abs_delta, rates)
+            local_rates(*bp.frames, bp.half, axes, radii, joint_of, abs_delta, rates)
             growth = growth_terms(radii, joint_of, abs_delta)
             start, pos0, rot0 = box_points(robot, a + t0 * (b - a), points)
             for tau in (0.01, 0.05, 0.2, 0.5):
