@@ -248,14 +248,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--states", type=positive_int, default=4096)
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--json", help="write the report to this JSON file")
-    p.set_defaults(func=cmd_check)
+    p.set_defaults(func=cmd_check, output_files=("json",))
     p = sub.add_parser("show-voxels", help="draw one body's voxel patch in a scene (the paper's Fig. 2) to a PNG")
     p.add_argument("--robot", default="panda")
     p.add_argument("--seed", type=int, default=0, help="scene and state seed")
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--body", default="tool")
     p.add_argument("--out", default="voxels.png")
-    p.set_defaults(func=cmd_show_voxels)
+    p.set_defaults(func=cmd_show_voxels, output_files=("out",))
     p = sub.add_parser("generate", help="generate a labelled dataset: one shard per random environment")
     p.add_argument("--robot", default="panda")
     p.add_argument("--preset", choices=["small", "paper"], default="small",
@@ -275,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--split", choices=["all", "train", "test"], default="all")
     p.add_argument("--split-seed", type=int, default=0)
-    p.set_defaults(func=cmd_export_raw)
+    p.set_defaults(func=cmd_export_raw, output_files=("out",))
     p = sub.add_parser("train", help="train the collision-depth network on a generated dataset")
     p.add_argument("--data", required=True)
     p.add_argument("--out", required=True, help="run folder: model.pt, checkpoint.pt, log.csv, loss.png")
@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threshold", type=float, default=0.0)
     p.add_argument("--precision", choices=["float32", "bfloat16"], help="default: the model's own")
     p.add_argument("--json", help="write the report here, and PNGs beside it")
-    p.set_defaults(func=cmd_evaluate)
+    p.set_defaults(func=cmd_evaluate, output_files=("json",))
     add_plugin_commands(sub)
     return parser
 
@@ -315,12 +315,6 @@ def add_plugin_commands(sub) -> None:
         ep.load()(sub)
 
 
-OUTPUTS = {"check": [("json", False)], "evaluate": [("json", False)], "show-voxels": [("out", False)],
-           "generate": [("out", True)], "export-raw": [("out", False)], "train": [("out", True)],
-           "demo": [("out", False)]}
-"""Per command, the output arguments checked before the command starts: (name, is a folder)."""
-
-
 def main(argv: list[str] | None = None) -> int:
     """Refused input (armfilter's own errors, a missing input file) is one line on stderr and
     exit status 2; anything else is a bug and shows its traceback."""
@@ -328,9 +322,9 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
-        for name, folder in OUTPUTS.get(args.command, []):
+        for name in getattr(args, "output_files", ()):  # declared by each command: checked before it runs
             if getattr(args, name, None):
-                check_output(getattr(args, name), folder=folder)
+                check_output(getattr(args, name))
         return args.func(args)
     except (ArmfilterError, FileNotFoundError) as e:
         print(f"armfilter: error: {e}", file=sys.stderr)

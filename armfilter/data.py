@@ -25,7 +25,7 @@ from .errors import ArmfilterError
 from .io import check_output, write_atomic, write_json
 from .progress import Progress
 from .scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
-from .scene_families import family_of_shard, family_scene
+from .scene_families import FAMILIES, family_of_shard, family_scene
 from .shards import SHARD_FORMAT, Shard, ShardError, read_shard, sha256, shard_bytes
 
 PRESETS = {"small": {"envs": 16, "states": 256}, "paper": {"envs": 4096, "states": 2048}}
@@ -59,8 +59,6 @@ class GenerationConfig:
     def __post_init__(self):
         if self.envs <= 0 or self.states <= 0:
             raise ArmfilterError(f"envs and states must be positive, got {self.envs}, {self.states}")
-        from .scene_families import FAMILIES
-
         if not self.scenes or any(name not in FAMILIES or not share > 0 for name, share in self.scenes):
             raise ArmfilterError(f"scenes must be (family, share) pairs with families from {FAMILIES} and "
                                  f"positive shares, got {self.scenes!r}")

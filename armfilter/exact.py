@@ -10,11 +10,9 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
-from .broadphase import BASE, OBSTACLE, SPHERE, Broadphase
+from .broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from .bullet import pb
-from .geometry import boxes_overlap
 from .motion_bound import (body_joint, certified_stretches, growth_terms, joint_radii, local_rates, pair_moving_body,
                            pair_starts, pair_weights, stretch)
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
@@ -92,16 +90,6 @@ class PybulletWorld:
             pass
 
 
-CANDIDATE_PAD = 0.02
-"""Metres by which bounding boxes are grown before pairs are sent to the exact distance query:
-the 0.01 m reporting distance plus pybullet's collision margins plus slack. Larger only costs
-time; every pair closer than 0.01 m is always among the candidates."""
-
-
-def _overlap(lo_a, hi_a, lo_b, hi_b, pad: float) -> np.ndarray:
-    return np.all((lo_a <= hi_b + pad) & (lo_b <= hi_a + pad), axis=-1)
-
-
 CERTIFY_RESOLUTION = 1e-4
 """Radians: a checked state that certifies less than this (largest joint change) around itself
 ends the check as colliding (the motion grazes something within a fraction of a millimetre);
@@ -142,9 +130,9 @@ class ExactChecker:
     """Exact per-body depths and validity of joint states of `robot` in `scene`.
 
     Each checker owns its pybullet DIRECT client; several can live in one process. Self-collision
-    counts, except for the robot's and the scene's allowed pairs. `depths` is stateless: bounding
-    boxes from batched FK select candidate pairs, and pybullet's closest-point query measures
-    each of them afresh (pybullet's cached contact manifolds can report stale depths and miss
+    counts, except for the robot's and the scene's allowed pairs. `depths` is stateless: box
+    bounds (armfilter.broadphase) select candidate pairs, and pybullet's closest-point query
+    measures each of them afresh (pybullet's cached contact manifolds can report stale depths and miss
     near misses against small shapes, so they are not used there).
     """
 
@@ -152,17 +140,10 @@ class ExactChecker:
         self.robot = robot
         self.world = w = PybulletWorld(robot, scene)
         cid, rid = w.client, w.robot_id
-        n_links = max(w.link_index.values()) + 2
-        self._body_of_link = [-1] * n_links  # pybullet link index + 1 -> body index (-1: none)
         self._body_links = [[w.link_index[n] for n in body.links] for body in robot.bodies]
-        for b, links in enumerate(self._body_links):
-            for idx in links:
-                self._body_of_link[idx + 1] = b
         self._link_name = {idx: name for name, idx in w.link_index.items()}
         self._has_geometry = {idx for idx in self._link_name
                               if pb.getCollisionShapeData(rid, idx, physicsClientId=cid)}
-        self._half = np.array([b.extent for b in robot.bodies]) / 2
-        self._offset = torch.as_tensor(np.array([b.reference_offset for b in robot.bodies]))
         self.checks = 0
         """Number of states checked so far."""
         self.pair_queries = 0
@@ -200,11 +181,6 @@ class ExactChecker:
         self._base_pairs = [[(la, lb) for la in body_links[b] for lb in base_idx if checked(la, lb)]
                             for b in range(n_bodies)]
         obs = scene.obstacles
-        ob_c = np.array([o.position for o in obs]).reshape(-1, 3)
-        ob_r = np.array([o.rotation() for o in obs]).reshape(-1, 3, 3)
-        ob_h = np.array([o.half_extents() for o in obs]).reshape(-1, 3)
-        reach = (np.abs(ob_r) @ ob_h[..., None])[..., 0]
-        self._obstacle_obbs = (ob_c, ob_r, ob_h, ob_c - reach, ob_c + reach)
         base_bodies = [b for b in range(n_bodies) if self._base_pairs[b]]
         self.broadphase = Broadphase(self.robot, obs, self._self_keys, base_bodies)
         queries = []
@@ -232,35 +208,6 @@ class ExactChecker:
     def close(self) -> None:
         self.world.close()
 
-    def _candidates(self, qs: np.ndarray):
-        """Per state: near (body, obstacle), near body pairs, bodies near the base (bool masks).
-
-        A cheap axis-aligned test first, then the oriented-box test on what it kept.
-        """
-        pad = CANDIDATE_PAD
-        pos, rot = self.robot.frames(torch.as_tensor(qs))
-        centre = (pos + (rot @ self._offset[..., None])[..., 0]).numpy()
-        rot = rot.numpy()
-        half = self._half
-        reach = (np.abs(rot) @ half[..., None])[..., 0]
-        lo, hi = centre - reach, centre + reach
-
-        ob_c, ob_r, ob_h, ob_lo, ob_hi = self._obstacle_obbs
-        near_obstacle = _overlap(lo[:, :, None], hi[:, :, None], ob_lo, ob_hi, pad)
-        n, b, m = np.nonzero(near_obstacle)
-        near_obstacle[n, b, m] = boxes_overlap(centre[n, b], rot[n, b], half[b], ob_c[m], ob_r[m], ob_h[m], pad)
-        near_self = np.zeros((len(qs), len(self._self_keys)), dtype=bool)
-        for i, (a, b) in enumerate(self._self_keys):
-            n = np.flatnonzero(_overlap(lo[:, a], hi[:, a], lo[:, b], hi[:, b], pad))
-            near_self[n, i] = boxes_overlap(centre[n, a], rot[n, a], half[a], centre[n, b], rot[n, b], half[b], pad)
-        near_base = np.zeros(lo.shape[:2], dtype=bool)
-        if self.robot.base_box is not None:
-            b_lo, b_hi = self.robot.base_box
-            n, b = np.nonzero(_overlap(lo, hi, b_lo, b_hi, pad))
-            near_base[n, b] = boxes_overlap(centre[n, b], rot[n, b], half[b], (b_lo + b_hi) / 2, np.eye(3),
-                                            (b_hi - b_lo) / 2, pad)
-        return near_obstacle, near_self, near_base
-
     def depths(self, q, check_limits: bool = True) -> np.ndarray:
         """(N, n_bodies) float32 depths for joint states q of shape (N, dof) or (dof,).
 
@@ -274,35 +221,21 @@ class ExactChecker:
         return out.astype(np.float32)
 
     def _depths_chunk(self, qs: np.ndarray, out: np.ndarray) -> None:
-        world = self.world
-        cid, rid, body_of_link = world.client, world.robot_id, self._body_of_link
-        near_obstacle, near_self, near_base = self._candidates(qs)
-        busy = near_obstacle.any((1, 2)) | near_self.any(1) | near_base.any(1)
-        obstacle_ids, body_links, self_keys = world.obstacle_ids, self._body_links, self._self_keys
-
-        def take(k, contacts, both):
+        """Depths of the pairs whose box bound does not rule out a distance below the 0.01 m
+        the convention reports; a pair's depth is its closest distance's negative, given to
+        the body (to both bodies of a self pair)."""
+        gaps = self.broadphase.gaps_batch(qs)
+        near = gaps < -FREE_DEPTH
+        pairs = self.broadphase.pairs
+        for k in np.flatnonzero(near.any(axis=1)):
+            self.world.set_state(qs[k].tolist())
             depth = out[k]
-            for c in contacts:
-                d = -c[8]
-                b = body_of_link[c[3] + 1]
-                if b >= 0 and d > depth[b]:
-                    depth[b] = d
-                if both:
-                    b = body_of_link[c[4] + 1]
-                    if b >= 0 and d > depth[b]:
-                        depth[b] = d
-
-        for k in np.flatnonzero(busy):
-            world.set_state(qs[k].tolist())
-            for b, m in np.argwhere(near_obstacle[k]):
-                for la in body_links[b]:
-                    take(k, pb.getClosestPoints(rid, obstacle_ids[m], -FREE_DEPTH, linkIndexA=la,
-                                                physicsClientId=cid), False)
-            pairs = [p for i in np.flatnonzero(near_self[k]) for p in self._self_pairs[self_keys[i]]]
-            pairs += [p for b in np.flatnonzero(near_base[k]) for p in self._base_pairs[b]]
-            for la, lb in pairs:
-                take(k, pb.getClosestPoints(rid, rid, -FREE_DEPTH, linkIndexA=la, linkIndexB=lb,
-                                            physicsClientId=cid), True)
+            for p in np.flatnonzero(near[k]):
+                kind, first, second = pairs[p]
+                d = -self._distance(p, -FREE_DEPTH)
+                depth[first] = max(depth[first], d)
+                if kind == SELF:
+                    depth[second] = max(depth[second], d)
 
     # ------------------------------------------------------------------ fast yes/no
     def _distance(self, pair: int, cap: float) -> float:

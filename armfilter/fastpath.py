@@ -28,6 +28,8 @@ from .exact import FREE_DEPTH
 from .features import FeatureBuilder
 from .model import CollisionDepthNet, FastNet
 
+GATHER_BLOCK = 64
+"""States the gather handles with one set of scratch arrays (allocated per block, not per state)."""
 PARALLEL_FROM = 256
 """Batches of at least this many states run on several threads when the Prefilter has them."""
 
@@ -170,20 +172,21 @@ def _gather_rows(qs, offsets, terms, tool, ref, sizes, starts, values, not_free,
     """Per state: pose and corners (_place) and the voxel part of W x added to its row of out
     (the free sum already there). Returns the worst status: 0, 1 (a voxel not computed yet) or
     2 (a patch outside the grid)."""
-    n_bodies = ref.shape[0]
-    status = np.zeros(max(qs.shape[0], 1), dtype=np.int64)
+    n_bodies, n = ref.shape[0], qs.shape[0]
+    status = np.zeros(max(n, 1), dtype=np.int64)
     width = out.shape[1]
-    for n in numba.prange(qs.shape[0]):
+    for block in numba.prange((n + GATHER_BLOCK - 1) // GATHER_BLOCK):  # scratch space once per block
         pos, rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
         cols, vals = np.empty(w_voxel.shape[0], dtype=np.int64), np.empty(w_voxel.shape[0], dtype=np.float32)
-        status[n] = _place(qs[n], offsets, terms, tool, ref, sizes, max_index, resolution, values.shape[0], pos, rot,
-                           corners[n], pose[n])
-        if status[n] == 0:
-            count = _not_free(values, not_free, corners[n], sizes, starts, free, cols, vals)
-            if count < 0:
-                status[n] = 1
-            for e in range(count):
-                _axpy(out[n], vals[e], w_voxel[cols[e]], width)
+        for k in range(block * GATHER_BLOCK, min(n, (block + 1) * GATHER_BLOCK)):
+            status[k] = _place(qs[k], offsets, terms, tool, ref, sizes, max_index, resolution, values.shape[0], pos,
+                               rot, corners[k], pose[k])
+            if status[k] == 0:
+                count = _not_free(values, not_free, corners[k], sizes, starts, free, cols, vals)
+                if count < 0:
+                    status[k] = 1
+                for e in range(count):
+                    _axpy(out[k], vals[e], w_voxel[cols[e]], width)
     return status.max()
 
 

@@ -121,8 +121,8 @@ FAMILIES = ("paper",) + tuple(_STRUCTURES)
 
 
 def family_scene(family: str, seed: int) -> Scene:
-    """A scene of `family`, deterministic in `seed`. A structure's parts that would intersect the
-    base keep-out box are dropped (the structure is drawn again if its frame would lose more)."""
+    """A scene of `family`, deterministic in `seed`; a structure that would intersect the base
+    keep-out box is drawn again."""
     if family not in FAMILIES:
         raise ArmfilterError(f"scene family must be one of {FAMILIES}, got {family!r}")
     if family == "paper":
@@ -130,10 +130,9 @@ def family_scene(family: str, seed: int) -> Scene:
     rng = np.random.default_rng([seed, FAMILIES.index(family)])
     for _ in range(100):
         parts = _STRUCTURES[family](rng)
-        clear = [o for o in parts if not obstacle_overlaps_box(o, *BASE_KEEP_OUT)]
-        if len(clear) == len(parts):
-            return Scene(tuple(clear), name=f"{family}-{seed}")
-    raise ArmfilterError(f"could not place a {family} outside the base keep-out box")  # not reached in practice
+        if not any(obstacle_overlaps_box(o, *BASE_KEEP_OUT) for o in parts):
+            return Scene(tuple(parts), name=f"{family}-{seed}")
+    raise ArmfilterError(f"could not place a {family} outside the base keep-out box")
 
 
 def parse_mix(text: str) -> tuple[tuple[str, float], ...]:

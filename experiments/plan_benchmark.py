@@ -33,6 +33,9 @@ from experiments.run_statistics import time_statistics
 DEFAULT_PROBLEMS = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
 DEFAULT_MODES = ["exact-default", "exact", "prefilter", "lazy", "lazy+prefilter"]
 BASELINE = "exact"
+REPORT_STEP = 0.001
+"""Radians per joint between the states at which every returned path is re-checked with depths
+(ten times finer than the gate's discrete step; not timed)."""
 
 
 def id_list(text: str) -> list[int]:
@@ -151,8 +154,8 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
                               prefilter=prefilter, checker=checker, seed=seed, range=args.range,
                               guarantee=args.guarantee, **options)
             # A path is valid when it is certified (continuous) and, independently of the gate, no
-            # state at 0.01 rad along it penetrates (depths).
-            depth = max_penetration(checker, r.path) if r.solved else None
+            # state at REPORT_STEP along it penetrates (depths: a finer, separate check).
+            depth = max_penetration(checker, r.path, REPORT_STEP) if r.solved else None
             valid = bool(r.dense_check.valid and depth <= 0) if r.solved else None
             runs.append({"family": family, "problem": i, "seed": seed, "mode": mode, "solved": r.solved,
                          "seconds": r.planning_seconds, "exact_checks": r.exact_checks,
@@ -164,7 +167,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
                          "max_depth_mm": depth * 1000 if r.solved else None})
             if valid is False:
                 print(f"\nINVALID PATH: {family} {i} seed {seed} mode {mode}: continuous check "
-                      f"{'passed' if r.dense_check.valid else 'failed'}, deepest state at 0.01 rad "
+                      f"{'passed' if r.dense_check.valid else 'failed'}, deepest state at {REPORT_STEP} rad "
                       f"{depth * 1000:.2f} mm", file=sys.stderr)
     return runs
 

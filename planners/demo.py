@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("--seeds", type=positive_int, default=3, help="plans per mode (the table shows medians)")
     p.add_argument("--timeout", type=positive_float, default=20.0)
     p.add_argument("--out", default="demo.png", help="PNG of the scene and the plugin's path")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, output_files=("out",))
 
 
 def run(args) -> int:
