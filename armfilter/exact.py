@@ -13,6 +13,7 @@ import numpy as np
 
 from .broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from .bullet import pb
+from .hulls import HullBounds
 from .motion_bound import (body_joint, certified_stretches, growth_terms, joint_radii, local_rates, pair_moving_body,
                            pair_starts, pair_weights, stretch)
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
@@ -96,6 +97,11 @@ ends the check as colliding (the motion grazes something within a fraction of a 
 rejecting it is the safe answer."""
 
 
+EXACT_WITHIN = 0.005
+"""Metres: a pair whose hull bound (armfilter.hulls) is below this is measured by pybullet, so
+contact and penetration are always pybullet's answer."""
+
+
 CERTIFIED_CACHE = 200_000
 """Certified motions remembered per scene (a planner's final path is made of motions its
 search certified; the gate then finds them here)."""
@@ -153,6 +159,7 @@ class ExactChecker:
         self._joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))], dtype=np.int64)
         self._axes = robot.kinematic_arrays()[2]
         self._rates = np.empty((robot.dof + 1, len(robot.bodies)))
+        self.hulls = HullBounds(robot)
         self.scene = scene
 
     @property
@@ -183,16 +190,20 @@ class ExactChecker:
         obs = scene.obstacles
         base_bodies = [b for b in range(n_bodies) if self._base_pairs[b]]
         self.broadphase = Broadphase(self.robot, obs, self._self_keys, base_bodies)
-        queries = []
+        obstacle_shapes = self.hulls.set_obstacles(obs)
+        queries, shapes = [], []
         for kind, first, second in self.broadphase.pairs:
             if kind in (OBSTACLE, SPHERE):
                 obstacle = self.world.obstacle_ids[second]
-                queries.append([(la, obstacle, -1) for la in body_links[first] if la in has_geometry])
-            elif kind == BASE:
-                queries.append([(la, self.world.robot_id, lb) for la, lb in self._base_pairs[first]])
+                links = [la for la in body_links[first] if la in has_geometry]
+                queries.append([(la, obstacle, -1) for la in links])
+                shapes.append([(self.hulls.link(name_of[la]), obstacle_shapes[second]) for la in links])
             else:
-                queries.append([(la, self.world.robot_id, lb) for la, lb in self._self_pairs[(first, second)]])
+                link_pairs = self._base_pairs[first] if kind == BASE else self._self_pairs[(first, second)]
+                queries.append([(la, self.world.robot_id, lb) for la, lb in link_pairs])
+                shapes.append([(self.hulls.link(name_of[la]), self.hulls.link(name_of[lb])) for la, lb in link_pairs])
         self._queries = queries
+        self.hulls.set_pairs(shapes)
         self._weights = pair_weights(self.robot, self.broadphase.pairs)
         self._starts = pair_starts(self.robot, self.broadphase.pairs)
         self._moving = pair_moving_body(self.broadphase.pairs)
@@ -228,9 +239,14 @@ class ExactChecker:
         near = gaps < -FREE_DEPTH
         pairs = self.broadphase.pairs
         for k in np.flatnonzero(near.any(axis=1)):
+            candidates = np.flatnonzero(near[k])
+            hull = self.hulls.bounds(qs[k], candidates, np.full(len(candidates), -FREE_DEPTH))
+            candidates = candidates[hull < -FREE_DEPTH]
+            if len(candidates) == 0:
+                continue
             self.world.set_state(qs[k].tolist())
             depth = out[k]
-            for p in np.flatnonzero(near[k]):
+            for p in candidates:
                 kind, first, second = pairs[p]
                 d = -self._distance(p, -FREE_DEPTH)
                 depth[first] = max(depth[first], d)
@@ -250,13 +266,18 @@ class ExactChecker:
         return d
 
     def _collides(self, q: np.ndarray, gaps: np.ndarray) -> bool:
-        """Exact answer for one state whose box bounds are `gaps`: only pairs whose boxes may
-        touch are measured, and the first penetration ends the check."""
+        """Exact answer for one state whose box bounds are `gaps`: only pairs whose boxes and
+        then hulls may touch are measured, and the first penetration ends the check."""
         suspects = np.flatnonzero(gaps <= 0.0)
         if len(suspects) == 0:
             return False
+        hull = self.hulls.bounds(q, suspects, np.zeros(len(suspects)))
+        touching = hull <= 0.0
+        if not touching.any():
+            return False
+        suspects, hull = suspects[touching], hull[touching]
         self.world.set_state(q.tolist())
-        for p in suspects[np.argsort(gaps[suspects])]:
+        for p in suspects[np.argsort(hull)]:
             if self._distance(p, 0.0) < 0.0:
                 return True
         return False
@@ -319,10 +340,13 @@ class ExactChecker:
         short = np.flatnonzero(bound < need)
         if len(short) == 0:
             return need
+        order = short[np.argsort(bound[short])]
+        reach, close = self.hulls.reach(q, order, bound, speed, rate, rise, need, EXACT_WITHIN)
+        close = close[bound[close] < reach]
+        if len(close) == 0:
+            return reach
         self.world.set_state(q.tolist())
-        reach = need
-        for k in np.argsort(bound[short]):
-            p = short[k]
+        for p in close[np.argsort(bound[close])]:
             if bound[p] >= reach:  # this and every later pair certify `reach` already
                 break
             cap = float(min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach))

@@ -44,6 +44,9 @@ class Body:
     reference_offset: np.ndarray = field(repr=False)
     extent: np.ndarray = field(repr=False)
     """Size (x, y, z) of the body's bounding box in its frame, metres."""
+    hulls: tuple[np.ndarray, ...] = field(repr=False, compare=False, default=())
+    """Per link (as `links`): the vertices (V, 3) of its collision geometry's convex hull in the
+    body's frame (empty for a link without geometry); see `convex_hull_vertices`."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,7 @@ class Robot:
         steps: tuple[_Step, ...],
         tool_transform: np.ndarray | None,
         base_box: np.ndarray | None,
+        base_hulls: tuple[np.ndarray, ...] = (),
     ):
         self.name = name
         self.urdf_path = Path(urdf_path)
@@ -86,6 +90,8 @@ class Robot:
         self._tool_transform = tool_transform
         self.base_box = base_box
         """(2, 3) lower and upper corner of the base links' geometry in the base frame, or None."""
+        self.base_hulls = base_hulls
+        """Per base link (as `base_links`): its convex hull's vertices in the base frame."""
         self._torch_cache: dict[torch.device, tuple] = {}
 
     def __repr__(self) -> str:
@@ -422,6 +428,7 @@ class _RobotBuilder:
             steps=tuple(steps),
             tool_transform=tool_transform,
             base_box=base_box,
+            base_hulls=tuple(convex_hull_vertices(self.points_in_frame(root, (n,))) for n in base_links),
         )
 
     def rigid_root(self, link: str, arm_links: list[str]) -> str:
@@ -451,7 +458,23 @@ class _RobotBuilder:
         if len(pts) == 0:
             raise ArmfilterError(f"{self.path}: body {name!r} has no collision geometry")
         lo, hi = pts.min(axis=0), pts.max(axis=0)
-        return Body(name=name, links=links, reference_offset=(lo + hi) / 2, extent=hi - lo)
+        hulls = tuple(convex_hull_vertices(self.points_in_frame(links[0], (n,))) for n in links)
+        return Body(name=name, links=links, reference_offset=(lo + hi) / 2, extent=hi - lo, hulls=hulls)
+
+
+def convex_hull_vertices(points: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of `points` (N, 3): the geometry pybullet checks for a
+    mesh (its convex hull), or a superset of it for a primitive (a cylinder or sphere is
+    represented by its bounding box's corners). All points where qhull cannot build a hull."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    points = np.unique(np.asarray(points, dtype=np.float64).reshape(-1, 3), axis=0)
+    if len(points) < 5:
+        return points
+    try:
+        return np.ascontiguousarray(points[ConvexHull(points).vertices])
+    except QhullError:  # flat or degenerate geometry: every point is kept
+        return points
 
 
 def resolve_mesh_path(filename: str, urdf_dir: Path) -> Path:

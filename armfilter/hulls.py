@@ -1,0 +1,393 @@
+"""Tight lower bounds on the distance between the robot's links and everything they can hit.
+
+Shapes: each link's convex hull (`Body.hulls`, pybullet's geometry for a mesh), each base link's
+hull, and each obstacle primitive (box, sphere, cylinder). The distance of two convex shapes A
+and B is found by GJK (Gilbert, Johnson and Keerthi 1988; van den Bergen, "Collision Detection
+in Interactive 3D Environments", 4.3) on the Minkowski difference A - B, and what is returned is
+never more than the distance, whatever the iteration reached: for any unit direction n,
+
+    dist(A, B) >= min over z in A - B of n . z = -(h_A(-n) + h_B(n)),
+
+with h the exact support functions (a maximum over hull vertices, closed forms for primitives).
+GJK's iterate only chooses good directions n; the bound is the best such plane seen.
+`HULL_MARGIN` is subtracted so the bound also holds for the distances pybullet reports (its
+convex hulls carry a collision margin), tested against pybullet's closest points.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .broadphase import _frames
+from .motion_bound import stretch
+
+HULL, BOX, BALL, CYLINDER = 0, 1, 2, 3
+"""Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis z)."""
+
+HULL_MARGIN = 0.003
+"""Metres subtracted from every hull bound: more than pybullet's collision margins of two
+convex hulls (0.001 m each for URDF meshes), tested against pybullet's closest points."""
+
+MAX_ITERATIONS = 64
+TOLERANCE = 1e-5
+"""GJK stops when its upper bound (the iterate's length) is within this (metres, plus 1e-3 of
+the distance) of its lower bound."""
+
+
+@numba.njit(cache=True)
+def _support(s, kind, verts, start, end, nbr_start, nbr, warm, param, c, r, dx, dy, dz, out):
+    """out: the point of shape s (world frame, pose c, r) farthest along direction d. A hull is
+    searched by hill climbing on its edge graph from warm[s], the last answer (on a convex
+    polytope a vertex no neighbour improves on is the farthest), or scanned when it has none."""
+    lx = r[0, 0] * dx + r[1, 0] * dy + r[2, 0] * dz
+    ly = r[0, 1] * dx + r[1, 1] * dy + r[2, 1] * dz
+    lz = r[0, 2] * dx + r[1, 2] * dy + r[2, 2] * dz
+    if kind == HULL:
+        k = warm[s]
+        best = verts[k, 0] * lx + verts[k, 1] * ly + verts[k, 2] * lz
+        if nbr_start[start] == nbr_start[end]:  # no edge graph: every vertex
+            for i in range(start, end):
+                v = verts[i, 0] * lx + verts[i, 1] * ly + verts[i, 2] * lz
+                if v > best:
+                    best, k = v, i
+        else:
+            moved = True
+            while moved:
+                moved, here = False, k
+                for e in range(nbr_start[here], nbr_start[here + 1]):
+                    i = nbr[e]
+                    v = verts[i, 0] * lx + verts[i, 1] * ly + verts[i, 2] * lz
+                    if v > best:
+                        best, k, moved = v, i, True
+        warm[s] = k
+        x, y, z = verts[k, 0], verts[k, 1], verts[k, 2]
+    elif kind == BOX:
+        x = param[0] if lx >= 0 else -param[0]
+        y = param[1] if ly >= 0 else -param[1]
+        z = param[2] if lz >= 0 else -param[2]
+    elif kind == BALL:
+        norm = math.sqrt(lx * lx + ly * ly + lz * lz)
+        x, y, z = (param[0] * lx / norm, param[0] * ly / norm, param[0] * lz / norm) if norm > 0 else (0.0, 0.0, 0.0)
+    else:
+        radial = math.sqrt(lx * lx + ly * ly)
+        x, y = (param[0] * lx / radial, param[0] * ly / radial) if radial > 0 else (0.0, 0.0)
+        z = param[1] if lz >= 0 else -param[1]
+    for a in range(3):
+        out[a] = c[a] + r[a, 0] * x + r[a, 1] * y + r[a, 2] * z
+
+
+@numba.njit(cache=True)
+def _solve(g, rhs, m):
+    """Solves the m x m system g x = rhs in place (rhs becomes x); False when singular."""
+    for col in range(m):
+        piv = col
+        for row in range(col + 1, m):
+            if abs(g[row, col]) > abs(g[piv, col]):
+                piv = row
+        if abs(g[piv, col]) < 1e-14:
+            return False
+        if piv != col:
+            for k in range(m):
+                g[col, k], g[piv, k] = g[piv, k], g[col, k]
+            rhs[col], rhs[piv] = rhs[piv], rhs[col]
+        for row in range(col + 1, m):
+            f = g[row, col] / g[col, col]
+            for k in range(col, m):
+                g[row, k] -= f * g[col, k]
+            rhs[row] -= f * rhs[col]
+    for col in range(m - 1, -1, -1):
+        s = rhs[col]
+        for k in range(col + 1, m):
+            s -= g[col, k] * rhs[k]
+        rhs[col] = s / g[col, col]
+    return True
+
+
+@numba.njit(cache=True)
+def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
+    """The point v of the simplex w[:n] (n <= 4) nearest the origin; w is reduced to the
+    smallest face that holds it (Johnson's sub-algorithm, every face tried). Returns the new n.
+    g (3, 3), rhs (3,), lam (4,) and idx (4,) int are scratch."""
+    best, best_mask = 1e300, 0
+    bx, by, bz = 0.0, 0.0, 0.0
+    for mask in range(1, 1 << n):
+        m = 0
+        for i in range(n):
+            if mask >> i & 1:
+                idx[m] = i
+                m += 1
+        o = idx[0]
+        ok = True
+        if m == 1:
+            lam[0] = 1.0
+        else:
+            for i in range(m - 1):
+                ei = idx[i + 1]
+                rhs[i] = -((w[ei, 0] - w[o, 0]) * w[o, 0] + (w[ei, 1] - w[o, 1]) * w[o, 1]
+                           + (w[ei, 2] - w[o, 2]) * w[o, 2])
+                for j in range(m - 1):
+                    ej = idx[j + 1]
+                    g[i, j] = ((w[ei, 0] - w[o, 0]) * (w[ej, 0] - w[o, 0]) + (w[ei, 1] - w[o, 1]) * (w[ej, 1] - w[o, 1])
+                               + (w[ei, 2] - w[o, 2]) * (w[ej, 2] - w[o, 2]))
+            if not _solve(g, rhs, m - 1):
+                continue
+            lam[0] = 1.0
+            for i in range(m - 1):
+                lam[i + 1] = rhs[i]
+                lam[0] -= rhs[i]
+            for i in range(m):
+                if lam[i] < 0.0:
+                    ok = False
+        if not ok:
+            continue
+        x = y = z = 0.0
+        for i in range(m):
+            x += lam[i] * w[idx[i], 0]
+            y += lam[i] * w[idx[i], 1]
+            z += lam[i] * w[idx[i], 2]
+        norm = x * x + y * y + z * z
+        if norm < best:
+            best, best_mask, bx, by, bz = norm, mask, x, y, z
+    if best_mask == 0:  # numerically degenerate: keep the newest point
+        best_mask = 1 << (n - 1)
+        bx, by, bz = w[n - 1, 0], w[n - 1, 1], w[n - 1, 2]
+    k = 0
+    for i in range(n):
+        if best_mask >> i & 1:
+            for a in range(3):
+                w[k, a] = w[i, a]
+            k += 1
+    v[0], v[1], v[2] = bx, by, bz
+    return k
+
+
+@numba.njit(cache=True)
+def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, stop_at, floor, direction, w, v,
+                 pa, pb_, g, rhs, lam, idx):
+    """A lower bound on the distance between shapes a and b at poses cs, rs; GJK stops as soon
+    as the bound reaches stop_at, or the distance is known to be below floor (the caller then
+    measures it otherwise). It starts from `direction` (this shape pair's last iterate, zero at
+    first: then the centres' difference) and leaves its last iterate there. w (4, 3), v, pa,
+    pb_ (3,) and the rest are scratch."""
+    for i in range(3):
+        v[i] = direction[i]
+    if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] <= 1e-24:
+        for i in range(3):
+            v[i] = cs[a, i] - cs[b, i] + 1e-9
+    n, bound = 0, -1e300
+    for it in range(MAX_ITERATIONS):
+        vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        if vv <= 1e-24:  # the origin is in A - B: the shapes touch
+            bound = min(bound, 0.0)
+            break
+        vn = math.sqrt(vv)
+        _support(a, kinds[a], verts, starts[a], ends[a], nbr_start, nbr, warm, params[a], cs[a], rs[a], -v[0], -v[1],
+                 -v[2], pa)
+        _support(b, kinds[b], verts, starts[b], ends[b], nbr_start, nbr, warm, params[b], cs[b], rs[b], v[0], v[1], v[2],
+                 pb_)
+        plane = (v[0] * (pa[0] - pb_[0]) + v[1] * (pa[1] - pb_[1]) + v[2] * (pa[2] - pb_[2])) / vn
+        bound = max(bound, plane)
+        if bound >= stop_at:
+            break
+        # |v| bounds the distance from above once v is a point of A - B (from the second step on)
+        if it > 0 and (vn <= floor or vn - bound <= TOLERANCE + 1e-3 * vn):
+            break
+        for i in range(3):
+            w[n, i] = pa[i] - pb_[i]
+        n = _closest_on_simplex(w, n + 1, v, g, rhs, lam, idx)
+        if n == 4:  # the origin is inside the tetrahedron
+            bound = min(bound, 0.0)
+            break
+    for i in range(3):
+        direction[i] = v[i]
+    return bound
+
+
+@numba.njit(cache=True)
+def _place(q, frame, offsets, terms, tool, n_bodies, pos, rot, cs, rs):
+    """World poses cs, rs of the shapes that ride on a body (the others keep theirs) at q."""
+    _frames(q, offsets, terms, tool, n_bodies, pos, rot)
+    for s in range(frame.shape[0]):
+        f = frame[s]
+        if f >= 0:
+            for a in range(3):
+                cs[s, a] = pos[f, a]
+                for b in range(3):
+                    rs[s, a, b] = rot[f, a, b]
+
+
+@numba.njit(cache=True)
+def _pair_bound(p, stop_at, floor, sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs,
+                rs, scratch):
+    """A lower bound (pybullet's margins taken off) on pair p's distance, the smallest over its
+    shape pairs, computed only up to stop_at, and only while it may not be below floor."""
+    w, v, pa, pb_, g, rhs, lam, idx = scratch
+    best = 1e300
+    for k in range(sub_start[p], sub_start[p + 1]):
+        d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
+                         stop_at + HULL_MARGIN, floor + HULL_MARGIN, dirs[k], w, v, pa, pb_, g, rhs, lam, idx)
+        best = min(best, d)
+    return best - HULL_MARGIN
+
+
+@numba.njit(cache=True)
+def _scratch():
+    return (np.empty((4, 3)), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(4),
+            np.empty(4, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def _pair_bounds(q, pairs, stop_at, floor, sub_start, subs, dirs, frame, kinds, verts, starts, ends, nbr_start, nbr, warm, params,
+                 offsets, terms, tool, n_bodies, pos, rot, cs, rs, out):
+    """out[i]: the bound of pair pairs[i] at state q, computed only while it may still reach
+    stop_at[i] (below it, a bound only says so)."""
+    _place(q, frame, offsets, terms, tool, n_bodies, pos, rot, cs, rs)
+    scratch = _scratch()
+    for i in range(pairs.shape[0]):
+        out[i] = _pair_bound(pairs[i], stop_at[i], floor[i], sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm,
+                             params, cs, rs, scratch)
+
+
+@numba.njit(cache=True)
+def _reach(q, order, bound, speed, rate, rise, need, exact_within, sub_start, subs, dirs, frame, kinds, verts, starts, ends,
+           nbr_start, nbr, warm, params, offsets, terms, tool, n_bodies, pos, rot, cs, rs, close):
+    """How far around state q a motion is certified (see ExactChecker._reach), from the hull
+    bounds of the pairs in `order` (ascending box-bound stretch `bound`). Pairs are taken in
+    that order while their box bound does not already certify the reach found so far; one
+    whose hull bound is below exact_within does not shorten the reach here but is listed in
+    `close` for an exact measurement. Returns (reach, number of close pairs)."""
+    _place(q, frame, offsets, terms, tool, n_bodies, pos, rot, cs, rs)
+    scratch = _scratch()
+    reach, n_close = need, 0
+    for p in order:
+        if bound[p] >= reach:
+            break
+        cap = min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach)
+        d = _pair_bound(p, cap, exact_within, sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
+                        scratch)
+        if d < exact_within:
+            close[n_close] = p
+            n_close += 1
+        elif d < cap:
+            reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
+    return reach, n_close
+
+
+def hull_edges(verts: np.ndarray) -> list[list[int]]:
+    """Per vertex of a convex hull's vertex set, its neighbours along the hull's triangulated
+    facets (edges inside a facet included: a superset of the polytope's edges keeps hill
+    climbing exact); no neighbours at all where qhull finds no hull (flat geometry)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        triangles = ConvexHull(verts).simplices
+    except (QhullError, ValueError):
+        return [[] for _ in verts]
+    neighbours = [set() for _ in verts]
+    for tri in triangles:
+        for i in tri:
+            neighbours[i].update(int(j) for j in tri if j != i)
+    if any(not n for n in neighbours):  # a point qhull left inside: scan instead
+        return [[] for _ in verts]
+    return [sorted(n) for n in neighbours]
+
+
+class HullBounds:
+    """Lower bounds on the distance of checked pairs, one robot in one scene.
+
+    Shapes are added with `link` / `obstacle`, pairs with `set_pairs` (a list per pair of the
+    shape pairs whose smallest distance is the pair's); `bounds` answers for one state.
+    """
+
+    def __init__(self, robot):
+        self.offsets, self.terms, _, self.tool = robot.kinematic_arrays()
+        self.n_bodies = len(robot.bodies)
+        self._kinds, self._verts, self._edges, self._params, self._frame = [], [], [], [], []
+        self._fixed_c, self._fixed_r = [], []
+        self._links = {}
+        for b, body in enumerate(robot.bodies):
+            for name, hull in zip(body.links, body.hulls):
+                if len(hull):
+                    self._links[name] = self._add(HULL, hull, np.zeros(3), b, np.zeros(3), np.eye(3))
+        for name, hull in zip(robot.base_links, robot.base_hulls):
+            if len(hull):
+                self._links[name] = self._add(HULL, hull, np.zeros(3), -1, np.zeros(3), np.eye(3))
+        self._robot_shapes = len(self._kinds)
+        self._obstacles: list[int] = []
+
+    def _add(self, kind, verts, param, frame, c, r) -> int:
+        verts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+        self._kinds.append(kind)
+        self._verts.append(verts)
+        self._edges.append(hull_edges(verts) if kind == HULL else [[] for _ in verts])
+        self._params.append(np.asarray(param, dtype=np.float64))
+        self._frame.append(frame)
+        self._fixed_c.append(np.asarray(c, dtype=np.float64))
+        self._fixed_r.append(np.asarray(r, dtype=np.float64))
+        return len(self._kinds) - 1
+
+    def link(self, name: str) -> int:
+        """The shape index of a link (a body link or a base link) with geometry."""
+        return self._links[name]
+
+    def set_obstacles(self, obstacles) -> list[int]:
+        """Replace the obstacles; returns their shape indices (as `obstacles`)."""
+        for lst in (self._kinds, self._verts, self._edges, self._params, self._frame, self._fixed_c, self._fixed_r):
+            del lst[self._robot_shapes:]
+        kinds = {"box": BOX, "sphere": BALL, "cylinder": CYLINDER}
+        self._obstacles = []
+        for o in obstacles:
+            kind = kinds[o.kind]
+            param = o.half_extents() if kind == BOX else (o.size[0], 0.0, 0.0) if kind == BALL else (
+                o.size[0], o.size[1] / 2, 0.0)
+            self._obstacles.append(self._add(kind, np.zeros((0, 3)), param, -1, o.position, o.rotation()))
+        return list(self._obstacles)
+
+    def set_pairs(self, pairs: list[list[tuple[int, int]]]) -> None:
+        """pairs[p]: the shape pairs (a, b) of pair p; its distance is their smallest."""
+        sizes = [len(v) for v in self._verts]
+        self.starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self.ends = (self.starts + np.array(sizes, dtype=np.int64)).astype(np.int64)
+        self.verts = np.ascontiguousarray(np.concatenate(self._verts + [np.zeros((1, 3))]))
+        neighbours = [[int(j + start) for j in row] for start, rows in zip(self.starts, self._edges) for row in rows]
+        self.nbr_start = np.concatenate([[0], np.cumsum([len(r) for r in neighbours])]).astype(np.int64)
+        self.nbr = np.array([j for r in neighbours for j in r], dtype=np.int64)
+        self._warm = self.starts.copy()
+        self.kinds = np.array(self._kinds, dtype=np.int64)
+        self.params = np.array([np.pad(p, (0, 3 - len(p))) for p in self._params], dtype=np.float64).reshape(-1, 3)
+        self.frame = np.array(self._frame, dtype=np.int64)
+        self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in pairs])]).astype(np.int64)
+        self.subs = np.array([ab for s in pairs for ab in s], dtype=np.int64).reshape(-1, 2)
+        self._pos, self._rot = np.empty((self.n_bodies, 3)), np.empty((self.n_bodies, 3, 3))
+        self._cs = np.array(self._fixed_c, dtype=np.float64).reshape(-1, 3)  # shapes on bodies: set per state
+        self._rs = np.array(self._fixed_r, dtype=np.float64).reshape(-1, 3, 3)
+        self._dirs = np.zeros((len(self.subs), 3))  # each shape pair's last GJK iterate
+        self._close = np.empty(len(pairs), dtype=np.int64)
+
+    def _geometry(self):
+        return (self.sub_start, self.subs, self._dirs, self.frame, self.kinds, self.verts, self.starts, self.ends, self.nbr_start,
+                self.nbr, self._warm, self.params, self.offsets, self.terms, self.tool, self.n_bodies, self._pos,
+                self._rot, self._cs, self._rs)
+
+    def bounds(self, q: np.ndarray, pairs: np.ndarray, stop_at: np.ndarray, floor: np.ndarray | None = None) -> np.ndarray:
+        """Lower bounds (metres) on the distances of `pairs` (indices) at state q (dof,)
+        float64, as far as they decide whether each pair is at least stop_at away (per pair);
+        a bound is refined below stop_at only while the distance may be above floor (default:
+        stop_at; -inf and stop_at inf give the tightest bound)."""
+        pairs = np.asarray(pairs, dtype=np.int64)
+        stop_at = np.asarray(stop_at, dtype=np.float64)
+        out = np.empty(len(pairs))
+        _pair_bounds(q, pairs, stop_at, stop_at if floor is None else np.asarray(floor, dtype=np.float64),
+                     *self._geometry(), out)
+        return out
+
+    def reach(self, q: np.ndarray, order: np.ndarray, bound: np.ndarray, speed: np.ndarray, rate: np.ndarray,
+              rise: np.ndarray, need: float, exact_within: float) -> tuple[float, np.ndarray]:
+        """The stretch (in t, at most need) around state q that the hull bounds certify, taking
+        pairs in `order` with their box-bound stretches `bound` and motion terms (see
+        ExactChecker._reach), and the pairs left to an exact measurement (hull bound below
+        exact_within; they did not shorten the stretch)."""
+        reach, n_close = _reach(q, order, bound, speed, rate, rise, need, exact_within, *self._geometry(), self._close)
+        return reach, self._close[:n_close]
