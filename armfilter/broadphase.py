@@ -97,47 +97,66 @@ def _point_box_distance(p, c, r, h):
 
 
 @numba.njit(cache=True)
-def _gaps(q, offsets, terms, tool, ref, half, radius, kinds, first, second, ob_c, ob_r, ob_h, ob_radius, base_c,
-          base_r, base_h, base_radius, margin, enough, pos, rot, centre, out):
-    """out[k]: a lower bound on pair k's distance; the cheap bounding-sphere bound where it
-    already reaches enough[k], else the tighter box bound."""
+def place_bodies(q, geometry, pos, rot, centre):
+    """Body frames pos (n, 3), rot (n, 3, 3) and box centres (n, 3) at state q."""
+    offsets, terms, tool, ref = geometry[0], geometry[1], geometry[2], geometry[3]
     n_bodies = ref.shape[0]
-    rel, absr, t = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     _frames(q, offsets, terms, tool, n_bodies, pos, rot)
     for b in range(n_bodies):
         for a in range(3):
             centre[b, a] = pos[b, a] + rot[b, a, 0] * ref[b, 0] + rot[b, a, 1] * ref[b, 1] + rot[b, a, 2] * ref[b, 2]
-    for k in range(kinds.shape[0]):
-        b, m = first[k], second[k]
-        kind = kinds[k]
-        if kind == BASE:
-            other_c, other_r = base_c, base_radius
-        elif kind == SELF:
-            other_c, other_r = centre[m], radius[m]
-        else:
-            other_c, other_r = ob_c[m], ob_radius[m]
-        g = math.sqrt((centre[b, 0] - other_c[0]) ** 2 + (centre[b, 1] - other_c[1]) ** 2
-                      + (centre[b, 2] - other_c[2]) ** 2) - radius[b] - other_r - margin
-        if g >= enough[k]:
-            out[k] = g
-        elif kind == OBSTACLE:
-            out[k] = _box_gap(centre[b], rot[b], half[b], ob_c[m], ob_r[m], ob_h[m], rel, absr, t) - margin
-        elif kind == SPHERE:
-            out[k] = _point_box_distance(ob_c[m], centre[b], rot[b], half[b]) - ob_h[m, 0] - margin
-        elif kind == BASE:
-            out[k] = _box_gap(centre[b], rot[b], half[b], base_c, base_r, base_h, rel, absr, t) - margin
-        else:
-            out[k] = _box_gap(centre[b], rot[b], half[b], centre[m], rot[m], half[m], rel, absr, t) - margin
 
 
 @numba.njit(cache=True)
-def _gaps_batch(qs, offsets, terms, tool, ref, half, radius, kinds, first, second, ob_c, ob_r, ob_h, ob_radius,
-                base_c, base_r, base_h, base_radius, margin, enough, out):
-    n_bodies = ref.shape[0]
+def sphere_gaps(geometry, centre, out):
+    """out[k]: pair k's bounding-sphere bound (cheapest, loosest) with the bodies placed.
+    One loop with scalars: a compiled call per pair costs more than the bound itself."""
+    _, _, _, _, _, radius, kinds, first, second, ob_c, _, _, ob_radius, base_c, _, _, base_radius, margin = geometry
+    for k in range(out.shape[0]):
+        b, m, kind = first[k], second[k], kinds[k]
+        if kind == BASE:
+            x, y, z, r = base_c[0], base_c[1], base_c[2], base_radius
+        elif kind == SELF:
+            x, y, z, r = centre[m, 0], centre[m, 1], centre[m, 2], radius[m]
+        else:
+            x, y, z, r = ob_c[m, 0], ob_c[m, 1], ob_c[m, 2], ob_radius[m]
+        out[k] = (math.sqrt((centre[b, 0] - x) ** 2 + (centre[b, 1] - y) ** 2 + (centre[b, 2] - z) ** 2)
+                  - radius[b] - r - margin)
+
+
+@numba.njit(cache=True)
+def box_gap(k, geometry, rot, centre, rel, absr, t):
+    """Pair k's box bound (box-box or sphere-box) with the bodies placed; rel, absr (3, 3) and
+    t (3,) are scratch."""
+    _, _, _, _, half, _, kinds, first, second, ob_c, ob_r, ob_h, _, base_c, base_r, base_h, _, margin = geometry
+    b, m, kind = first[k], second[k], kinds[k]
+    if kind == OBSTACLE:
+        return _box_gap(centre[b], rot[b], half[b], ob_c[m], ob_r[m], ob_h[m], rel, absr, t) - margin
+    if kind == SPHERE:
+        return _point_box_distance(ob_c[m], centre[b], rot[b], half[b]) - ob_h[m, 0] - margin
+    if kind == BASE:
+        return _box_gap(centre[b], rot[b], half[b], base_c, base_r, base_h, rel, absr, t) - margin
+    return _box_gap(centre[b], rot[b], half[b], centre[m], rot[m], half[m], rel, absr, t) - margin
+
+
+@numba.njit(cache=True)
+def state_gaps(q, geometry, enough, pos, rot, centre, out):
+    """out[k]: a lower bound on pair k's distance; the cheap bounding-sphere bound where it
+    already reaches enough[k], else the tighter box bound."""
+    rel, absr, t = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    place_bodies(q, geometry, pos, rot, centre)
+    sphere_gaps(geometry, centre, out)
+    for k in range(out.shape[0]):
+        if out[k] < enough[k]:
+            out[k] = box_gap(k, geometry, rot, centre, rel, absr, t)
+
+
+@numba.njit(cache=True)
+def _gaps_batch(qs, geometry, enough, out):
+    n_bodies = geometry[3].shape[0]
     pos, rot, centre = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3))
     for n in range(qs.shape[0]):
-        _gaps(qs[n], offsets, terms, tool, ref, half, radius, kinds, first, second, ob_c, ob_r, ob_h, ob_radius,
-              base_c, base_r, base_h, base_radius, margin, enough, pos, rot, centre, out[n])
+        state_gaps(qs[n], geometry, enough, pos, rot, centre, out[n])
 
 
 class Broadphase:
@@ -173,7 +192,9 @@ class Broadphase:
         self._pos, self._rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
         self._centre = np.empty((n_bodies, 3))
 
-    def _args(self):
+    @property
+    def geometry(self) -> tuple:
+        """The robot's kinematics, boxes and the pairs, as the compiled functions take them."""
         return (self.offsets, self.terms, self.tool, self.ref, self.half, self.radius, self.kinds, self.first,
                 self.second, self.ob_c, self.ob_r, self.ob_h, self.ob_radius, self.base_c, self.base_r, self.base_h,
                 self.base_radius, SHAPE_MARGIN)
@@ -182,7 +203,7 @@ class Broadphase:
         """(P,) lower bounds (metres) on each pair's distance at one state q (dof,) float64,
         written to `out`. Where a cheap bound already reaches enough[p] (default 0: the pair
         cannot collide), the tighter one is not computed."""
-        _gaps(q, *self._args(), self._zero if enough is None else enough, self._pos, self._rot, self._centre, out)
+        state_gaps(q, self.geometry, self._zero if enough is None else enough, self._pos, self._rot, self._centre, out)
         return out
 
     @property
@@ -194,5 +215,5 @@ class Broadphase:
     def gaps_batch(self, qs: np.ndarray) -> np.ndarray:
         """(N, P) lower bounds for states qs (N, dof) float64 (enough = 0)."""
         out = np.empty((len(qs), len(self.pairs)))
-        _gaps_batch(np.ascontiguousarray(qs, dtype=np.float64), *self._args(), self._zero, out)
+        _gaps_batch(np.ascontiguousarray(qs, dtype=np.float64), self.geometry, self._zero, out)
         return out

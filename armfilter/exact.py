@@ -6,16 +6,16 @@ or more reads -0.01, a near miss reads in (-0.01, 0), a penetrating body reads >
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from .broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from .bullet import pb
+from .certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk, motion_terms, state_reach,
+                        touching)
 from .hulls import HullBounds
-from .motion_bound import (body_joint, certified_stretches, growth_terms, joint_radii, local_rates, pair_moving_body,
-                           pair_starts, pair_weights, stretch)
+from .motion_bound import body_joint, growth_terms, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from .scene import Obstacle, Scene
 
@@ -97,7 +97,7 @@ ends the check as colliding (the motion grazes something within a fraction of a 
 rejecting it is the safe answer."""
 
 
-EXACT_WITHIN = 0.005
+EXACT_WITHIN = 0.002
 """Metres: a pair whose hull bound (armfilter.hulls) is below this is measured by pybullet, so
 contact and penetration are always pybullet's answer."""
 
@@ -110,17 +110,6 @@ search certified; the gate then finds them here)."""
 def _motion_key(a, b) -> bytes:
     ka, kb = np.asarray(a, dtype=np.float64).tobytes(), np.asarray(b, dtype=np.float64).tobytes()
     return ka + kb if ka <= kb else kb + ka
-
-
-@dataclass(frozen=True)
-class _Motion:
-    """A straight motion a -> a + delta and its per-pair bound terms (see ExactChecker._reach)."""
-    a: np.ndarray
-    delta: np.ndarray
-    abs_delta: np.ndarray
-    span: float
-    speed: np.ndarray
-    rise: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -158,7 +147,6 @@ class ExactChecker:
         self._radii = joint_radii(robot)
         self._joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))], dtype=np.int64)
         self._axes = robot.kinematic_arrays()[2]
-        self._rates = np.empty((robot.dof + 1, len(robot.bodies)))
         self.hulls = HullBounds(robot)
         self.scene = scene
 
@@ -207,8 +195,8 @@ class ExactChecker:
         self._weights = pair_weights(self.robot, self.broadphase.pairs)
         self._starts = pair_starts(self.robot, self.broadphase.pairs)
         self._moving = pair_moving_body(self.broadphase.pairs)
-        self._gap_buffer = np.empty(len(queries))
-        self._rate_buffer, self._bound_buffer = np.empty(len(queries)), np.empty(len(queries))
+        self._motion_bound = (self._axes, self._radii, self._joint_of, self._starts, self._moving, self._weights)
+        self._work = Workspace(len(queries), n_bodies, self.robot.dof)
 
     def __enter__(self):
         return self
@@ -265,22 +253,14 @@ class ExactChecker:
         self.pair_queries += 1
         return d
 
-    def _collides(self, q: np.ndarray, gaps: np.ndarray) -> bool:
-        """Exact answer for one state whose box bounds are `gaps`: only pairs whose boxes and
-        then hulls may touch are measured, and the first penetration ends the check."""
-        suspects = np.flatnonzero(gaps <= 0.0)
-        if len(suspects) == 0:
+    def _collides(self, q: np.ndarray) -> bool:
+        """Exact answer for one state (dof,) float64: only pairs whose boxes and then hulls may
+        touch are measured, most overlapping first, and the first penetration ends the check."""
+        n = touching(q, self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, self._work.arrays)
+        if n == 0:
             return False
-        hull = self.hulls.bounds(q, suspects, np.zeros(len(suspects)))
-        touching = hull <= 0.0
-        if not touching.any():
-            return False
-        suspects, hull = suspects[touching], hull[touching]
         self.world.set_state(q.tolist())
-        for p in suspects[np.argsort(hull)]:
-            if self._distance(p, 0.0) < 0.0:
-                return True
-        return False
+        return any(self._distance(p, 0.0) < 0.0 for p in self._work.close[:n])
 
     def first_collision(self, q, check_limits: bool = True) -> int:
         """Index of a colliding state of the batch q (N, dof), or -1 when none collides.
@@ -295,7 +275,7 @@ class ExactChecker:
         for k in np.argsort(worst, kind="stable"):
             if worst[k] > 0.0:
                 break
-            if self._collides(qs[k], gaps[k]):
+            if self._collides(qs[k]):
                 return int(k)
         return -1
 
@@ -304,7 +284,7 @@ class ExactChecker:
         qs = self.robot.validate(q, check_limits)
         gaps = self.broadphase.gaps_batch(qs)
         self.checks += len(qs)
-        return np.array([not self._collides(s, g) for s, g in zip(qs, gaps)], dtype=bool)
+        return np.array([g.min() > 0.0 or not self._collides(s) for s, g in zip(qs, gaps)], dtype=bool)
 
     def state_is_valid(self, values) -> bool:
         """One state, as a sequence of dof numbers, for planner callbacks.
@@ -322,26 +302,33 @@ class ExactChecker:
         self.checks += 1
         if not ((q >= self._lower).all() and (q <= self._upper).all()):  # NaN fails both
             return False
-        return not self._collides(q, self.broadphase.gaps(q, self._gap_buffer))
+        return not self._collides(q)
 
     # ------------------------------------------------------------------ certified motions
-    def _reach(self, motion: _Motion, t: float, need: float) -> float:
-        """How far (in t) around the state a + t * delta the motion is certified, at most
-        `need`; -1 at a penetration. A pair at distance d is certified for every tau with
-        min(speed tau, A tau + B tau^2 / 2) <= d (armfilter.motion_bound)."""
+    def _start_motion(self, a, b) -> tuple[np.ndarray, float]:
+        """Motion a -> b's terms into the workspace (armfilter.certifier.motion_terms): a as
+        float64 and the span."""
+        a, b = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
+        return a, motion_terms(a, b, self._motion_bound, *self._work.terms)
+
+    def _reach(self, a: np.ndarray, t: float, need: float) -> float:
+        """How far (in t) around the state a + t * delta of the started motion it is certified,
+        at most `need`; -1 at a penetration (armfilter.certifier.state_reach, then _measured)."""
         self.checks += 1
-        q = motion.a + t * motion.delta
-        speed, rise = motion.speed, motion.rise
-        gaps = self.broadphase.gaps(q, self._gap_buffer, need * speed)
-        local_rates(*self.broadphase.frames, self.broadphase.half, self._axes, self._radii, self._joint_of,
-                    motion.abs_delta, self._rates)
-        rate, bound = self._rate_buffer, self._bound_buffer
-        certified_stretches(gaps, speed, rise, self._rates, self._starts, self._moving, rate, bound)
-        short = np.flatnonzero(bound < need)
-        if len(short) == 0:
-            return need
-        order = short[np.argsort(bound[short])]
-        reach, close = self.hulls.reach(q, order, bound, speed, rate, rise, need, EXACT_WITHIN)
+        work = self._work
+        q = a + t * work.delta
+        reach, n_close = state_reach(q, need, work.speed, work.rise, work.abs_delta, EXACT_WITHIN,
+                                     self.broadphase.geometry, self._motion_bound, self.hulls.geometry,
+                                     self.hulls.poses, work.arrays)
+        return self._measured(q, reach, work.close[:n_close])
+
+    def _measured(self, q: np.ndarray, reach: float, close: np.ndarray) -> float:
+        """`reach` (what the bounds certify around state q of the started motion) shortened by
+        the pybullet distances of the close pairs whose box bound does not certify it already;
+        -1 at a penetration. A pair at distance d is certified for every tau with
+        min(speed tau, A tau + B tau^2 / 2) <= d (armfilter.motion_bound)."""
+        work = self._work
+        bound, rate, speed, rise = work.bound, work.rate, work.speed, work.rise
         close = close[bound[close] < reach]
         if len(close) == 0:
             return reach
@@ -357,21 +344,14 @@ class ExactChecker:
                 reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
         return reach
 
-    def _motion(self, a, b) -> _Motion:
-        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        delta = b - a
-        abs_delta = np.abs(delta)
-        speed = np.maximum(self._weights @ abs_delta, 1e-12)  # metres per unit of t, per pair
-        rise = growth_terms(self._radii, self._joint_of, abs_delta)[self._starts, self._moving]
-        return _Motion(a, delta, abs_delta, float(abs_delta.max()), speed, rise)
-
     def certify_motion(self, a, b) -> MotionCertificate:
         """Whether no state on the straight joint-space motion a -> b penetrates anything
         (continuously, not at sampled states): see armfilter.motion_bound.
 
         The end is checked first, then the start, then the midpoints of what is not yet
-        certified, breadth first. At each checked state t the pairs' distances d_p (box bounds,
-        measured exactly only where the bound does not suffice) certify every t' with
+        certified, breadth first (armfilter.certifier). At each checked state t the pairs'
+        distances d_p (box and hull bounds, measured by pybullet only where they come within
+        EXACT_WITHIN) certify every t' with
         |t' - t| <= min_p d_p / (W_p . |b - a|). A penetration found at a checked state makes
         the motion invalid; so does a checked state that certifies less than
         CERTIFY_RESOLUTION radians around itself (a graze closer than the bound resolves).
@@ -380,36 +360,37 @@ class ExactChecker:
         key = _motion_key(a, b)
         if key in self._certified:
             return MotionCertificate(True, None, 0)
-        motion = self._motion(a, b)
         before = self.checks
-        certificate = self._certify(motion)
+        certificate = self._certify(*self._start_motion(a, b))
         if certificate.valid:
             if len(self._certified) >= CERTIFIED_CACHE:
                 self._certified.clear()
             self._certified.add(key)
         return MotionCertificate(certificate.valid, certificate.collision_at, self.checks - before)
 
-    def _certify(self, motion: _Motion) -> MotionCertificate:
-        before = self.checks
-        r_end = self._reach(motion, 1.0, 1.0)
-        if r_end < 0:
-            return MotionCertificate(False, 1.0, self.checks - before)
-        if r_end >= 1.0:
-            return MotionCertificate(True, None, self.checks - before)
-        r_start = self._reach(motion, 0.0, 1.0 - r_end)
-        if r_start < 0:
-            return MotionCertificate(False, 0.0, self.checks - before)
-        todo = deque([(r_start, 1.0 - r_end)] if r_start < 1.0 - r_end else [])
-        while todo:
-            lo, hi = todo.popleft()
-            mid, half = (lo + hi) / 2, (hi - lo) / 2
-            r = self._reach(motion, mid, half)
-            if r < half and r * motion.span < CERTIFY_RESOLUTION:  # a penetration (r < 0) or a graze
-                return MotionCertificate(False, mid, self.checks - before)
-            if r < half:
-                todo.append((lo, mid - r))
-                todo.append((mid + r, hi))
-        return MotionCertificate(True, None, self.checks - before)
+    def _certify(self, a: np.ndarray, span: float) -> MotionCertificate:
+        """armfilter.certifier.certify_walk on the started motion, with the close pairs it hands
+        back measured here."""
+        work = self._work
+        work.queue[0] = (0.0, 1.0, END)
+        work.cursor[:] = (0, 1, 0, 0)
+        resume = NO_RESUME
+        while True:
+            status = certify_walk(a, span, CERTIFY_RESOLUTION, EXACT_WITHIN, resume, self.broadphase.geometry,
+                                  self._motion_bound, self.hulls.geometry, self.hulls.poses, work.terms, work.arrays,
+                                  work.queue, work.cursor, work.info)
+            resume = NO_RESUME
+            if status == MEASURE:
+                resume = self._measured(a + work.info[0] * work.delta, float(work.info[2]), work.close[:work.cursor[3]])
+            elif status == FULL:
+                work.grow_queue()
+            else:
+                break
+        states = int(work.cursor[2])
+        self.checks += states
+        if status == INVALID:
+            return MotionCertificate(False, float(work.info[0]), states)
+        return MotionCertificate(status == VALID, None, states)
 
     def forget_certificates(self) -> None:
         """Drop the remembered certified motions (a benchmark does this between runs, so no run
@@ -419,11 +400,11 @@ class ExactChecker:
     def certified_fraction(self, a, b) -> float:
         """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:
         all of it; 0.0 when the start itself collides), by stepping from the start."""
-        motion = self._motion(a, b)
+        a, span = self._start_motion(a, b)
         t = 0.0
         while t < 1.0:
-            r = self._reach(motion, t, 1.0 - t)
-            if r * motion.span < CERTIFY_RESOLUTION:
+            r = self._reach(a, t, 1.0 - t)
+            if r * span < CERTIFY_RESOLUTION:
                 return t
             t += r
         return 1.0

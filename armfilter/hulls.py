@@ -21,7 +21,6 @@ import numba
 import numpy as np
 
 from .broadphase import _frames
-from .motion_bound import stretch
 
 HULL, BOX, BALL, CYLINDER = 0, 1, 2, 3
 """Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis z)."""
@@ -36,14 +35,16 @@ TOLERANCE = 1e-5
 the distance) of its lower bound."""
 
 
-@numba.njit(cache=True)
-def _support(s, kind, verts, start, end, nbr_start, nbr, warm, param, c, r, dx, dy, dz, out):
-    """out: the point of shape s (world frame, pose c, r) farthest along direction d. A hull is
+@numba.njit(cache=True, inline="always")
+def _support(s, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, dx, dy, dz, out):
+    """out: the point of shape s (world pose cs[s], rs[s]) farthest along direction d. A hull is
     searched by hill climbing on its edge graph from warm[s], the last answer (on a convex
-    polytope a vertex no neighbour improves on is the farthest), or scanned when it has none."""
-    lx = r[0, 0] * dx + r[1, 0] * dy + r[2, 0] * dz
-    ly = r[0, 1] * dx + r[1, 1] * dy + r[2, 1] * dz
-    lz = r[0, 2] * dx + r[1, 2] * dy + r[2, 2] * dz
+    polytope a vertex no neighbour improves on is the farthest), or scanned when it has none.
+    (Whole arrays and an index, not row views: a view per call costs more than the search.)"""
+    kind, start, end = kinds[s], starts[s], ends[s]
+    lx = rs[s, 0, 0] * dx + rs[s, 1, 0] * dy + rs[s, 2, 0] * dz
+    ly = rs[s, 0, 1] * dx + rs[s, 1, 1] * dy + rs[s, 2, 1] * dz
+    lz = rs[s, 0, 2] * dx + rs[s, 1, 2] * dy + rs[s, 2, 2] * dz
     if kind == HULL:
         k = warm[s]
         best = verts[k, 0] * lx + verts[k, 1] * ly + verts[k, 2] * lz
@@ -64,18 +65,18 @@ def _support(s, kind, verts, start, end, nbr_start, nbr, warm, param, c, r, dx, 
         warm[s] = k
         x, y, z = verts[k, 0], verts[k, 1], verts[k, 2]
     elif kind == BOX:
-        x = param[0] if lx >= 0 else -param[0]
-        y = param[1] if ly >= 0 else -param[1]
-        z = param[2] if lz >= 0 else -param[2]
+        x = params[s, 0] if lx >= 0 else -params[s, 0]
+        y = params[s, 1] if ly >= 0 else -params[s, 1]
+        z = params[s, 2] if lz >= 0 else -params[s, 2]
     elif kind == BALL:
-        norm = math.sqrt(lx * lx + ly * ly + lz * lz)
-        x, y, z = (param[0] * lx / norm, param[0] * ly / norm, param[0] * lz / norm) if norm > 0 else (0.0, 0.0, 0.0)
+        norm, radius = math.sqrt(lx * lx + ly * ly + lz * lz), params[s, 0]
+        x, y, z = (radius * lx / norm, radius * ly / norm, radius * lz / norm) if norm > 0 else (0.0, 0.0, 0.0)
     else:
-        radial = math.sqrt(lx * lx + ly * ly)
-        x, y = (param[0] * lx / radial, param[0] * ly / radial) if radial > 0 else (0.0, 0.0)
-        z = param[1] if lz >= 0 else -param[1]
+        radial, radius = math.sqrt(lx * lx + ly * ly), params[s, 0]
+        x, y = (radius * lx / radial, radius * ly / radial) if radial > 0 else (0.0, 0.0)
+        z = params[s, 1] if lz >= 0 else -params[s, 1]
     for a in range(3):
-        out[a] = c[a] + r[a, 0] * x + r[a, 1] * y + r[a, 2] * z
+        out[a] = cs[s, a] + rs[s, a, 0] * x + rs[s, a, 1] * y + rs[s, a, 2] * z
 
 
 @numba.njit(cache=True)
@@ -183,10 +184,8 @@ def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params,
             bound = min(bound, 0.0)
             break
         vn = math.sqrt(vv)
-        _support(a, kinds[a], verts, starts[a], ends[a], nbr_start, nbr, warm, params[a], cs[a], rs[a], -v[0], -v[1],
-                 -v[2], pa)
-        _support(b, kinds[b], verts, starts[b], ends[b], nbr_start, nbr, warm, params[b], cs[b], rs[b], v[0], v[1], v[2],
-                 pb_)
+        _support(a, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, -v[0], -v[1], -v[2], pa)
+        _support(b, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, v[0], v[1], v[2], pb_)
         plane = (v[0] * (pa[0] - pb_[0]) + v[1] * (pa[1] - pb_[1]) + v[2] * (pa[2] - pb_[2])) / vn
         bound = max(bound, plane)
         if bound >= stop_at:
@@ -206,9 +205,9 @@ def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params,
 
 
 @numba.njit(cache=True)
-def _place(q, frame, offsets, terms, tool, n_bodies, pos, rot, cs, rs):
-    """World poses cs, rs of the shapes that ride on a body (the others keep theirs) at q."""
-    _frames(q, offsets, terms, tool, n_bodies, pos, rot)
+def place_shapes(frame, pos, rot, cs, rs):
+    """World poses cs, rs of the shapes that ride on a body (frame >= 0; the others keep theirs),
+    from the body frames pos, rot."""
     for s in range(frame.shape[0]):
         f = frame[s]
         if f >= 0:
@@ -219,11 +218,19 @@ def _place(q, frame, offsets, terms, tool, n_bodies, pos, rot, cs, rs):
 
 
 @numba.njit(cache=True)
-def _pair_bound(p, stop_at, floor, sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs,
-                rs, scratch):
+def scratch():
+    """Work space of pair_bound."""
+    return (np.empty((4, 3)), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(4),
+            np.empty(4, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     """A lower bound (pybullet's margins taken off) on pair p's distance, the smallest over its
-    shape pairs, computed only up to stop_at, and only while it may not be below floor."""
-    w, v, pa, pb_, g, rhs, lam, idx = scratch
+    shape pairs; refined only until it reaches stop_at, and only while the distance may be
+    above floor. geometry: HullBounds.geometry; cs, rs: the shapes' poses; work: scratch()."""
+    sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params = geometry
+    w, v, pa, pb_, g, rhs, lam, idx = work
     best = 1e300
     for k in range(sub_start[p], sub_start[p + 1]):
         d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
@@ -233,46 +240,13 @@ def _pair_bound(p, stop_at, floor, sub_start, subs, dirs, kinds, verts, starts, 
 
 
 @numba.njit(cache=True)
-def _scratch():
-    return (np.empty((4, 3)), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(4),
-            np.empty(4, dtype=np.int64))
-
-
-@numba.njit(cache=True)
-def _pair_bounds(q, pairs, stop_at, floor, sub_start, subs, dirs, frame, kinds, verts, starts, ends, nbr_start, nbr, warm, params,
-                 offsets, terms, tool, n_bodies, pos, rot, cs, rs, out):
-    """out[i]: the bound of pair pairs[i] at state q, computed only while it may still reach
-    stop_at[i] (below it, a bound only says so)."""
-    _place(q, frame, offsets, terms, tool, n_bodies, pos, rot, cs, rs)
-    scratch = _scratch()
+def _pair_bounds(q, pairs, stop_at, floor, geometry, kinematics, frame, pos, rot, cs, rs, out):
+    offsets, terms, tool, n_bodies = kinematics
+    _frames(q, offsets, terms, tool, n_bodies, pos, rot)
+    place_shapes(frame, pos, rot, cs, rs)
+    work = scratch()
     for i in range(pairs.shape[0]):
-        out[i] = _pair_bound(pairs[i], stop_at[i], floor[i], sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm,
-                             params, cs, rs, scratch)
-
-
-@numba.njit(cache=True)
-def _reach(q, order, bound, speed, rate, rise, need, exact_within, sub_start, subs, dirs, frame, kinds, verts, starts, ends,
-           nbr_start, nbr, warm, params, offsets, terms, tool, n_bodies, pos, rot, cs, rs, close):
-    """How far around state q a motion is certified (see ExactChecker._reach), from the hull
-    bounds of the pairs in `order` (ascending box-bound stretch `bound`). Pairs are taken in
-    that order while their box bound does not already certify the reach found so far; one
-    whose hull bound is below exact_within does not shorten the reach here but is listed in
-    `close` for an exact measurement. Returns (reach, number of close pairs)."""
-    _place(q, frame, offsets, terms, tool, n_bodies, pos, rot, cs, rs)
-    scratch = _scratch()
-    reach, n_close = need, 0
-    for p in order:
-        if bound[p] >= reach:
-            break
-        cap = min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach)
-        d = _pair_bound(p, cap, exact_within, sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
-                        scratch)
-        if d < exact_within:
-            close[n_close] = p
-            n_close += 1
-        elif d < cap:
-            reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
-    return reach, n_close
+        out[i] = pair_bound(pairs[i], stop_at[i], floor[i], geometry, cs, rs, work)
 
 
 def hull_edges(verts: np.ndarray) -> list[list[int]]:
@@ -364,30 +338,29 @@ class HullBounds:
         self._cs = np.array(self._fixed_c, dtype=np.float64).reshape(-1, 3)  # shapes on bodies: set per state
         self._rs = np.array(self._fixed_r, dtype=np.float64).reshape(-1, 3, 3)
         self._dirs = np.zeros((len(self.subs), 3))  # each shape pair's last GJK iterate
-        self._close = np.empty(len(pairs), dtype=np.int64)
 
-    def _geometry(self):
-        return (self.sub_start, self.subs, self._dirs, self.frame, self.kinds, self.verts, self.starts, self.ends, self.nbr_start,
-                self.nbr, self._warm, self.params, self.offsets, self.terms, self.tool, self.n_bodies, self._pos,
-                self._rot, self._cs, self._rs)
+    @property
+    def geometry(self) -> tuple:
+        """The shape pairs and shapes, as the compiled functions take them."""
+        return (self.sub_start, self.subs, self._dirs, self.kinds, self.verts, self.starts, self.ends, self.nbr_start,
+                self.nbr, self._warm, self.params)
+
+    @property
+    def poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per shape: the body it rides on (-1: fixed), and its world position and rotation
+        (the fixed ones' are set, the others' are written by place_shapes)."""
+        return self.frame, self._cs, self._rs
 
     def bounds(self, q: np.ndarray, pairs: np.ndarray, stop_at: np.ndarray, floor: np.ndarray | None = None) -> np.ndarray:
         """Lower bounds (metres) on the distances of `pairs` (indices) at state q (dof,)
         float64, as far as they decide whether each pair is at least stop_at away (per pair);
         a bound is refined below stop_at only while the distance may be above floor (default:
-        stop_at; -inf and stop_at inf give the tightest bound)."""
+        stop_at; floor -inf and stop_at inf give the tightest bound)."""
         pairs = np.asarray(pairs, dtype=np.int64)
         stop_at = np.asarray(stop_at, dtype=np.float64)
         out = np.empty(len(pairs))
-        _pair_bounds(q, pairs, stop_at, stop_at if floor is None else np.asarray(floor, dtype=np.float64),
-                     *self._geometry(), out)
+        floor = stop_at if floor is None else np.asarray(floor, dtype=np.float64)
+        kinematics = (self.offsets, self.terms, self.tool, self.n_bodies)
+        _pair_bounds(np.asarray(q, dtype=np.float64), pairs, stop_at, floor, self.geometry, kinematics, self.frame,
+                     self._pos, self._rot, self._cs, self._rs, out)
         return out
-
-    def reach(self, q: np.ndarray, order: np.ndarray, bound: np.ndarray, speed: np.ndarray, rate: np.ndarray,
-              rise: np.ndarray, need: float, exact_within: float) -> tuple[float, np.ndarray]:
-        """The stretch (in t, at most need) around state q that the hull bounds certify, taking
-        pairs in `order` with their box-bound stretches `bound` and motion terms (see
-        ExactChecker._reach), and the pairs left to an exact measurement (hull bound below
-        exact_within; they did not shorten the stretch)."""
-        reach, n_close = _reach(q, order, bound, speed, rate, rise, need, exact_within, *self._geometry(), self._close)
-        return reach, self._close[:n_close]

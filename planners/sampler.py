@@ -16,7 +16,7 @@ class UniformSampler(StateSampler):
     With this sampler the same seed gives the same samples (and, for RRT-Connect with the same
     validity answers, the same tree) whatever ran before, and modes compare on paired runs."""
 
-    BLOCK = 1024
+    BLOCK = 128
 
     def __init__(self, space, lower, upper, seed: int | tuple = 0):
         super().__init__(space)

@@ -1,0 +1,214 @@
+"""The compiled loops of the exact checker: one state's suspect pairs, and a whole motion's
+certification (ExactChecker.certify_motion), with pybullet left to the caller.
+
+Per checked state the bounds are applied in order of cost: bounding spheres and boxes
+(armfilter.broadphase), the motion bound (armfilter.motion_bound), convex-hull distances
+(armfilter.hulls). What they cannot decide, a pair closer than `exact_within`, is handed back:
+the caller measures those pairs with pybullet and resumes the walk with the stretch it found.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .broadphase import box_gap, place_bodies, sphere_gaps, state_gaps
+from .hulls import pair_bound, place_shapes, scratch
+from .motion_bound import certified_stretches, growth_terms, local_rates, stretch
+
+VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
+"""certify_walk's answers: certified; a penetration or graze at info[0]; measure the close pairs
+of the state at info[0] (the hull stretch so far is info[2]) and resume; the queue is full."""
+
+END, START, MIDDLE = 0, 1, 2
+"""Which state of a queued stretch [lo, hi] is checked next: hi, lo or the midpoint."""
+
+NO_RESUME = -2.0
+
+
+class Workspace:
+    """Buffers of one checker's compiled calls (per pair and per body): the current motion's
+    terms (motion_terms), and the last state's box-bound stretches and rates, readable for the
+    exact measurement that follows."""
+
+    def __init__(self, n_pairs: int, n_bodies: int, dof: int):
+        self.delta, self.abs_delta = np.empty(dof), np.empty(dof)
+        self.speed, self.rise = np.empty(n_pairs), np.empty(n_pairs)
+        self.gaps, self.enough = np.empty(n_pairs), np.empty(n_pairs)
+        self.rate, self.bound = np.empty(n_pairs), np.empty(n_pairs)
+        self.close = np.empty(n_pairs, dtype=np.int64)
+        self.rates = np.empty((dof + 1, n_bodies))
+        self.pos, self.rot, self.centre = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3))
+        self.queue = np.empty((1024, 3))
+        self.cursor = np.zeros(4, dtype=np.int64)
+        self.info = np.zeros(3)
+
+    @property
+    def terms(self) -> tuple:
+        return self.delta, self.abs_delta, self.speed, self.rise
+
+    @property
+    def arrays(self) -> tuple:
+        return (self.gaps, self.enough, self.rate, self.bound, self.close, self.rates, self.pos, self.rot, self.centre)
+
+    def grow_queue(self) -> None:
+        """Twice the queue, with the pending stretches moved to its start."""
+        head, tail = self.cursor[0], self.cursor[1]
+        queue = np.empty((2 * len(self.queue), 3))
+        queue[:tail - head] = self.queue[head:tail]
+        self.queue, self.cursor[0], self.cursor[1] = queue, 0, tail - head
+
+
+@numba.njit(cache=True)
+def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise) -> float:
+    """The terms of the straight motion a -> b that every checked state on it uses: delta = b - a,
+    |delta|, per pair the speed W |delta| (metres per unit of t) and rise B (armfilter.
+    motion_bound). Returns the span, max |delta| (radians)."""
+    axes, radii, joint_of, starts, moving, weights = motion_bound
+    span = 0.0
+    for j in range(a.shape[0]):
+        delta[j] = b[j] - a[j]
+        abs_delta[j] = abs(delta[j])
+        span = max(span, abs_delta[j])
+    growth = growth_terms(radii, joint_of, abs_delta)
+    for p in range(speed.shape[0]):
+        v = 0.0
+        for j in range(a.shape[0]):
+            v += weights[p, j] * abs_delta[j]
+        speed[p] = max(v, 1e-12)
+        rise[p] = growth[starts[p], moving[p]]
+    return span
+
+
+@numba.njit(cache=True)
+def touching(q, boxes, hulls, poses, work) -> int:
+    """The pairs at state q that neither their boxes nor their hulls keep apart, written to
+    work's `close`, smallest hull bound first. Returns how many."""
+    gaps, enough, rate, bound, close, rates, pos, rot, centre = work
+    frame, cs, rs = poses
+    enough[:] = 0.0
+    state_gaps(q, boxes, enough, pos, rot, centre, gaps)
+    suspects = np.nonzero(gaps <= 0.0)[0]
+    if len(suspects) == 0:
+        return 0
+    place_shapes(frame, pos, rot, cs, rs)
+    tmp = scratch()
+    n = 0
+    for p in suspects:
+        d = pair_bound(p, 0.0, 0.0, hulls, cs, rs, tmp)
+        if d <= 0.0:
+            close[n] = p
+            bound[n] = d
+            n += 1
+    order = np.argsort(bound[:n])
+    close[:n] = close[:n][order]
+    return n
+
+
+@numba.njit(cache=True)
+def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses, work):
+    """How far (in t, at most need) around state q the motion with joint changes abs_delta is
+    certified by the bounds, and how many pairs (in work's `close`) are left to measure.
+
+    A pair at distance >= d is certified for the stretch tau with min(speed tau, A tau +
+    B tau^2 / 2) = d (armfilter.motion_bound). Every pair gets its sphere bound; then, in
+    order of the stretches these give, a pair that may shorten the stretch found so far gets
+    its box bound and, if still short, its hull bound (computed only as far as it matters). A
+    pair whose hull bound is below exact_within does not shorten the stretch here but is
+    listed in `close`, for the caller to measure. work's `bound` keeps each pair's stretch
+    from its sphere or box bound and `rate` its A, for that measurement."""
+    gaps, enough, rate, bound, close, rates, pos, rot, centre = work
+    axes, radii, joint_of, starts, moving, _ = motion_bound
+    frame, cs, rs = poses
+    place_bodies(q, boxes, pos, rot, centre)
+    local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, abs_delta, rates)
+    sphere_gaps(boxes, centre, gaps)
+    certified_stretches(gaps, speed, rise, rates, starts, moving, rate, bound)
+    short = np.nonzero(bound < need)[0]
+    if len(short) == 0:
+        return need, 0
+    order = short[np.argsort(bound[short])]
+    place_shapes(frame, pos, rot, cs, rs)
+    rel, absr, t, tmp = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch()
+    reach, n_close = need, 0
+    for p in order:
+        if bound[p] >= reach:  # so does every later pair: all certify `reach`
+            break
+        g = box_gap(p, boxes, rot, centre, rel, absr, t)
+        if g > gaps[p]:
+            gaps[p] = g
+            bound[p] = stretch(max(g, 0.0), speed[p], rate[p], rise[p])
+            if bound[p] >= reach:
+                continue
+        cap = min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach)
+        d = pair_bound(p, cap, exact_within, hulls, cs, rs, tmp)
+        if d < exact_within:
+            close[n_close] = p
+            n_close += 1
+        elif d < cap:
+            reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
+    return reach, n_close
+
+
+@numba.njit(cache=True)
+def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound, hulls, poses, terms, work, queue,
+                 cursor, info) -> int:
+    """Walks the stretches of the motion from a (terms: motion_terms' delta, abs_delta, speed,
+    rise; span) that are not yet certified, breadth first: the end, then the start, then
+    midpoints. cursor: queue head, tail, states checked, close pairs handed back. resume: the
+    stretch the caller measured for the state handed back (NO_RESUME: none)."""
+    delta, abs_delta, speed, rise = terms
+    head, tail = cursor[0], cursor[1]
+    q = np.empty(a.shape[0])
+    while True:
+        if resume != NO_RESUME:
+            lo, hi, phase = queue[head - 1, 0], queue[head - 1, 1], int(queue[head - 1, 2])
+            r, resume = resume, NO_RESUME
+        else:
+            if head == tail:
+                cursor[0], cursor[1] = head, tail
+                return VALID
+            if tail + 2 > queue.shape[0]:
+                if head == 0:
+                    cursor[0], cursor[1] = head, tail
+                    return FULL
+                queue[:tail - head] = queue[head:tail]
+                head, tail = 0, tail - head
+            lo, hi, phase = queue[head, 0], queue[head, 1], int(queue[head, 2])
+            head += 1
+            t = hi if phase == END else lo if phase == START else (lo + hi) / 2
+            need = hi - lo if phase != MIDDLE else (hi - lo) / 2
+            for j in range(q.shape[0]):
+                q[j] = a[j] + t * delta[j]
+            cursor[2] += 1
+            r, n_close = state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses,
+                                     work)
+            if n_close > 0:
+                cursor[0], cursor[1], cursor[3] = head, tail, n_close
+                info[0], info[1], info[2] = t, need, r
+                return MEASURE
+        if phase == END:
+            if r < 0.0:
+                info[0] = hi
+                cursor[0], cursor[1] = head, tail
+                return INVALID
+            if r < hi - lo:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, hi - r, START
+                tail += 1
+        elif phase == START:
+            if r < 0.0:
+                info[0] = lo
+                cursor[0], cursor[1] = head, tail
+                return INVALID
+            if r < hi - lo:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo + r, hi, MIDDLE
+                tail += 1
+        else:
+            mid, half = (lo + hi) / 2, (hi - lo) / 2
+            if r < half and r * span < resolution:  # a penetration (r < 0) or a graze
+                info[0] = mid
+                cursor[0], cursor[1] = head, tail
+                return INVALID
+            if r < half:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, mid - r, MIDDLE
+                queue[tail + 1, 0], queue[tail + 1, 1], queue[tail + 1, 2] = mid + r, hi, MIDDLE
+                tail += 2
