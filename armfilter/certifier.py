@@ -8,6 +8,8 @@ the caller measures those pairs with pybullet and resumes the walk with the stre
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numba
 import numpy as np
 
@@ -102,6 +104,34 @@ def touching(q, boxes, hulls, poses, work) -> int:
     order = np.argsort(bound[:n])
     close[:n] = close[:n][order]
     return n
+
+
+@numba.njit(cache=True)
+def first_touching(qs, order, start, boxes, hulls, poses, work):
+    """The first position from `start` in `order` whose state of qs has touching pairs, and how
+    many (they are in work's `close`); (len(order), 0) when none has."""
+    for pos in range(start, order.shape[0]):
+        n = touching(qs[order[pos]], boxes, hulls, poses, work)
+        if n > 0:
+            return pos, n
+    return order.shape[0], 0
+
+
+@lru_cache(maxsize=4096)
+def coarse_to_fine(n: int) -> np.ndarray:
+    """An order of 0..n-1: the last index, then the midpoints of ever finer halvings (the order
+    OMPL's DiscreteMotionValidator checks a motion's states in)."""
+    order, seen, queue = [n - 1], {n - 1}, [(0, n - 1)]
+    while queue:
+        lo, hi = queue.pop(0)
+        mid = (lo + hi) // 2
+        if mid not in seen and lo <= mid < hi:
+            order.append(mid)
+            seen.add(mid)
+        if hi - lo > 1:
+            queue += [(lo, mid), (mid + 1, hi)]
+    order += [i for i in range(n) if i not in seen]
+    return np.array(order, dtype=np.int64)
 
 
 @numba.njit(cache=True)

@@ -12,8 +12,8 @@ import numpy as np
 
 from .broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from .bullet import pb
-from .certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk, motion_terms, state_reach,
-                        touching)
+from .certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk, coarse_to_fine,
+                        first_touching, motion_terms, state_reach, touching)
 from .hulls import HullBounds
 from .motion_bound import body_joint, growth_terms, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
@@ -97,7 +97,7 @@ ends the check as colliding (the motion grazes something within a fraction of a 
 rejecting it is the safe answer."""
 
 
-EXACT_WITHIN = 0.002
+EXACT_WITHIN = 0.0005
 """Metres: a pair whose hull bound (armfilter.hulls) is below this is measured by pybullet, so
 contact and penetration are always pybullet's answer."""
 
@@ -253,38 +253,53 @@ class ExactChecker:
         self.pair_queries += 1
         return d
 
-    def _collides(self, q: np.ndarray) -> bool:
-        """Exact answer for one state (dof,) float64: only pairs whose boxes and then hulls may
-        touch are measured, most overlapping first, and the first penetration ends the check."""
-        n = touching(q, self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, self._work.arrays)
-        if n == 0:
-            return False
+    def _penetrates(self, q: np.ndarray, n: int) -> bool:
+        """Whether one of the n touching pairs left in the workspace penetrates at state q
+        (pybullet, most overlapping first)."""
         self.world.set_state(q.tolist())
         return any(self._distance(p, 0.0) < 0.0 for p in self._work.close[:n])
+
+    def _colliding(self, qs: np.ndarray, order: np.ndarray, first_only: bool) -> list[int]:
+        """The states of qs (N, dof) float64 that collide, in `order` (only the first with
+        first_only; the states checked are counted): only pairs whose boxes and then hulls may
+        touch are measured (armfilter.certifier.first_touching)."""
+        found, pos = [], 0
+        geometry = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, self._work.arrays)
+        while True:
+            pos, n = first_touching(qs, order, pos, *geometry)
+            if pos == len(order):
+                self.checks += len(order)
+                return found
+            k = int(order[pos])
+            if self._penetrates(qs[k], n):
+                found.append(k)
+                if first_only:
+                    self.checks += pos + 1
+                    return found
+            pos += 1
+
+    def _collides(self, q: np.ndarray) -> bool:
+        """Exact answer for one state (dof,) float64."""
+        n = touching(q, self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, self._work.arrays)
+        return n > 0 and self._penetrates(q, n)
 
     def first_collision(self, q, check_limits: bool = True) -> int:
         """Index of a colliding state of the batch q (N, dof), or -1 when none collides.
 
-        No depths are computed: box bounds clear most states without pybullet, the rest are
-        checked most-suspect first (smallest bound), and the first penetration ends the call.
+        No depths are computed: box and hull bounds clear most states without pybullet; the
+        states are taken last first, then coarse to fine (as OMPL checks a motion), and the
+        first penetration ends the call.
         """
-        qs = self.robot.validate(q, check_limits)
-        gaps = self.broadphase.gaps_batch(qs)
-        self.checks += len(qs)
-        worst = gaps.min(axis=1)
-        for k in np.argsort(worst, kind="stable"):
-            if worst[k] > 0.0:
-                break
-            if self._collides(qs[k]):
-                return int(k)
-        return -1
+        qs = np.ascontiguousarray(self.robot.validate(q, check_limits), dtype=np.float64)
+        found = self._colliding(qs, coarse_to_fine(len(qs)), first_only=True)
+        return found[0] if found else -1
 
     def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
         """(N,) bool: True where no body penetrates anything (the same answer as depths <= 0)."""
-        qs = self.robot.validate(q, check_limits)
-        gaps = self.broadphase.gaps_batch(qs)
-        self.checks += len(qs)
-        return np.array([g.min() > 0.0 or not self._collides(s) for s, g in zip(qs, gaps)], dtype=bool)
+        qs = np.ascontiguousarray(self.robot.validate(q, check_limits), dtype=np.float64)
+        valid = np.ones(len(qs), dtype=bool)
+        valid[self._colliding(qs, np.arange(len(qs)), first_only=False)] = False
+        return valid
 
     def state_is_valid(self, values) -> bool:
         """One state, as a sequence of dof numbers, for planner callbacks.

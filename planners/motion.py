@@ -1,8 +1,6 @@
 """Motion validators: exact at a per-joint step, exact and certified (continuous), or predicted by the network."""
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
 from armfilter.exact import ExactChecker
@@ -13,37 +11,41 @@ from .ompl_compat import MotionValidator, read_state, set_last_valid
 
 
 class StepMotionValidator(MotionValidator):
-    """A motion is valid when every state armfilter.paths.segment_states puts on it (no joint
-    moving more than max_step between neighbours, the end included) passes the exact check;
-    the start is taken as valid, as OMPL's own validator does. With max_step =
-    armfilter.paths.DENSE_STEP a path made of such motions passes check_path state for state.
+    """A motion is valid when every state put on it passes the exact check, all of them in one
+    call (ExactChecker.first_collision: box and hull bounds clear most states at once, the
+    rest are measured most suspect first). The states: with max_step, those
+    armfilter.paths.segment_states puts on it (no joint moving more than max_step between
+    neighbours, the end included; with armfilter.paths.DENSE_STEP a path made of such motions
+    passes check_path state for state); without, the very states OMPL's DiscreteMotionValidator
+    checks (the end and i / n of the way for the space's validSegmentCount n), so the answers,
+    and the search, are OMPL's own. The start is taken as valid, as OMPL does.
     """
 
-    def __init__(self, si, checker: ExactChecker, max_step: float):
+    def __init__(self, si, checker: ExactChecker, max_step: float | None = None):
         super().__init__(si)
         self.checker, self.max_step, self._dof = checker, max_step, checker.robot.dof
+        self._space = si.getStateSpace()
         self.motions = 0
 
     def _states(self, s1, s2) -> np.ndarray:
         self.motions += 1
-        return segment_states(read_state(s1, self._dof), read_state(s2, self._dof), self.max_step)
-
-    def check_states(self, states: np.ndarray) -> bool:
-        """Exact checks, the motion's end first, then coarse to fine (as OMPL's own validator)."""
-        return all(self.checker.state_is_valid(s) for s in states[coarse_to_fine(len(states))].tolist())
+        a, b = np.array(read_state(s1, self._dof)), np.array(read_state(s2, self._dof))
+        if self.max_step is not None:
+            return segment_states(a, b, self.max_step)
+        n = max(int(self._space.validSegmentCount(s1, s2)), 1)
+        return a + np.arange(1, n + 1)[:, None] / n * (b - a)
 
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
         states = self._states(s1, s2)
         if last_valid is None:
-            return self.check_states(states)
-        # The (state, fraction) form: scan in order and report the last valid state.
-        previous = read_state(s1, self._dof)
-        for k, s in enumerate(states.tolist()):
-            if not self.checker.state_is_valid(s):
-                set_last_valid(last_valid, previous, k / len(states))
-                return False
-            previous = s
-        return True
+            return self.checker.first_collision(states, check_limits=False) < 0
+        # The (state, fraction) form: the last valid state before the first invalid one.
+        valid = self.checker.is_valid(states, check_limits=False)
+        if valid.all():
+            return True
+        k = int(np.argmin(valid))
+        set_last_valid(last_valid, states[k - 1].tolist() if k else read_state(s1, self._dof), k / len(states))
+        return False
 
 
 class CertifiedMotionValidator(MotionValidator):
@@ -103,19 +105,3 @@ class NetworkMotionValidator(MotionValidator):
                 return False
             self.false_alarms += 1
         return True
-
-
-@lru_cache(maxsize=4096)
-def coarse_to_fine(n: int) -> np.ndarray:
-    """An order of 0..n-1: the last index, then the midpoints of ever finer halvings."""
-    order, seen, queue = [n - 1], {n - 1}, [(0, n - 1)]
-    while queue:
-        lo, hi = queue.pop(0)
-        mid = (lo + hi) // 2
-        if mid not in seen and lo <= mid < hi:
-            order.append(mid)
-            seen.add(mid)
-        if hi - lo > 1:
-            queue += [(lo, mid), (mid + 1, hi)]
-    order += [i for i in range(n) if i not in seen]
-    return np.array(order, dtype=np.int64)

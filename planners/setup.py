@@ -40,7 +40,7 @@ LAZY_THRESHOLD = 0.0
 """Metres: in the lazy modes a state on a motion whose predicted depth is above this is checked
 exactly (0: predicted touching; what the network misses, the gate catches)."""
 
-SEARCH_CHECKS = ("ompl", "step", "certified")
+SEARCH_CHECKS = ("batch", "ompl", "step", "certified")
 SEARCH_STEP = 0.05
 """Radians per joint between the states a motion is checked at by search_check="step"."""
 LAZY_STEP = 0.1
@@ -129,7 +129,7 @@ def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
 
 def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
                prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
-               guarantee: str = "continuous", search_check: str = "ompl", max_step: float | None = None,
+               guarantee: str = "continuous", search_check: str = "batch", max_step: float | None = None,
                checker: ExactChecker | None = None, lazy_threshold: float = LAZY_THRESHOLD,
                bounds: tuple | None = None, **sampler_options):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
@@ -138,10 +138,12 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
 
     mode: one of MODES. guarantee: what `plan`'s exact gate certifies for the returned path,
     "continuous" or "discrete" (armfilter.paths.GUARANTEES). search_check: how the exact modes
-    check motions during the search: "ompl" (OMPL's own DiscreteMotionValidator at the space's
-    default resolution, as plain OMPL does: the gate and repair then make the path safe),
-    "step" (states max_step apart per joint) or "certified" (CertifiedMotionValidator: every
-    motion passes the continuous gate by construction). bounds: (lower, upper) of the box the
+    check motions during the search: "batch" (the states OMPL's DiscreteMotionValidator checks
+    at the space's default resolution, as plain OMPL does, in one compiled call per motion:
+    OMPL's answers at a fraction of the cost; the gate and repair then make the path safe),
+    "ompl" (OMPL's own validator, one Python callback per state), "step" (states max_step
+    apart per joint) or "certified" (CertifiedMotionValidator: every motion passes the
+    continuous gate by construction). bounds: (lower, upper) of the box the
     search samples, inside the joint limits (default: the limits).
     sampler_options go to PrefilterSampler (batch, threshold, segment_points, keep,
     uniform_fraction, local_batch, record). Samples come from a generator seeded with `seed`
@@ -177,7 +179,8 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
         motion = NetworkMotionValidator(si, prefilter, checker, max_step or LAZY_STEP, lazy_threshold)
     elif mode != "exact-default" and search_check != "ompl":
         motion = (CertifiedMotionValidator(si, checker) if search_check == "certified"
-                  else StepMotionValidator(si, checker, max_step or SEARCH_STEP))
+                  else StepMotionValidator(si, checker, max_step or SEARCH_STEP) if search_check == "step"
+                  else StepMotionValidator(si, checker))
     if motion is not None:
         si.setMotionValidator(motion)
     context = PlanningContext(robot, scene, mode, guarantee, checker, validity, motion,
