@@ -419,6 +419,8 @@ class ExactChecker:
         t = 0.0
         while t < 1.0:
             r = self._reach(a, t, 1.0 - t)
+            if r >= 1.0 - t:  # the rest, however short
+                return 1.0
             if r * span < CERTIFY_RESOLUTION:
                 return t
             t += r

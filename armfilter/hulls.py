@@ -10,8 +10,10 @@ never more than the distance, whatever the iteration reached: for any unit direc
 
 with h the exact support functions (a maximum over hull vertices, closed forms for primitives).
 GJK's iterate only chooses good directions n; the bound is the best such plane seen.
-`HULL_MARGIN` is subtracted so the bound also holds for the distances pybullet reports (its
-convex hulls carry a collision margin), tested against pybullet's closest points.
+pybullet inflates each convex hull it makes of a URDF mesh by a collision margin
+(`URDF_MESH_MARGIN`) and reports distances between the inflated shapes (its primitives are not
+inflated); the bound takes each hull's margin off, and `HULL_TOLERANCE` more for the rounding
+of both computations. Tested against pybullet's closest points on both robots.
 """
 from __future__ import annotations
 
@@ -25,9 +27,12 @@ from .broadphase import _frames
 HULL, BOX, BALL, CYLINDER = 0, 1, 2, 3
 """Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis z)."""
 
-HULL_MARGIN = 0.003
-"""Metres subtracted from every hull bound: more than pybullet's collision margins of two
-convex hulls (0.001 m each for URDF meshes), tested against pybullet's closest points."""
+URDF_MESH_MARGIN = 0.001
+"""Metres: pybullet's collision margin of the convex hull of a URDF mesh (its URDF importer's
+default), by which it inflates the hull; taken off per robot hull, primitives or not."""
+
+HULL_TOLERANCE = 0.0002
+"""Metres taken off every bound on top of the margins."""
 
 MAX_ITERATIONS = 64
 TOLERANCE = 1e-5
@@ -229,14 +234,15 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     """A lower bound (pybullet's margins taken off) on pair p's distance, the smallest over its
     shape pairs; refined only until it reaches stop_at, and only while the distance may be
     above floor. geometry: HullBounds.geometry; cs, rs: the shapes' poses; work: scratch()."""
-    sub_start, subs, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params = geometry
+    sub_start, subs, sub_margin, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params = geometry
     w, v, pa, pb_, g, rhs, lam, idx = work
     best = 1e300
     for k in range(sub_start[p], sub_start[p + 1]):
+        m = sub_margin[k] + HULL_TOLERANCE
         d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
-                         stop_at + HULL_MARGIN, floor + HULL_MARGIN, dirs[k], w, v, pa, pb_, g, rhs, lam, idx)
+                         stop_at + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
         best = min(best, d)
-    return best - HULL_MARGIN
+    return best
 
 
 @numba.njit(cache=True)
@@ -334,6 +340,8 @@ class HullBounds:
         self.frame = np.array(self._frame, dtype=np.int64)
         self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in pairs])]).astype(np.int64)
         self.subs = np.array([ab for s in pairs for ab in s], dtype=np.int64).reshape(-1, 2)
+        margin = np.where(self.kinds == HULL, URDF_MESH_MARGIN, 0.0)
+        self.sub_margin = margin[self.subs].sum(axis=1) if len(self.subs) else np.zeros(0)
         self._pos, self._rot = np.empty((self.n_bodies, 3)), np.empty((self.n_bodies, 3, 3))
         self._cs = np.array(self._fixed_c, dtype=np.float64).reshape(-1, 3)  # shapes on bodies: set per state
         self._rs = np.array(self._fixed_r, dtype=np.float64).reshape(-1, 3, 3)
@@ -342,7 +350,7 @@ class HullBounds:
     @property
     def geometry(self) -> tuple:
         """The shape pairs and shapes, as the compiled functions take them."""
-        return (self.sub_start, self.subs, self._dirs, self.kinds, self.verts, self.starts, self.ends, self.nbr_start,
+        return (self.sub_start, self.subs, self.sub_margin, self._dirs, self.kinds, self.verts, self.starts, self.ends, self.nbr_start,
                 self.nbr, self._warm, self.params)
 
     @property
