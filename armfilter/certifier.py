@@ -197,11 +197,11 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
             if head == tail:
                 cursor[0], cursor[1] = head, tail
                 return VALID
-            if tail + 2 > queue.shape[0]:
-                if head == 0:
+            if tail + 2 > queue.shape[0]:  # room for the two stretches a check may leave
+                if tail - head + 2 > queue.shape[0]:
                     cursor[0], cursor[1] = head, tail
                     return FULL
-                queue[:tail - head] = queue[head:tail]
+                queue[:tail - head] = queue[head:tail].copy()
                 head, tail = 0, tail - head
             lo, hi, phase = queue[head, 0], queue[head, 1], int(queue[head, 2])
             head += 1

@@ -61,6 +61,66 @@ def test_box_bounds_never_exceed_pybullet_distances(panda):
             assert measured > 100
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_hull_bounds_never_exceed_pybullet_distances_and_are_tight(any_robot, seed):
+    """The convex-hull bound of every pair (armfilter.hulls), refined fully, against pybullet's
+    closest points between the same shapes: never above them, and within a millimetre of them
+    (pybullet's 1 mm hull margin is taken off exactly, so the slack is GJK's and the tolerance)."""
+    robot = any_robot
+    for scene in scenes(robot)[seed:seed + 2]:
+        with ExactChecker(robot, scene) as checker:
+            n_pairs = len(checker.broadphase.pairs)
+            everything, lowest = np.arange(n_pairs), np.full(n_pairs, -np.inf)
+            slack = []
+            for state in robot.sample(60, seed):
+                bound = checker.hulls.bounds(state, everything, np.full(n_pairs, np.inf), lowest)
+                checker.world.set_state(state.tolist())
+                for p in range(n_pairs):
+                    d = checker._distance(p, 0.3)
+                    if d < 0.3:
+                        assert bound[p] <= d, (checker.broadphase.pairs[p], bound[p], d)
+                        if d > 0:
+                            slack.append(d - bound[p])
+            assert len(slack) > 200
+            assert np.median(slack) < 1e-3 and np.percentile(slack, 90) < 2e-3
+
+
+def test_hull_bounds_decide_at_the_threshold_asked(panda):
+    """With stop_at, a bound is refined only as far as the answer needs: at least stop_at means
+    pybullet measures at least that too; below it, the pair may be close."""
+    scene = Scene.random(3)
+    with ExactChecker(panda, scene) as checker:
+        n_pairs = len(checker.broadphase.pairs)
+        everything = np.arange(n_pairs)
+        decided = 0
+        for state in panda.sample(40, 5):
+            for threshold in (0.0, 0.01, 0.05):
+                bound = checker.hulls.bounds(state, everything, np.full(n_pairs, threshold))
+                checker.world.set_state(state.tolist())
+                for p in np.flatnonzero(bound >= threshold):
+                    assert checker._distance(p, threshold) >= threshold
+                    decided += 1
+        assert decided > 1000
+
+
+def test_certification_does_not_depend_on_its_queue_size(panda):
+    """The compiled walk hands back a full queue and resumes once it has grown: a checker that
+    starts with room for two stretches certifies exactly what a roomy one does, state for state."""
+    scene = Scene.random(3)
+    roomy, tight = ExactChecker(panda, scene), ExactChecker(panda, scene)
+    rng = np.random.default_rng(4)
+    q = panda.sample(300, rng)
+    a = q[roomy.is_valid(q)][:40]
+    b = np.clip(a + rng.uniform(-0.8, 0.8, a.shape), panda.lower, panda.upper)
+    grown = 0
+    for x, y in zip(a, b):
+        tight._work.queue = np.empty((2, 3))
+        one, other = roomy.certify_motion(x, y), tight.certify_motion(x, y)
+        assert (one.valid, one.collision_at, one.states_checked) == (other.valid, other.collision_at, other.states_checked)
+        grown += len(tight._work.queue) > 2
+    assert grown >= 5
+
+
 def test_motion_bound_covers_brute_force_displacements(any_robot):
     robot = any_robot
     rng = np.random.default_rng(1)

@@ -112,6 +112,25 @@ def random_motions(panda, n, rng, checker):
     return a, b
 
 
+def test_batch_motion_check_gives_ompls_answers(panda):
+    """search_check="batch": the states OMPL's DiscreteMotionValidator checks, in one call; the
+    answer to every motion is the one OMPL's own validator gives with the exact checker."""
+    from ompl import base as ob
+
+    scene = Scene.random(5)
+    checker = ExactChecker(panda, scene)
+    a, b = random_motions(panda, 120, np.random.default_rng(1), checker)
+    setup = make_setup(panda, scene, a[0], a[1], "exact", checker=checker)
+    assert isinstance(setup.armfilter.motion, StepMotionValidator)
+    setup.setup()  # the space's resolution
+    si, space = setup.getSpaceInformation(), setup.getStateSpace()
+    theirs = ob.DiscreteMotionValidator(si)
+    starts, ends = [oc.new_state(space, x) for x in a], [oc.new_state(space, y) for y in b]  # kept alive
+    answers = [[v.checkMotion(x(), y()) for x, y in zip(starts, ends)] for v in (setup.armfilter.motion, theirs)]
+    assert answers[0] == answers[1]
+    assert 10 <= sum(answers[0]) <= len(a) - 10, "the sample must hold both free and colliding motions"
+
+
 @pytest.mark.parametrize("scene_name", ["random", "mbm"])
 def test_certified_motions_never_collide_on_a_very_dense_check(panda, scene_name):
     """Every motion the certificate accepts passes an exact check at 0.001 rad; the certificate
