@@ -84,7 +84,8 @@ def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise) -> float:
 @numba.njit(cache=True)
 def touching(q, boxes, hulls, poses, work) -> int:
     """The pairs at state q that neither their boxes nor their hulls keep apart, written to
-    work's `close`, smallest hull bound first. Returns how many."""
+    work's `close`, smallest hull bound first. Returns how many, or -1 when two hulls are
+    found to intersect (the state collides)."""
     gaps, enough, rate, bound, close, rates, pos, rot, centre = work
     frame, cs, rs = poses
     enough[:] = 0.0
@@ -95,8 +96,10 @@ def touching(q, boxes, hulls, poses, work) -> int:
     place_shapes(frame, pos, rot, cs, rs)
     tmp = scratch()
     n = 0
-    for p in suspects:
+    for p in suspects[np.argsort(gaps[suspects])]:  # most overlapping boxes first
         d = pair_bound(p, 0.0, 0.0, hulls, cs, rs, tmp)
+        if d == -np.inf:  # intersecting hulls: a collision, no measurement needed
+            return -1
         if d <= 0.0:
             close[n] = p
             bound[n] = d
@@ -109,10 +112,10 @@ def touching(q, boxes, hulls, poses, work) -> int:
 @numba.njit(cache=True)
 def first_touching(qs, order, start, boxes, hulls, poses, work):
     """The first position from `start` in `order` whose state of qs has touching pairs, and how
-    many (they are in work's `close`); (len(order), 0) when none has."""
+    many (they are in work's `close`; -1: the state collides); (len(order), 0) when none has."""
     for pos in range(start, order.shape[0]):
         n = touching(qs[order[pos]], boxes, hulls, poses, work)
-        if n > 0:
+        if n != 0:
             return pos, n
     return order.shape[0], 0
 
@@ -171,6 +174,8 @@ def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bou
                 continue
         cap = min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach)
         d = pair_bound(p, cap, exact_within, hulls, cs, rs, tmp)
+        if d == -np.inf:  # intersecting hulls
+            return -1.0, 0
         if d < exact_within:
             close[n_close] = p
             n_close += 1

@@ -255,7 +255,9 @@ class ExactChecker:
 
     def _penetrates(self, q: np.ndarray, n: int) -> bool:
         """Whether one of the n touching pairs left in the workspace penetrates at state q
-        (pybullet, most overlapping first)."""
+        (pybullet, most overlapping first); n = -1: intersecting hulls were found already."""
+        if n < 0:
+            return True
         self.world.set_state(q.tolist())
         return any(self._distance(p, 0.0) < 0.0 for p in self._work.close[:n])
 
@@ -281,7 +283,7 @@ class ExactChecker:
     def _collides(self, q: np.ndarray) -> bool:
         """Exact answer for one state (dof,) float64."""
         n = touching(q, self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, self._work.arrays)
-        return n > 0 and self._penetrates(q, n)
+        return n != 0 and self._penetrates(q, n)
 
     def first_collision(self, q, check_limits: bool = True) -> int:
         """Index of a colliding state of the batch q (N, dof), or -1 when none collides.

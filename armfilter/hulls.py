@@ -114,11 +114,13 @@ def _solve(g, rhs, m):
 @numba.njit(cache=True)
 def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
     """The point v of the simplex w[:n] (n <= 4) nearest the origin; w is reduced to the
-    smallest face that holds it (Johnson's sub-algorithm, every face tried). Returns the new n.
+    smallest face that holds it (Johnson's sub-algorithm). Only the faces that hold the newest
+    point w[n - 1] are tried: the previous simplex's nearest point was nearest among the others,
+    so the new nearest face holds the new point (van den Bergen, 4.3.3). Returns the new n.
     g (3, 3), rhs (3,), lam (4,) and idx (4,) int are scratch."""
     best, best_mask = 1e300, 0
     bx, by, bz = 0.0, 0.0, 0.0
-    for mask in range(1, 1 << n):
+    for mask in range(1 << (n - 1), 1 << n):
         m = 0
         for i in range(n):
             if mask >> i & 1:
@@ -172,9 +174,9 @@ def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
 @numba.njit(cache=True)
 def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, stop_at, floor, direction, w, v,
                  pa, pb_, g, rhs, lam, idx):
-    """A lower bound on the distance between shapes a and b at poses cs, rs; GJK stops as soon
-    as the bound reaches stop_at, or the distance is known to be below floor (the caller then
-    measures it otherwise). It starts from `direction` (this shape pair's last iterate, zero at
+    """A lower bound on the distance between shapes a and b at poses cs, rs, -inf when GJK proves
+    that they intersect; GJK stops as soon as the bound reaches stop_at, or the distance is
+    known to be below floor (the caller then measures it otherwise). It starts from `direction` (this shape pair's last iterate, zero at
     first: then the centres' difference) and leaves its last iterate there. w (4, 3), v, pa,
     pb_ (3,) and the rest are scratch."""
     for i in range(3):
@@ -186,7 +188,7 @@ def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params,
     for it in range(MAX_ITERATIONS):
         vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
         if vv <= 1e-24:  # the origin is in A - B: the shapes touch
-            bound = min(bound, 0.0)
+            bound = -math.inf
             break
         vn = math.sqrt(vv)
         _support(a, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, -v[0], -v[1], -v[2], pa)
@@ -202,7 +204,7 @@ def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params,
             w[n, i] = pa[i] - pb_[i]
         n = _closest_on_simplex(w, n + 1, v, g, rhs, lam, idx)
         if n == 4:  # the origin is inside the tetrahedron
-            bound = min(bound, 0.0)
+            bound = -math.inf
             break
     for i in range(3):
         direction[i] = v[i]
@@ -233,7 +235,8 @@ def scratch():
 def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     """A lower bound (pybullet's margins taken off) on pair p's distance, the smallest over its
     shape pairs; refined only until it reaches stop_at, and only while the distance may be
-    above floor. geometry: HullBounds.geometry; cs, rs: the shapes' poses; work: scratch()."""
+    above floor. -inf: two of its hulls intersect, so the pair collides for pybullet too (it
+    inflates hulls by their margin, so its distance is then at most minus that margin). geometry: HullBounds.geometry; cs, rs: the shapes' poses; work: scratch()."""
     sub_start, subs, sub_margin, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params = geometry
     w, v, pa, pb_, g, rhs, lam, idx = work
     best = 1e300
