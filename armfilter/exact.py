@@ -15,6 +15,7 @@ from .bullet import pb
 from .certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk, coarse_to_fine,
                         first_touching, motion_terms, state_reach, touching)
 from .hulls import HullBounds
+from .paths import interpolated_states
 from .motion_bound import body_joint, growth_terms, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from .scene import Obstacle, Scene
@@ -295,6 +296,13 @@ class ExactChecker:
         qs = np.ascontiguousarray(self.robot.validate(q, check_limits), dtype=np.float64)
         found = self._colliding(qs, coarse_to_fine(len(qs)), first_only=True)
         return found[0] if found else -1
+
+    def motion_collides(self, a: np.ndarray, b: np.ndarray, n: int) -> bool:
+        """Whether one of the n states a + i / n (b - a), i = 1..n, collides: the states OMPL's
+        DiscreteMotionValidator checks for a motion it splits into n segments, in its order (the
+        end, then coarse to fine). a and b are (dof,) float64 states already checked (a planner's
+        own), so they are not validated again."""
+        return bool(self._colliding(interpolated_states(a, b, n), coarse_to_fine(n), first_only=True))
 
     def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
         """(N,) bool: True where no body penetrates anything (the same answer as depths <= 0)."""

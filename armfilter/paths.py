@@ -12,12 +12,18 @@ DENSE_STEP = 0.01
 """Radians: the largest change of any joint between two checked states of a dense check."""
 
 
+def interpolated_states(a, b, n: int) -> np.ndarray:
+    """The n states a + i / n (b - a), i = 1..n (the end included, the start not): the states
+    OMPL's DiscreteMotionValidator checks on a motion it splits into n segments."""
+    a = np.asarray(a, dtype=np.float64)
+    return a + (np.arange(1, n + 1, dtype=np.float64) / n)[:, None] * (np.asarray(b, dtype=np.float64) - a)
+
+
 def segment_states(a, b, max_step: float = DENSE_STEP) -> np.ndarray:
     """The states after `a` up to and including `b`, no joint moving more than max_step between
     neighbours: a + (b - a) * k / n for k = 1..n, n = ceil(max |b - a| / max_step)."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    n = max(1, math.ceil(float(np.abs(b - a).max()) / max_step - 1e-9))
-    return a + (b - a) * (np.arange(1, n + 1)[:, None] / n)
+    return interpolated_states(a, b, max(1, math.ceil(float(np.abs(b - a).max()) / max_step - 1e-9)))
 
 
 def densify(path, max_step: float = DENSE_STEP) -> np.ndarray:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from armfilter.exact import ExactChecker
-from armfilter.paths import segment_states
+from armfilter.paths import interpolated_states, segment_states
 from armfilter.prefilter import Prefilter
 
 from .ompl_compat import MotionValidator, read_state, set_last_valid
@@ -12,8 +12,8 @@ from .ompl_compat import MotionValidator, read_state, set_last_valid
 
 class StepMotionValidator(MotionValidator):
     """A motion is valid when every state put on it passes the exact check, all of them in one
-    call (ExactChecker.first_collision: box and hull bounds clear most states at once, the
-    rest are measured most suspect first). The states: with max_step, those
+    call (ExactChecker.motion_collides or first_collision: box and hull bounds clear most states
+    at once; the end first, then coarse to fine). The states: with max_step, those
     armfilter.paths.segment_states puts on it (no joint moving more than max_step between
     neighbours, the end included; with armfilter.paths.DENSE_STEP a path made of such motions
     passes check_path state for state); without, the very states OMPL's DiscreteMotionValidator
@@ -27,15 +27,23 @@ class StepMotionValidator(MotionValidator):
         self._space = si.getStateSpace()
         self.motions = 0
 
-    def _states(self, s1, s2) -> np.ndarray:
+    def _ends(self, s1, s2) -> tuple[np.ndarray, np.ndarray]:
         self.motions += 1
-        a, b = np.array(read_state(s1, self._dof)), np.array(read_state(s2, self._dof))
+        return np.array(read_state(s1, self._dof)), np.array(read_state(s2, self._dof))
+
+    def _segments(self, s1, s2) -> int:
+        """How many segments OMPL's DiscreteMotionValidator splits the motion into."""
+        return max(int(self._space.validSegmentCount(s1, s2)), 1)
+
+    def _states(self, s1, s2) -> np.ndarray:
+        a, b = self._ends(s1, s2)
         if self.max_step is not None:
             return segment_states(a, b, self.max_step)
-        n = max(int(self._space.validSegmentCount(s1, s2)), 1)
-        return a + np.arange(1, n + 1)[:, None] / n * (b - a)
+        return interpolated_states(a, b, self._segments(s1, s2))
 
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
+        if last_valid is None and self.max_step is None:  # OMPL's states, made and checked in one call
+            return not self.checker.motion_collides(*self._ends(s1, s2), self._segments(s1, s2))
         states = self._states(s1, s2)
         if last_valid is None:
             return self.checker.first_collision(states, check_limits=False) < 0
