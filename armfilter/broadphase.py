@@ -28,7 +28,7 @@ OBSTACLE, SPHERE, BASE, SELF = 0, 1, 2, 3
 
 
 @numba.njit(cache=True)
-def _frames(q, offsets, terms, tool, n_frames, pos, rot):
+def body_frames(q, offsets, terms, tool, n_frames, pos, rot):
     """Frame-link positions (n_frames, 3) and rotations (n_frames, 3, 3), as Robot.frames."""
     dof = offsets.shape[0]
     r = np.eye(3)
@@ -101,7 +101,7 @@ def place_bodies(q, geometry, pos, rot, centre):
     """Body frames pos (n, 3), rot (n, 3, 3) and box centres (n, 3) at state q."""
     offsets, terms, tool, ref = geometry[0], geometry[1], geometry[2], geometry[3]
     n_bodies = ref.shape[0]
-    _frames(q, offsets, terms, tool, n_bodies, pos, rot)
+    body_frames(q, offsets, terms, tool, n_bodies, pos, rot)
     for b in range(n_bodies):
         for a in range(3):
             centre[b, a] = pos[b, a] + rot[b, a, 0] * ref[b, 0] + rot[b, a, 1] * ref[b, 1] + rot[b, a, 2] * ref[b, 2]

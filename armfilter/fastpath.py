@@ -23,7 +23,7 @@ import numba
 import numpy as np
 import torch
 
-from .broadphase import _frames
+from .broadphase import body_frames
 from .exact import FREE_DEPTH
 from .features import FeatureBuilder
 from .model import CollisionDepthNet, FastNet
@@ -124,7 +124,7 @@ def _place(q, offsets, terms, tool, ref, sizes, max_index, resolution, side, pos
     indices into the voxel array) into corners (n_bodies, 3). Returns 0, or 2 if a patch
     leaves the grid."""
     n_bodies = ref.shape[0]
-    _frames(q, offsets, terms, tool, n_bodies, pos, rot)
+    body_frames(q, offsets, terms, tool, n_bodies, pos, rot)
     for b in range(n_bodies):
         p = 10 * b
         for a in range(3):

@@ -22,7 +22,7 @@ import math
 import numba
 import numpy as np
 
-from .broadphase import _frames
+from .broadphase import body_frames
 
 HULL, BOX, BALL, CYLINDER = 0, 1, 2, 3
 """Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis z)."""
@@ -251,7 +251,7 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
 @numba.njit(cache=True)
 def _pair_bounds(q, pairs, stop_at, floor, geometry, kinematics, frame, pos, rot, cs, rs, out):
     offsets, terms, tool, n_bodies = kinematics
-    _frames(q, offsets, terms, tool, n_bodies, pos, rot)
+    body_frames(q, offsets, terms, tool, n_bodies, pos, rot)
     place_shapes(frame, pos, rot, cs, rs)
     work = scratch()
     for i in range(pairs.shape[0]):
@@ -280,8 +280,9 @@ def hull_edges(verts: np.ndarray) -> list[list[int]]:
 class HullBounds:
     """Lower bounds on the distance of checked pairs, one robot in one scene.
 
-    Shapes are added with `link` / `obstacle`, pairs with `set_pairs` (a list per pair of the
-    shape pairs whose smallest distance is the pair's); `bounds` answers for one state.
+    The robot's hulls are shapes from the start (`link` finds a link's); `set_obstacles` adds a
+    scene's, `set_pairs` says which shape pairs make up each checked pair (its distance is their
+    smallest); `bounds` answers for one state, the compiled callers take `geometry` and `poses`.
     """
 
     def __init__(self, robot):
@@ -298,7 +299,6 @@ class HullBounds:
             if len(hull):
                 self._links[name] = self._add(HULL, hull, np.zeros(3), -1, np.zeros(3), np.eye(3))
         self._robot_shapes = len(self._kinds)
-        self._obstacles: list[int] = []
 
     def _add(self, kind, verts, param, frame, c, r) -> int:
         verts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
@@ -320,13 +320,13 @@ class HullBounds:
         for lst in (self._kinds, self._verts, self._edges, self._params, self._frame, self._fixed_c, self._fixed_r):
             del lst[self._robot_shapes:]
         kinds = {"box": BOX, "sphere": BALL, "cylinder": CYLINDER}
-        self._obstacles = []
+        shapes = []
         for o in obstacles:
             kind = kinds[o.kind]
             param = o.half_extents() if kind == BOX else (o.size[0], 0.0, 0.0) if kind == BALL else (
                 o.size[0], o.size[1] / 2, 0.0)
-            self._obstacles.append(self._add(kind, np.zeros((0, 3)), param, -1, o.position, o.rotation()))
-        return list(self._obstacles)
+            shapes.append(self._add(kind, np.zeros((0, 3)), param, -1, o.position, o.rotation()))
+        return shapes
 
     def set_pairs(self, pairs: list[list[tuple[int, int]]]) -> None:
         """pairs[p]: the shape pairs (a, b) of pair p; its distance is their smallest."""
