@@ -24,11 +24,11 @@ def scenes():
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test_shipped_model_fast_path_equals_the_reference(panda, threads):
-    prefilter = Prefilter.load("panda", robot=panda, precision="float32", threads=threads)
+def test_shipped_model_fast_path_equals_the_reference(any_robot, threads):
+    prefilter = Prefilter.load(any_robot.name, robot=any_robot, precision="float32", threads=threads)
     for scene in scenes()[:2]:
         prefilter.set_scene(scene)
-        q = panda.sample(700, 5)  # cold: voxels are computed on the way
+        q = any_robot.sample(700, 5)  # cold: voxels are computed on the way
         fast = prefilter.predict(q)
         reference = prefilter.predict_reference(q)
         assert np.abs(fast - reference).max() < 1e-5

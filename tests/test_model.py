@@ -5,6 +5,7 @@ import torch
 
 from armfilter.checkpoint import CheckpointError, load_model, read_checkpoint, save_model
 from armfilter.data import GenerationConfig, generate
+from armfilter.exact import ExactChecker
 from armfilter.evaluate import confusion, metrics, sweep, threshold_for_false_flags
 from armfilter.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.model import CollisionDepthNet, FastNet, KANLinear, NetConfig
@@ -109,14 +110,25 @@ def test_checkpoint_round_trip_and_refusals(tmp_path, panda, xarm7, features):
         read_checkpoint(tmp_path / "other.pt")
 
 
-def test_shipped_model_loads_and_predicts(panda):
-    prefilter = Prefilter.load("panda")
-    assert prefilter.robot.fingerprint == panda.fingerprint
-    prefilter.set_scene(Scene.random(3))
-    depths = prefilter.predict(panda.sample(100, 0))
-    assert depths.shape == (100, 8) and depths.dtype == np.float32
+def test_shipped_models_load_and_predict_what_the_exact_checker_finds(any_robot):
+    """Both built-in robots have a shipped model; on a random scene it never saw, it finds most
+    colliding states (exact depths as the reference) and flags few free ones at threshold 0."""
+    robot = any_robot
+    prefilter = Prefilter.load(robot.name)
+    assert prefilter.robot.fingerprint == robot.fingerprint
+    scene = Scene.random(11)
+    prefilter.set_scene(scene)
+    q = robot.sample(1500, 3)
+    depths = prefilter.predict(q)
+    assert depths.shape == (1500, 8) and depths.dtype == np.float32
+    with ExactChecker(robot, scene) as checker:
+        colliding = checker.depths(q).max(axis=1) > 0
+    predicted = depths.max(axis=1) > 0
+    assert 200 < colliding.sum() < 1300, "the sample must hold both free and colliding states"
+    assert (predicted & colliding).sum() / colliding.sum() > 0.9
+    assert (predicted & ~colliding).sum() / (~colliding).sum() < 0.1
     info = prefilter.info
-    assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000
+    assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000 and 0 <= prefilter.threshold < 0.02
 
 
 @pytest.mark.parametrize("head", ["mlp", "kan"])
