@@ -15,8 +15,8 @@ from .bullet import pb
 from .certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk, coarse_to_fine,
                         first_touching, motion_terms, state_reach, touching)
 from .hulls import HullBounds
+from .motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from .paths import interpolated_states
-from .motion_bound import body_joint, growth_terms, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from .scene import Obstacle, Scene
 
