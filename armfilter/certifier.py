@@ -19,7 +19,7 @@ from .motion_bound import certified_stretches, growth_terms, local_rates, stretc
 
 VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
 """certify_walk's answers: certified; a penetration or graze at info[0]; measure the close pairs
-of the state at info[0] (the hull stretch so far is info[2]) and resume; the queue is full."""
+of the state at info[0] (the hull stretch so far is info[1]) and resume; the queue is full."""
 
 END, START, MIDDLE = 0, 1, 2
 """Which state of a queued stretch [lo, hi] is checked next: hi, lo or the midpoint."""
@@ -35,14 +35,14 @@ class Workspace:
     def __init__(self, n_pairs: int, n_bodies: int, dof: int):
         self.delta, self.abs_delta = np.empty(dof), np.empty(dof)
         self.speed, self.rise = np.empty(n_pairs), np.empty(n_pairs)
-        self.gaps, self.enough = np.empty(n_pairs), np.empty(n_pairs)
+        self.gaps, self.zeros = np.empty(n_pairs), np.zeros(n_pairs)
         self.rate, self.bound = np.empty(n_pairs), np.empty(n_pairs)
         self.close = np.empty(n_pairs, dtype=np.int64)
         self.rates = np.empty((dof + 1, n_bodies))
         self.pos, self.rot, self.centre = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3))
         self.queue = np.empty((1024, 3))
         self.cursor = np.zeros(4, dtype=np.int64)
-        self.info = np.zeros(3)
+        self.info = np.zeros(2)
 
     @property
     def terms(self) -> tuple:
@@ -50,7 +50,7 @@ class Workspace:
 
     @property
     def arrays(self) -> tuple:
-        return (self.gaps, self.enough, self.rate, self.bound, self.close, self.rates, self.pos, self.rot, self.centre)
+        return (self.gaps, self.zeros, self.rate, self.bound, self.close, self.rates, self.pos, self.rot, self.centre)
 
     def grow_queue(self) -> None:
         """Twice the queue, with the pending stretches moved to its start."""
@@ -86,10 +86,9 @@ def touching(q, boxes, hulls, poses, work) -> int:
     """The pairs at state q that neither their boxes nor their hulls keep apart, written to
     work's `close`, smallest hull bound first. Returns how many, or -1 when two hulls are
     found to intersect (the state collides)."""
-    gaps, enough, rate, bound, close, rates, pos, rot, centre = work
+    gaps, zeros, rate, bound, close, rates, pos, rot, centre = work
     frame, cs, rs = poses
-    enough[:] = 0.0
-    state_gaps(q, boxes, enough, pos, rot, centre, gaps)
+    state_gaps(q, boxes, zeros, pos, rot, centre, gaps)
     suspects = np.nonzero(gaps <= 0.0)[0]
     if len(suspects) == 0:
         return 0
@@ -149,7 +148,7 @@ def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bou
     pair whose hull bound is below exact_within does not shorten the stretch here but is
     listed in `close`, for the caller to measure. work's `bound` keeps each pair's stretch
     from its sphere or box bound and `rate` its A, for that measurement."""
-    gaps, enough, rate, bound, close, rates, pos, rot, centre = work
+    gaps, _, rate, bound, close, rates, pos, rot, centre = work
     axes, radii, joint_of, starts, moving, _ = motion_bound
     frame, cs, rs = poses
     place_bodies(q, boxes, pos, rot, centre)
@@ -185,6 +184,17 @@ def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bou
 
 
 @numba.njit(cache=True)
+def _checked_state(lo, hi, phase):
+    """Where a queued stretch [lo, hi] is checked, and how far around it certification is
+    needed: its end, its start or its midpoint."""
+    if phase == END:
+        return hi, hi - lo
+    if phase == START:
+        return lo, hi - lo
+    return (lo + hi) / 2, (hi - lo) / 2
+
+
+@numba.njit(cache=True)
 def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound, hulls, poses, terms, work, queue,
                  cursor, info) -> int:
     """Walks the stretches of the motion from a (terms: motion_terms' delta, abs_delta, speed,
@@ -195,8 +205,9 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
     head, tail = cursor[0], cursor[1]
     q = np.empty(a.shape[0])
     while True:
-        if resume != NO_RESUME:
+        if resume != NO_RESUME:  # the state handed back, the entry popped before
             lo, hi, phase = queue[head - 1, 0], queue[head - 1, 1], int(queue[head - 1, 2])
+            t, need = _checked_state(lo, hi, phase)
             r, resume = resume, NO_RESUME
         else:
             if head == tail:
@@ -210,8 +221,7 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
                 head, tail = 0, tail - head
             lo, hi, phase = queue[head, 0], queue[head, 1], int(queue[head, 2])
             head += 1
-            t = hi if phase == END else lo if phase == START else (lo + hi) / 2
-            need = hi - lo if phase != MIDDLE else (hi - lo) / 2
+            t, need = _checked_state(lo, hi, phase)
             for j in range(q.shape[0]):
                 q[j] = a[j] + t * delta[j]
             cursor[2] += 1
@@ -219,31 +229,20 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
                                      work)
             if n_close > 0:
                 cursor[0], cursor[1], cursor[3] = head, tail, n_close
-                info[0], info[1], info[2] = t, need, r
+                info[0], info[1] = t, r
                 return MEASURE
-        if phase == END:
-            if r < 0.0:
-                info[0] = hi
-                cursor[0], cursor[1] = head, tail
-                return INVALID
-            if r < hi - lo:
+        # a penetration (r < 0), or in the middle a graze: a stretch too short to resolve
+        if r < 0.0 or (phase == MIDDLE and r < need and r * span < resolution):
+            info[0] = t
+            cursor[0], cursor[1] = head, tail
+            return INVALID
+        if r < need:  # what the check left uncertified
+            if phase == END:
                 queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, hi - r, START
-                tail += 1
-        elif phase == START:
-            if r < 0.0:
-                info[0] = lo
-                cursor[0], cursor[1] = head, tail
-                return INVALID
-            if r < hi - lo:
+            elif phase == START:
                 queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo + r, hi, MIDDLE
+            else:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, t - r, MIDDLE
                 tail += 1
-        else:
-            mid, half = (lo + hi) / 2, (hi - lo) / 2
-            if r < half and r * span < resolution:  # a penetration (r < 0) or a graze
-                info[0] = mid
-                cursor[0], cursor[1] = head, tail
-                return INVALID
-            if r < half:
-                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, mid - r, MIDDLE
-                queue[tail + 1, 0], queue[tail + 1, 1], queue[tail + 1, 2] = mid + r, hi, MIDDLE
-                tail += 2
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = t + r, hi, MIDDLE
+            tail += 1

@@ -193,11 +193,13 @@ class ExactChecker:
                 shapes.append([(self.hulls.link(name_of[la]), self.hulls.link(name_of[lb])) for la, lb in link_pairs])
         self._queries = queries
         self.hulls.set_pairs(shapes)
-        self._weights = pair_weights(self.robot, self.broadphase.pairs)
-        self._starts = pair_starts(self.robot, self.broadphase.pairs)
-        self._moving = pair_moving_body(self.broadphase.pairs)
-        self._motion_bound = (self._axes, self._radii, self._joint_of, self._starts, self._moving, self._weights)
-        self._work = Workspace(len(queries), n_bodies, self.robot.dof)
+        pairs = self.broadphase.pairs
+        self._motion_bound = (self._axes, self._radii, self._joint_of, pair_starts(self.robot, pairs),
+                              pair_moving_body(pairs), pair_weights(self.robot, pairs))
+        self._work = work = Workspace(len(queries), n_bodies, self.robot.dof)
+        # the compiled calls' arguments, built once per scene (not per state or callback)
+        self._bounds = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, work.arrays)
+        self._reach_args = (self.broadphase.geometry, self._motion_bound, self.hulls.geometry, self.hulls.poses)
 
     def __enter__(self):
         return self
@@ -267,9 +269,8 @@ class ExactChecker:
         first_only; the states checked are counted): only pairs whose boxes and then hulls may
         touch are measured (armfilter.certifier.first_touching)."""
         found, pos = [], 0
-        geometry = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, self._work.arrays)
         while True:
-            pos, n = first_touching(qs, order, pos, *geometry)
+            pos, n = first_touching(qs, order, pos, *self._bounds)
             if pos == len(order):
                 self.checks += len(order)
                 return found
@@ -283,7 +284,7 @@ class ExactChecker:
 
     def _collides(self, q: np.ndarray) -> bool:
         """Exact answer for one state (dof,) float64."""
-        n = touching(q, self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, self._work.arrays)
+        n = touching(q, *self._bounds)
         return n != 0 and self._penetrates(q, n)
 
     def first_collision(self, q, check_limits: bool = True) -> int:
@@ -342,9 +343,8 @@ class ExactChecker:
         self.checks += 1
         work = self._work
         q = a + t * work.delta
-        reach, n_close = state_reach(q, need, work.speed, work.rise, work.abs_delta, EXACT_WITHIN,
-                                     self.broadphase.geometry, self._motion_bound, self.hulls.geometry,
-                                     self.hulls.poses, work.arrays)
+        reach, n_close = state_reach(q, need, work.speed, work.rise, work.abs_delta, EXACT_WITHIN, *self._reach_args,
+                                     work.arrays)
         return self._measured(q, reach, work.close[:n_close])
 
     def _measured(self, q: np.ndarray, reach: float, close: np.ndarray) -> float:
@@ -401,12 +401,11 @@ class ExactChecker:
         work.cursor[:] = (0, 1, 0, 0)
         resume = NO_RESUME
         while True:
-            status = certify_walk(a, span, CERTIFY_RESOLUTION, EXACT_WITHIN, resume, self.broadphase.geometry,
-                                  self._motion_bound, self.hulls.geometry, self.hulls.poses, work.terms, work.arrays,
-                                  work.queue, work.cursor, work.info)
+            status = certify_walk(a, span, CERTIFY_RESOLUTION, EXACT_WITHIN, resume, *self._reach_args, work.terms,
+                                  work.arrays, work.queue, work.cursor, work.info)
             resume = NO_RESUME
             if status == MEASURE:
-                resume = self._measured(a + work.info[0] * work.delta, float(work.info[2]), work.close[:work.cursor[3]])
+                resume = self._measured(a + work.info[0] * work.delta, float(work.info[1]), work.close[:work.cursor[3]])
             elif status == FULL:
                 work.grow_queue()
             else:

@@ -18,6 +18,7 @@ of both computations. Tested against pybullet's closest points on both robots.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numba
 import numpy as np
@@ -277,6 +278,22 @@ def hull_edges(verts: np.ndarray) -> list[list[int]]:
     return [sorted(n) for n in neighbours]
 
 
+@lru_cache(maxsize=8)
+def _robot_hulls(robot) -> tuple:
+    """The robot's hull shapes, worked out once per robot (not per checker or scene): per shape
+    its link and body (-1: a base link), each shape's first vertex (one more at the end), all
+    vertices stacked, and the hulls' edge graph in compressed rows over those vertices."""
+    shapes = [(name, b, hull) for b, body in enumerate(robot.bodies) for name, hull in zip(body.links, body.hulls)
+              if len(hull)]
+    shapes += [(name, -1, hull) for name, hull in zip(robot.base_links, robot.base_hulls) if len(hull)]
+    starts = np.cumsum([0] + [len(hull) for _, _, hull in shapes]).astype(np.int64)
+    rows = [[int(j + first) for j in row] for first, (_, _, hull) in zip(starts, shapes) for row in hull_edges(hull)]
+    nbr_start = np.cumsum([0] + [len(row) for row in rows]).astype(np.int64)
+    nbr = np.array([j for row in rows for j in row], dtype=np.int64)
+    verts = np.ascontiguousarray(np.concatenate([hull for _, _, hull in shapes] + [np.zeros((1, 3))]))
+    return [(name, b) for name, b, _ in shapes], starts, verts, nbr_start, nbr
+
+
 class HullBounds:
     """Lower bounds on the distance of checked pairs, one robot in one scene.
 
@@ -288,58 +305,43 @@ class HullBounds:
     def __init__(self, robot):
         self.offsets, self.terms, _, self.tool = robot.kinematic_arrays()
         self.n_bodies = len(robot.bodies)
-        self._kinds, self._verts, self._edges, self._params, self._frame = [], [], [], [], []
-        self._fixed_c, self._fixed_r = [], []
-        self._links = {}
-        for b, body in enumerate(robot.bodies):
-            for name, hull in zip(body.links, body.hulls):
-                if len(hull):
-                    self._links[name] = self._add(HULL, hull, np.zeros(3), b, np.zeros(3), np.eye(3))
-        for name, hull in zip(robot.base_links, robot.base_hulls):
-            if len(hull):
-                self._links[name] = self._add(HULL, hull, np.zeros(3), -1, np.zeros(3), np.eye(3))
-        self._robot_shapes = len(self._kinds)
-
-    def _add(self, kind, verts, param, frame, c, r) -> int:
-        verts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
-        self._kinds.append(kind)
-        self._verts.append(verts)
-        self._edges.append(hull_edges(verts) if kind == HULL else [[] for _ in verts])
-        self._params.append(np.asarray(param, dtype=np.float64))
-        self._frame.append(frame)
-        self._fixed_c.append(np.asarray(c, dtype=np.float64))
-        self._fixed_r.append(np.asarray(r, dtype=np.float64))
-        return len(self._kinds) - 1
+        shapes, starts, self.verts, self.nbr_start, self.nbr = _robot_hulls(robot)
+        self._links = {name: s for s, (name, _) in enumerate(shapes)}
+        self._kinds, self._params = [HULL] * len(shapes), [np.zeros(3)] * len(shapes)
+        self._frame = [b for _, b in shapes]
+        self._starts, self._ends = list(starts[:-1]), list(starts[1:])
+        self._fixed_c, self._fixed_r = [np.zeros(3)] * len(shapes), [np.eye(3)] * len(shapes)
+        self._robot_shapes = len(shapes)
 
     def link(self, name: str) -> int:
         """The shape index of a link (a body link or a base link) with geometry."""
         return self._links[name]
 
     def set_obstacles(self, obstacles) -> list[int]:
-        """Replace the obstacles; returns their shape indices (as `obstacles`)."""
-        for lst in (self._kinds, self._verts, self._edges, self._params, self._frame, self._fixed_c, self._fixed_r):
+        """Replace the obstacles; returns their shape indices (as `obstacles`). An obstacle is a
+        primitive: no vertices, so the robot's vertex arrays stay as they are."""
+        for lst in (self._kinds, self._params, self._frame, self._starts, self._ends, self._fixed_c, self._fixed_r):
             del lst[self._robot_shapes:]
         kinds = {"box": BOX, "sphere": BALL, "cylinder": CYLINDER}
-        shapes = []
+        no_vertices = len(self.verts) - 1
         for o in obstacles:
             kind = kinds[o.kind]
-            param = o.half_extents() if kind == BOX else (o.size[0], 0.0, 0.0) if kind == BALL else (
-                o.size[0], o.size[1] / 2, 0.0)
-            shapes.append(self._add(kind, np.zeros((0, 3)), param, -1, o.position, o.rotation()))
-        return shapes
+            self._kinds.append(kind)
+            self._params.append(o.half_extents() if kind == BOX else np.array([o.size[0], 0.0, 0.0]) if kind == BALL
+                                else np.array([o.size[0], o.size[1] / 2, 0.0]))
+            self._frame.append(-1)
+            self._starts.append(no_vertices)
+            self._ends.append(no_vertices)
+            self._fixed_c.append(np.asarray(o.position, dtype=np.float64))
+            self._fixed_r.append(o.rotation())
+        return list(range(self._robot_shapes, len(self._kinds)))
 
     def set_pairs(self, pairs: list[list[tuple[int, int]]]) -> None:
         """pairs[p]: the shape pairs (a, b) of pair p; its distance is their smallest."""
-        sizes = [len(v) for v in self._verts]
-        self.starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-        self.ends = (self.starts + np.array(sizes, dtype=np.int64)).astype(np.int64)
-        self.verts = np.ascontiguousarray(np.concatenate(self._verts + [np.zeros((1, 3))]))
-        neighbours = [[int(j + start) for j in row] for start, rows in zip(self.starts, self._edges) for row in rows]
-        self.nbr_start = np.concatenate([[0], np.cumsum([len(r) for r in neighbours])]).astype(np.int64)
-        self.nbr = np.array([j for r in neighbours for j in r], dtype=np.int64)
+        self.starts, self.ends = np.array(self._starts, dtype=np.int64), np.array(self._ends, dtype=np.int64)
         self._warm = self.starts.copy()
         self.kinds = np.array(self._kinds, dtype=np.int64)
-        self.params = np.array([np.pad(p, (0, 3 - len(p))) for p in self._params], dtype=np.float64).reshape(-1, 3)
+        self.params = np.array(self._params, dtype=np.float64).reshape(-1, 3)
         self.frame = np.array(self._frame, dtype=np.int64)
         self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in pairs])]).astype(np.int64)
         self.subs = np.array([ab for s in pairs for ab in s], dtype=np.int64).reshape(-1, 2)
