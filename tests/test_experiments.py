@@ -4,7 +4,7 @@ import json
 import pytest
 
 from conftest import mbm_dir
-from experiments import checker_speed, exact_primitives, network_speed, plan_benchmark, prediction_speed
+from experiments import checker_speed, exact_primitives, network_speed, plan_benchmark, prediction_speed, search_share
 
 
 def test_checker_speed_tiny(tmp_path):
@@ -61,6 +61,29 @@ def test_plan_benchmark_tiny(tmp_path):
     entry = data["summary"]["all"]["prefilter"]
     assert {"success_rate", "median_s", "mean_s", "p95_s", "speedup_mean", "speedup_median_ci95"} <= set(entry)
     assert (tmp_path / "bench.png").stat().st_size > 5000
+
+
+@pytest.mark.skipif(mbm_dir() is None, reason="MotionBenchMaker problems not found")
+def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
+    """The timed run is plan(mode="exact"): the same exact checks, search and gate; its parts add up."""
+    import planners
+    from armfilter import Robot
+    from armfilter.exact import ExactChecker
+
+    robot = Robot.load("panda")
+    family, i, scene, start, goal = next(plan_benchmark.mbm_problems(mbm_dir(), ["table_under_pick"], [1], robot))
+    with ExactChecker(robot, scene) as checker:
+        timed = search_share.run(robot, scene, start, goal, checker, seed=2, timeout=20)
+        checker.forget_certificates()
+        result = planners.plan(robot, scene, start, goal, mode="exact", seed=2, timeout=20, checker=checker)
+    assert timed["solved"] and result.solved and timed["exact_checks"] == result.exact_checks
+    assert timed["search_checks"] > 0 and 0 < timed["search_checks_s"] < timed["seconds"]
+    assert timed["gate_s"] + timed["search_checks_s"] + timed["rest_s"] == pytest.approx(timed["seconds"])
+    out = tmp_path / "share"
+    assert search_share.main(["--problems", str(mbm_dir()), "--families", "table_under_pick", "--ids", "1",
+                              "--seeds", "1", "--out", str(out)]) == 0
+    summary = json.loads((tmp_path / "share.json").read_text())["summary"]["all"]
+    assert summary["runs"] == summary["solved"] == 1 and summary["bound_mean"] > 1
 
 
 def test_benchmark_summary_on_hand_made_runs():

@@ -1,0 +1,137 @@
+"""Where the safe `exact` mode's planning time goes, and the most any network mode could save.
+
+    python -m experiments.search_share --ids 1-10 --seeds 3 --out share
+
+Each run is `plan(mode="exact")` taken apart: the search (OMPL's RRT-Connect with the exact
+state and motion checks, each call timed), then the exact gate with its repairs. A network
+that answered every search check for free, and always right, would leave the same tree, the
+same path and the same gate, so a run's time could fall at most to its time minus its search
+checks; the ratio of the two is the bound printed per family (median, mean and p95 taken over
+runs, as plan_benchmark takes them). The bound is generous: even a free network's answers
+reach OMPL through a Python callback, which is counted here as saved.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import planners
+from armfilter import Robot
+from armfilter.exact import ExactChecker
+from armfilter.io import write_json
+from armfilter.machine import this_machine
+from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
+from planners import ompl_compat as oc
+from planners.motion import StepMotionValidator
+from planners.setup import make_setup, repair
+from planners.validity import ExactValidityChecker
+
+
+class _Clock:
+    seconds = 0.0
+    calls = 0
+
+
+def _timed(base):
+    """A subclass of validator class `base` whose checks add their time to self.clock."""
+    method = "checkMotion" if issubclass(base, StepMotionValidator) else "isValid"
+
+    def check(self, *args):
+        start = time.perf_counter()
+        answer = getattr(base, method)(self, *args)
+        self.clock.seconds += time.perf_counter() - start
+        self.clock.calls += 1
+        return answer
+
+    return type(f"Timed{base.__name__}", (base,), {method: check})
+
+
+TimedMotion, TimedValidity = _timed(StepMotionValidator), _timed(ExactValidityChecker)
+
+
+def run(robot, scene, start, goal, checker, seed: int, timeout: float) -> dict:
+    """One exact-mode plan, its time split into search checks, gate and the rest."""
+    checker.forget_certificates()
+    setup = make_setup(robot, scene, start, goal, "exact", checker=checker, seed=seed)
+    checks = checker.checks  # after the start and goal checks, as plan counts them
+    si, clock = setup.getSpaceInformation(), _Clock()
+    motion, validity = TimedMotion(si, checker), TimedValidity(si, checker)
+    motion.clock = validity.clock = clock
+    si.setMotionValidator(motion)
+    setup.setStateValidityChecker(validity)
+    t0 = time.perf_counter()
+    solved = bool(setup.solve(timeout)) and setup.haveExactSolutionPath()
+    searched = time.perf_counter()
+    if solved:
+        path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
+        solved = repair(path, robot, scene, checker, t0 + timeout, seed)[0] is not None
+    end = time.perf_counter()
+    return {"solved": solved, "seconds": end - t0, "gate_s": end - searched, "search_checks_s": clock.seconds,
+            "search_checks": clock.calls, "rest_s": searched - t0 - clock.seconds, "exact_checks": checker.checks - checks}
+
+
+def summarize(runs: list[dict]) -> dict:
+    out = {}
+    for family in sorted({r["family"] for r in runs}) + ["all"]:
+        rows = [r for r in runs if family in ("all", r["family"])]
+        t = np.array([r["seconds"] for r in rows])
+        floor = t - np.array([r["search_checks_s"] for r in rows])
+        out[family] = {
+            "runs": len(rows), "solved": sum(r["solved"] for r in rows),
+            **{f"median_{k}": statistics.median(r[k] for r in rows)
+               for k in ("seconds", "gate_s", "search_checks_s", "rest_s", "search_checks")},
+            "share_search_checks": float(sum(r["search_checks_s"] for r in rows) / t.sum()),
+            "bound_median": float(np.median(t) / np.median(floor)), "bound_mean": float(t.mean() / floor.mean()),
+            "bound_p95": float(np.percentile(t, 95) / np.percentile(floor, 95)),
+        }
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
+    parser.add_argument("--families", nargs="*")
+    parser.add_argument("--ids", default="1-10")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--timeout", type=float, default=30.0)
+    parser.add_argument("--out", help="output path without extension (writes OUT.json)")
+    args = parser.parse_args(argv)
+    root = Path(args.problems)
+    if not root.is_dir():
+        raise SystemExit(f"--problems {root}: not a folder of MoveIt scene/request YAML")
+    print(this_machine().describe(threads=1))
+    robot = Robot.load("panda")
+    problems = list(mbm_problems(root, args.families, id_list(args.ids), robot))
+    checker = ExactChecker(robot, problems[0][2]) if problems else None
+    runs = []
+    for n, (family, i, scene, start, goal) in enumerate(problems):
+        checker.scene = scene
+        for seed in range(args.seeds):
+            try:
+                runs.append({"family": family, "problem": i, "seed": seed,
+                             **run(robot, scene, start, goal, checker, seed, args.timeout)})
+            except planners.PlanningInputError as e:
+                print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
+                break
+        print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    summary = summarize(runs)
+    print("| family | runs | median ms | gate ms | search checks ms | rest ms | checks | share of checks | "
+          "bound median | bound mean | bound p95 |\n" + "|---" * 11 + "|")
+    for family, e in summary.items():
+        print(f"| {family} | {e['runs']} | {e['median_seconds'] * 1e3:.1f} | {e['median_gate_s'] * 1e3:.1f} | "
+              f"{e['median_search_checks_s'] * 1e3:.1f} | {e['median_rest_s'] * 1e3:.1f} | {e['median_search_checks']:.0f} | "
+              f"{e['share_search_checks']:.0%} | {e['bound_median']:.2f}x | {e['bound_mean']:.2f}x | {e['bound_p95']:.2f}x |")
+    if args.out:
+        write_json(args.out + ".json", {"args": vars(args), "machine": this_machine().describe(threads=1),
+                                        "summary": summary, "runs": runs})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
