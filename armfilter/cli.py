@@ -232,7 +232,7 @@ def cmd_evaluate(args) -> int:
             if key in results:
                 confusion_matrices(results[key], f"{stem}-{key}-confusion.png")
                 threshold_sweep(results[key]["sweep"], f"{stem}-{key}-sweep.png",
-                                results[key]["threshold_for_1pct_false_flags"])
+                                results[key]["chosen_threshold"])
         print(f"wrote {args.json} and its figures")
     return 0
 

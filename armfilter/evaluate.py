@@ -53,13 +53,18 @@ def sweep(pred: np.ndarray, true: np.ndarray, thresholds=SWEEP) -> list[dict]:
     return rows
 
 
-def threshold_for_false_flags(rows: list[dict], limit: float = 0.01) -> dict | None:
-    """The sweep row with the lowest threshold whose state false-flag rate is at most `limit`."""
+FREE_FLAG_LIMIT = 0.03
+"""The rule for the threshold the planner modes use: the largest state recall with at most this
+share of free states flagged (chosen on validation data, per robot: experiments.ship_model)."""
+
+
+def choose_threshold(rows: list[dict], limit: float = FREE_FLAG_LIMIT) -> dict | None:
+    """The sweep row with the lowest threshold (so the largest recall) whose state false-flag
+    rate is at most `limit`; None if no swept threshold gets there."""
     ok = [r for r in rows if r["state_false_flag_rate"] <= limit]
     return min(ok, key=lambda r: r["threshold"]) if ok else None
 
 
 def report(pred: np.ndarray, true: np.ndarray, bodies: tuple[str, ...], threshold: float = 0.0) -> dict:
     rows = sweep(pred, true)
-    return {**metrics(pred, true, bodies, threshold), "sweep": rows,
-            "threshold_for_1pct_false_flags": threshold_for_false_flags(rows)}
+    return {**metrics(pred, true, bodies, threshold), "sweep": rows, "chosen_threshold": choose_threshold(rows)}

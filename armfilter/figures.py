@@ -142,7 +142,7 @@ def threshold_sweep(rows: list[dict], path: str | Path, chosen: dict | None = No
                               ("state_false_flag_rate", "r--", "free states flagged")):
         ax.plot(t, [r[key] for r in rows], style, label=label)
     if chosen is not None:
-        ax.axvline(chosen["threshold"], color="gray", linestyle=":", label=f"1% free states flagged: {chosen['threshold']:g} m")
+        ax.axvline(chosen["threshold"], color="gray", linestyle=":", label=f"chosen threshold: {chosen['threshold']:g} m")
     ax.set_xlabel("threshold on predicted depth (m)")
     ax.set_ylim(0, 1)
     ax.grid(True, alpha=0.3)

@@ -186,6 +186,9 @@ def main(argv=None) -> int:
     parser.add_argument("--guarantee", choices=["continuous", "discrete"], default="continuous",
                         help="what the safe modes certify (armfilter.paths.GUARANTEES)")
     parser.add_argument("--model", default="panda")
+    parser.add_argument("--threshold", type=float,
+                        help="metres: the depth above which the network modes take a state as colliding "
+                             "(default: the model's threshold)")
     parser.add_argument("--sampler", nargs="*", default=[], metavar="KEY=VALUE",
                         help="PrefilterSampler options, e.g. batch=256 keep=16 segment_points=4")
     parser.add_argument("--out", help="output path without extension")
@@ -194,8 +197,11 @@ def main(argv=None) -> int:
 
     robot = Robot.load("panda")
     prefilter = Prefilter.load(args.model, robot=robot)
+    if args.threshold is not None:
+        prefilter.threshold = args.threshold
     machine = this_machine().describe(threads=prefilter.threads, precision=prefilter.PREDICT_PRECISION)
     print(machine)
+    print(f"model {args.model}, threshold {prefilter.threshold:g} m")
     root = Path(args.problems)
     problems = list(mbm_problems(root, args.families, id_list(args.ids), robot) if root.is_dir()
                     else random_problems(robot, args.random, 0))

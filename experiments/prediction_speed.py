@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-from armfilter import Robot
 from armfilter.exact import ExactChecker
 from armfilter.io import write_atomic, write_json
 from armfilter.machine import this_machine
@@ -31,6 +30,7 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 16, 64, 1024, 8192])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--model", default="panda", help="a shipped model's name or a checkpoint (its robot is used)")
     parser.add_argument("--precision", choices=["float32", "bfloat16"], default="float32",
                         help="precision of the reference path (the compiled path is float32)")
     parser.add_argument("--scene", default=str(DEFAULT_PROBLEMS / "bookshelf_tall" / "scene0001.yaml"))
@@ -38,10 +38,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if min(args.batch) <= 0 or args.repeats <= 0 or args.threads <= 0:
         parser.error("--batch, --repeats and --threads must be positive")
-    robot = Robot.load("panda")
-    prefilter = Prefilter.load("panda", robot=robot, precision=args.precision, threads=args.threads)
+    prefilter = Prefilter.load(args.model, precision=args.precision, threads=args.threads)
+    robot = prefilter.robot
     machine = this_machine().describe(threads=args.threads, precision="float32 (reference: " + args.precision + ")")
     print(machine)
+    print(f"model {args.model} ({robot.name})")
     scene = Scene.from_moveit(args.scene) if Path(args.scene).is_file() else Scene.random(0)
     prefilter.set_scene(scene)
     prefilter.warm_up(max(8192, max(args.batch)))

@@ -1,9 +1,13 @@
 """Put a trained model into the package as the robot's shipped model, with its decision
-threshold and test metrics recorded in the checkpoint.
+threshold, validation and test metrics recorded in the checkpoint.
 
-    python -m experiments.ship_model --run runs/mlp --eval runs/mlp/eval-float32.json --precision float32
+    python -m experiments.ship_model --run runs/mlp --eval runs/mlp/eval-test.json \
+        --validation runs/mlp/eval-validation.json --precision float32
 
-The threshold is the lowest one at which at most 1% of the free test states are flagged.
+--validation is `armfilter evaluate --split all` on a dataset generated apart from the training
+data (another --seed: other scenes); the threshold the planner modes use is chosen there by
+armfilter.evaluate.choose_threshold (the largest state recall with at most FREE_FLAG_LIMIT of the
+free states flagged), never on the test data that the recorded metrics come from.
 """
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from pathlib import Path
 
 from armfilter import Robot
 from armfilter.checkpoint import load_model, read_checkpoint, save_model
+from armfilter.evaluate import FREE_FLAG_LIMIT
 from armfilter.features import FeatureLayout
 
 PACKAGE_MODELS = Path(__file__).resolve().parents[1] / "armfilter" / "models"
@@ -23,29 +28,55 @@ def headline(report: dict) -> dict:
     keep = ("accuracy", "recall", "precision", "false_flag_rate", "TP", "FN", "FP", "TN")
     return {"states": report["states"], "mse": report["mse"], "threshold": report["threshold"],
             "link": {k: report["link"][k] for k in keep}, "state": {k: report["state"][k] for k in keep},
-            "at_1pct_false_flags": report["threshold_for_1pct_false_flags"]}
+            "at_chosen_threshold": report["chosen_threshold"]}
+
+
+def sweep_row(report: dict, threshold: float) -> dict:
+    """The sweep row of `report` at `threshold` (a swept value)."""
+    rows = [r for r in report["sweep"] if abs(r["threshold"] - threshold) < 1e-9]
+    if not rows:
+        raise SystemExit(f"threshold {threshold:g} is not among the evaluation's swept thresholds")
+    return rows[0]
+
+
+def dataset_seed(folder: str) -> int:
+    from armfilter.dataset import Dataset
+
+    return Dataset(folder).manifest["config"]["seed"]
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", required=True, help="a training run folder with model.pt")
-    parser.add_argument("--eval", required=True, help="armfilter evaluate --json output for that model")
+    parser.add_argument("--eval", required=True, help="armfilter evaluate --json output on the test split")
+    parser.add_argument("--validation", required=True,
+                        help="armfilter evaluate --split all --json output on a dataset generated with another seed")
     parser.add_argument("--precision", choices=["float32", "bfloat16"], default="float32")
     parser.add_argument("--out", help="default: armfilter/models/<robot>.pt")
     args = parser.parse_args(argv)
     evaluation = json.loads(Path(args.eval).read_text())
-    chosen = evaluation["dataset"]["threshold_for_1pct_false_flags"]
-    if chosen is None:
-        raise SystemExit("the evaluation has no threshold with at most 1% free states flagged")
+    validation = json.loads(Path(args.validation).read_text())["dataset"]
     path = Path(args.run) / "model.pt"
     payload = read_checkpoint(path)
+    if evaluation["dataset"]["split"] != "test":
+        raise SystemExit(f"--eval {args.eval} is of the {evaluation['dataset']['split']!r} split, not the test split")
+    if dataset_seed(validation["folder"]) == dataset_seed(payload["info"]["dataset"]):
+        raise SystemExit(f"--validation {validation['folder']} was generated with the training data's seed "
+                         f"(the same scenes): generate it with another --seed")
+    chosen = validation["chosen_threshold"]
+    if chosen is None:
+        raise SystemExit(f"no swept threshold flags at most {FREE_FLAG_LIMIT:.0%} of the validation data's free states")
     robot = Robot.load(payload["robot"]["name"])
     layout = FeatureLayout.for_robot(robot)
     net, payload = load_model(path, robot, layout, payload)
     info = {**payload["info"], "threshold": chosen["threshold"], "precision": args.precision,
-            "evaluation_precision": evaluation["precision"], "test": headline(evaluation["dataset"])}
+            "threshold_rule": f"lowest threshold with at most {FREE_FLAG_LIMIT:.0%} of free validation states flagged",
+            "validation": {"folder": validation["folder"], "states": validation["states"], "at_threshold": chosen},
+            "evaluation_precision": evaluation["precision"], "test": headline(evaluation["dataset"]),
+            "test_at_threshold": sweep_row(evaluation["dataset"], chosen["threshold"])}
     if "scenes" in evaluation:
         info["mbm_scenes"] = headline(evaluation["scenes"])
+        info["mbm_scenes_at_threshold"] = sweep_row(evaluation["scenes"], chosen["threshold"])
     out = Path(args.out) if args.out else PACKAGE_MODELS / f"{robot.name}.pt"
     save_model(out, net, layout, robot, info)
     print(f"shipped {args.run} as {out} ({out.stat().st_size / 1e6:.1f} MB), threshold {chosen['threshold']:g} m, "

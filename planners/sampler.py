@@ -68,7 +68,7 @@ class PrefilterSampler(StateSampler):
     batch of 256 and no segment scoring (segment_points=0: the survivors are queued in the
     order drawn) cost least; the paper's N = 1024 with M = 8 segment points took 2-8x longer
     there (each refill costs more than the exact checks it saves). threshold defaults to the
-    model's (the depth at which 1% of free test states are flagged).
+    model's (armfilter.evaluate.choose_threshold on validation data).
     """
 
     def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 256,

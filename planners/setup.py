@@ -36,9 +36,6 @@ LAZY_AFTER = 0.05
 """Seconds the lazy modes search with exact motion checks before the network decides motions:
 problems an exact search solves at once never pay for predictions (or for repairing what the
 network missed), and the network takes over where the search is long."""
-LAZY_THRESHOLD = 0.0
-"""Metres: in the lazy modes a state on a motion whose predicted depth is above this is checked
-exactly (0: predicted touching; what the network misses, the gate catches)."""
 
 SEARCH_CHECKS = ("batch", "ompl", "step", "certified")
 SEARCH_STEP = 0.05
@@ -130,7 +127,7 @@ def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
 def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
                prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
                guarantee: str = "continuous", search_check: str = "batch", max_step: float | None = None,
-               checker: ExactChecker | None = None, lazy_threshold: float = LAZY_THRESHOLD,
+               checker: ExactChecker | None = None, lazy_threshold: float | None = None,
                bounds: tuple | None = None, **sampler_options):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
     the checker, validators, sampler and prefilter. Raises PlanningInputError before planning
@@ -143,8 +140,11 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     OMPL's answers at a fraction of the cost; the gate and repair then make the path safe),
     "ompl" (OMPL's own validator, one Python callback per state), "step" (states max_step
     apart per joint) or "certified" (CertifiedMotionValidator: every motion passes the
-    continuous gate by construction). bounds: (lower, upper) of the box the
-    search samples, inside the joint limits (default: the limits).
+    continuous gate by construction). lazy_threshold: in the lazy modes, a state on a motion
+    whose predicted depth is above it is checked exactly (default: the model's threshold,
+    armfilter.evaluate.choose_threshold on validation data; what the network misses, the gate
+    catches). bounds: (lower, upper) of the box the search samples, inside the joint limits
+    (default: the limits).
     sampler_options go to PrefilterSampler (batch, threshold, segment_points, keep,
     uniform_fraction, local_batch, record). Samples come from a generator seeded with `seed`
     for each setup, so a run does not depend on what ran before it in the process.
@@ -155,6 +155,8 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
         raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
     if search_check not in SEARCH_CHECKS:
         raise ArmfilterError(f"search_check must be one of {SEARCH_CHECKS}, got {search_check!r}")
+    if lazy_threshold is not None and not (isinstance(lazy_threshold, (int, float)) and np.isfinite(lazy_threshold)):
+        raise ArmfilterError(f"lazy_threshold must be a finite number of metres, got {lazy_threshold!r}")
     if checker is None:
         checker = ExactChecker(robot, scene)
     elif checker.scene is not scene:
@@ -176,7 +178,8 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     setup.setStateValidityChecker(validity)
     motion = None
     if mode.startswith("lazy"):
-        motion = NetworkMotionValidator(si, prefilter, checker, max_step or LAZY_STEP, lazy_threshold)
+        motion = NetworkMotionValidator(si, prefilter, checker, max_step or LAZY_STEP,
+                                        prefilter.threshold if lazy_threshold is None else lazy_threshold)
     elif mode != "exact-default" and search_check != "ompl":
         motion = (CertifiedMotionValidator(si, checker) if search_check == "certified"
                   else StepMotionValidator(si, checker, max_step or SEARCH_STEP) if search_check == "step"
@@ -277,14 +280,15 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
 
 
 def _lazy_search(setup, budget: float, lazy_after: float) -> tuple[bool, bool]:
-    """The lazy modes' search: exact (OMPL's own motion validator, as plain OMPL) for the first
-    `lazy_after` seconds, then, if no path was found, the same planner goes on (its trees kept)
-    with the network deciding motions, until `budget` seconds in all.
-    Returns (solved, whether the network decided motions)."""
+    """The lazy modes' search: exact (the exact mode's search: OMPL's motion checks in one
+    compiled call each) for the first `lazy_after` seconds, then, if no path was found, the
+    same planner goes on (its trees kept) with the network deciding motions, until `budget`
+    seconds in all. Returns (solved, whether the network decided motions)."""
     si, network = setup.getSpaceInformation(), setup.armfilter.motion
     start = time.perf_counter()
     if lazy_after > 0:
-        si.setMotionValidator(oc.ob.DiscreteMotionValidator(si))
+        exact = StepMotionValidator(si, setup.armfilter.checker)  # a name: OMPL does not keep it alive
+        si.setMotionValidator(exact)
         solved = bool(setup.solve(min(lazy_after, budget))) and setup.haveExactSolutionPath()
         si.setMotionValidator(network)
         if solved:

@@ -4,7 +4,8 @@ import json
 import pytest
 
 from conftest import mbm_dir
-from experiments import checker_speed, exact_primitives, network_speed, plan_benchmark, prediction_speed, search_share
+from experiments import (checker_speed, exact_primitives, network_speed, plan_benchmark, prediction_speed, search_share,
+                         ship_model)
 
 
 def test_checker_speed_tiny(tmp_path):
@@ -84,6 +85,42 @@ def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
                               "--seeds", "1", "--out", str(out)]) == 0
     summary = json.loads((tmp_path / "share.json").read_text())["summary"]["all"]
     assert summary["runs"] == summary["solved"] == 1 and summary["bound_mean"] > 1
+
+
+def test_ship_model_takes_the_threshold_from_validation_data(tmp_path):
+    """The shipped threshold is the lowest swept one that flags at most FREE_FLAG_LIMIT of the
+    validation data's free states (recomputed here from the shipped model's own predictions);
+    validation data made with the training data's seed (the same scenes) is refused."""
+    import numpy as np
+    import torch
+
+    from armfilter.cli import main as cli
+    from armfilter.data import GenerationConfig, generate
+    from armfilter.dataset import Dataset
+    from armfilter.evaluate import FREE_FLAG_LIMIT, SWEEP
+    from armfilter.model import NetConfig
+    from armfilter.prefilter import Prefilter
+    from armfilter.train import TrainConfig, train
+
+    generate(GenerationConfig("panda", envs=5, states=256, seed=1), tmp_path / "train", progress=False)
+    generate(GenerationConfig("panda", envs=3, states=256, seed=2), tmp_path / "val", progress=False)
+    train(tmp_path / "train", tmp_path / "run", NetConfig(head="mlp"), TrainConfig(epochs=3, batch_size=128),
+          progress=False)
+    model = str(tmp_path / "run" / "model.pt")
+    for data, split, name in (("train", "test", "test"), ("val", "all", "val"), ("train", "all", "same")):
+        assert cli(["evaluate", "--model", model, "--data", str(tmp_path / data), "--split", split,
+                    "--json", str(tmp_path / f"{name}.json")]) == 0
+    args = ["--run", str(tmp_path / "run"), "--eval", str(tmp_path / "test.json"), "--out", str(tmp_path / "m.pt")]
+    with pytest.raises(SystemExit, match="training data's seed"):
+        ship_model.main(args + ["--validation", str(tmp_path / "same.json")])
+    assert ship_model.main(args + ["--validation", str(tmp_path / "val.json")]) == 0
+    shipped = Prefilter.load(tmp_path / "m.pt")
+    val = Dataset(tmp_path / "val")
+    pred, true = zip(*((shipped.fast(torch.from_numpy(x)).numpy(), y) for x, y, _ in map(val.load, val.envs)))
+    worst, free = np.concatenate(pred).max(axis=1), ~(np.concatenate(true) > 0).any(axis=1)
+    flagged = np.array([(worst[free] > t).mean() for t in SWEEP])
+    assert shipped.threshold == pytest.approx(SWEEP[np.argmax(flagged <= FREE_FLAG_LIMIT)], abs=1e-9)
+    assert shipped.info["test_at_threshold"]["threshold"] == shipped.threshold
 
 
 def test_benchmark_summary_on_hand_made_runs():

@@ -121,6 +121,12 @@ def test_plan_refuses_a_timeout_that_is_not_positive(panda, timeout):
         plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, timeout=timeout)
 
 
+@pytest.mark.parametrize("threshold", [float("nan"), "0.01"])
+def test_make_setup_refuses_a_lazy_threshold_that_is_not_a_number(panda, threshold):
+    with pytest.raises(ArmfilterError, match="lazy_threshold must be a finite number"):
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", lazy_threshold=threshold)
+
+
 @pytest.mark.parametrize("args, message", [
     (["demo", "--seeds", "0"], "--seeds: must be a positive integer, got 0"),
     (["generate", "--out", "x", "--workers", "0"], "--workers: must be a positive integer, got 0"),

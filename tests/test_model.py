@@ -6,7 +6,7 @@ import torch
 from armfilter.checkpoint import CheckpointError, load_model, read_checkpoint, save_model
 from armfilter.data import GenerationConfig, generate
 from armfilter.exact import ExactChecker
-from armfilter.evaluate import confusion, metrics, sweep, threshold_for_false_flags
+from armfilter.evaluate import choose_threshold, confusion, metrics, sweep
 from armfilter.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.model import CollisionDepthNet, FastNet, KANLinear, NetConfig
 from armfilter.prefilter import Prefilter
@@ -60,7 +60,7 @@ def test_metrics_on_hand_made_arrays():
     assert m["mse"] == pytest.approx(np.mean((pred - true) ** 2))
     rows = sweep(pred, true, thresholds=[0.0, 0.005])
     assert rows[1]["state_false_flag_rate"] == 0.0 and rows[0]["state_false_flag_rate"] == 0.5
-    assert threshold_for_false_flags(rows, 0.01)["threshold"] == 0.005
+    assert choose_threshold(rows, 0.01)["threshold"] == 0.005
     assert np.isnan(confusion(np.array([True]), np.array([False]))["recall"])  # no collisions: undefined
 
 

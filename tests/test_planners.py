@@ -354,6 +354,10 @@ def test_lazy_mode_is_safe_with_a_network_that_is_always_wrong(panda, depth):
     accepted = motion.checkMotion(oc.new_state(space, start), oc.new_state(space, goal))
     assert accepted == (depth < 0)
     assert (motion.confirmations > 0) == (depth > 0)
+    assert motion.threshold == prefilter.threshold  # the model's, chosen on validation data
+    above = make_setup(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, lazy_threshold=0.1)
+    motion = above.armfilter.motion  # a threshold above every prediction: nothing flagged, nothing confirmed
+    assert motion.checkMotion(oc.new_state(space, start), oc.new_state(space, goal)) and motion.confirmations == 0
 
 
 def test_lazy_mode_with_the_shipped_model_on_a_thin_plate(panda):
