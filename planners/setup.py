@@ -32,6 +32,9 @@ NETWORK_MODES = ("prefilter", "lazy", "lazy+prefilter")
 LAZY_SEARCH_SHARE = 0.25
 """The share of `plan`'s timeout the lazy modes' network-decided search may use before an exact
 search takes over with the rest (so a misleading network costs time, never completeness)."""
+GATE_RESERVE = 0.25
+"""The share of `plan`'s timeout the search leaves to the exact gate and its repairs: an anytime
+planner (BIT*, RRT*) searches until its time is up, and would leave them none."""
 LAZY_AFTER = 0.05
 """Seconds the lazy modes search with exact motion checks before the network decides motions:
 problems an exact search solves at once never pay for predictions (or for repairing what the
@@ -319,7 +322,8 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
     if mode.startswith("lazy"):
         solved, network_decided = _lazy_search(setup, timeout * LAZY_SEARCH_SHARE, lazy_after)
     else:
-        solved = bool(setup.solve(timeout)) and setup.haveExactSolutionPath()
+        search = timeout if mode == "exact-default" else timeout * (1 - GATE_RESERVE)
+        solved = bool(setup.solve(search)) and setup.haveExactSolutionPath()
     if solved and simplify:
         setup.simplifySolution()
     elif solved and network_decided:  # one cheap shortcut pass, with network motion checks
