@@ -416,10 +416,12 @@ class ExactChecker:
             return MotionCertificate(False, float(work.info[0]), states)
         return MotionCertificate(status == VALID, None, states)
 
-    def forget_certificates(self) -> None:
-        """Drop the remembered certified motions (a benchmark does this between runs, so no run
-        is answered from another's certificates)."""
+    def forget(self) -> None:
+        """Drop what earlier checks left behind: the remembered certified motions and the hull
+        searches' warm starts (a benchmark does this between runs, so no run is answered from
+        another's certificates or starts from another's search state)."""
         self._certified.clear()
+        self.hulls.forget_warm_starts()
 
     def certified_fraction(self, a, b) -> float:
         """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:

@@ -352,6 +352,12 @@ class HullBounds:
         self._rs = np.array(self._fixed_r, dtype=np.float64).reshape(-1, 3, 3)
         self._dirs = np.zeros((len(self.subs), 3))  # each shape pair's last GJK iterate
 
+    def forget_warm_starts(self) -> None:
+        """Start every support search and GJK iteration afresh (in place: the compiled calls'
+        cached argument tuples hold these arrays)."""
+        self._warm[:] = self.starts
+        self._dirs[:] = 0.0
+
     @property
     def geometry(self) -> tuple:
         """The shape pairs and shapes, as the compiled functions take them."""

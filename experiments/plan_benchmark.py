@@ -149,7 +149,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
     for seed in range(args.seeds):
         for mode in args.modes:
             options = args.sampler_options if mode.endswith("prefilter") else {}
-            checker.forget_certificates()  # each run pays for its own gate
+            checker.forget()  # each run pays for its own gate
             r = planners.plan(robot, scene, start, goal, mode=mode, planner=args.planner, timeout=args.timeout,
                               prefilter=prefilter, checker=checker, seed=seed, range=args.range,
                               guarantee=args.guarantee, **options)

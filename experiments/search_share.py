@@ -56,7 +56,7 @@ TimedMotion, TimedValidity = _timed(StepMotionValidator), _timed(ExactValidityCh
 
 def run(robot, scene, start, goal, checker, seed: int, timeout: float) -> dict:
     """One exact-mode plan, its time split into search checks, gate and the rest."""
-    checker.forget_certificates()
+    checker.forget()
     setup = make_setup(robot, scene, start, goal, "exact", checker=checker, seed=seed)
     checks = checker.checks  # after the start and goal checks, as plan counts them
     si, clock = setup.getSpaceInformation(), _Clock()

@@ -52,7 +52,7 @@ def run(args) -> int:
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")
     best = None
     def run_once(mode: str, seed: int):
-        checker.forget_certificates()  # each run pays for its own gate
+        checker.forget()  # each run pays for its own gate
         return plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, checker=checker,
                     timeout=args.timeout, seed=seed)
 

@@ -103,6 +103,24 @@ def test_hull_bounds_decide_at_the_threshold_asked(panda):
         assert decided > 1000
 
 
+def test_forget_leaves_no_search_state_behind(panda):
+    """After forget(), a checker that has worked bounds out the way a fresh one does, bit for
+    bit (the warm starts of the hull searches are reset), and certifies motions afresh."""
+    scene = Scene.random(4)
+    states = panda.sample(30, 9)
+    with ExactChecker(panda, scene) as used, ExactChecker(panda, scene) as fresh:
+        everything = np.arange(len(used.broadphase.pairs))
+        loose = np.full(len(everything), 0.01)
+        for state in panda.sample(200, 8):  # leaves warm starts behind
+            used.hulls.bounds(state, everything, loose)
+        a, b = states[0], states[1]
+        used.certify_motion(a, b)
+        used.forget()
+        assert not used._certified
+        for state in states:
+            assert np.array_equal(used.hulls.bounds(state, everything, loose), fresh.hulls.bounds(state, everything, loose))
+
+
 def test_certification_does_not_depend_on_its_queue_size(panda):
     """The compiled walk hands back a full queue and resumes once it has grown: a checker that
     starts with room for two stretches certifies exactly what a roomy one does, state for state."""

@@ -75,7 +75,7 @@ def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
     family, i, scene, start, goal = next(plan_benchmark.mbm_problems(mbm_dir(), ["table_under_pick"], [1], robot))
     with ExactChecker(robot, scene) as checker:
         timed = search_share.run(robot, scene, start, goal, checker, seed=2, timeout=20)
-        checker.forget_certificates()
+        checker.forget()
         result = planners.plan(robot, scene, start, goal, mode="exact", seed=2, timeout=20, checker=checker)
     assert timed["solved"] and result.solved and timed["exact_checks"] == result.exact_checks
     assert timed["search_checks"] > 0 and 0 < timed["search_checks_s"] < timed["seconds"]
