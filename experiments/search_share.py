@@ -28,7 +28,7 @@ from armfilter.machine import this_machine
 from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
 from planners import ompl_compat as oc
 from planners.motion import StepMotionValidator
-from planners.setup import make_setup, repair
+from planners.setup import GATE_RESERVE, make_setup, repair
 from planners.validity import ExactValidityChecker
 
 
@@ -65,7 +65,7 @@ def run(robot, scene, start, goal, checker, seed: int, timeout: float) -> dict:
     si.setMotionValidator(motion)
     setup.setStateValidityChecker(validity)
     t0 = time.perf_counter()
-    solved = bool(setup.solve(timeout)) and setup.haveExactSolutionPath()
+    solved = oc.solve(setup, timeout * (1 - GATE_RESERVE))
     searched = time.perf_counter()
     if solved:
         path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof))

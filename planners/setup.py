@@ -250,7 +250,7 @@ def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, dea
         setup = make_setup(robot, scene, a, b, mode="exact", checker=checker, seed=seed, bounds=bounds,
                            guarantee=guarantee, search_check=_passing_search_check(guarantee), max_step=DENSE_STEP)
         last = n == len(REPAIR_MARGINS) - 1
-        if setup.solve(remaining if last else remaining * REPAIR_LOCAL_SHARE) and setup.haveExactSolutionPath():
+        if oc.solve(setup, remaining if last else remaining * REPAIR_LOCAL_SHARE):
             return np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
     return None
 
@@ -292,12 +292,12 @@ def _lazy_search(setup, budget: float, lazy_after: float) -> tuple[bool, bool]:
     if lazy_after > 0:
         exact = StepMotionValidator(si, setup.armfilter.checker)  # a name: OMPL does not keep it alive
         si.setMotionValidator(exact)
-        solved = bool(setup.solve(min(lazy_after, budget))) and setup.haveExactSolutionPath()
+        solved = oc.solve(setup, min(lazy_after, budget))
         si.setMotionValidator(network)
         if solved:
             return True, False
     remaining = budget - (time.perf_counter() - start)
-    return remaining > 0 and bool(setup.solve(remaining)) and setup.haveExactSolutionPath(), True
+    return remaining > 0 and oc.solve(setup, remaining), True
 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
@@ -323,7 +323,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
         solved, network_decided = _lazy_search(setup, timeout * LAZY_SEARCH_SHARE, lazy_after)
     else:
         search = timeout if mode == "exact-default" else timeout * (1 - GATE_RESERVE)
-        solved = bool(setup.solve(search)) and setup.haveExactSolutionPath()
+        solved = oc.solve(setup, search)
     if solved and simplify:
         setup.simplifySolution()
     elif solved and network_decided:  # one cheap shortcut pass, with network motion checks
@@ -340,7 +340,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
         fell_back = True
         exact = make_setup(robot, scene, ctx.start, ctx.goal, "exact", planner, checker=ctx.checker, seed=seed,
                            guarantee=ctx.guarantee, search_check=_passing_search_check(ctx.guarantee))
-        if exact.solve(remaining) and exact.haveExactSolutionPath():
+        if oc.solve(exact, remaining):
             path = np.array(oc.path_states(exact.getSolutionPath(), robot.dof))
             path, more, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, ctx.guarantee)
             repaired += more
