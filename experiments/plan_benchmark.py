@@ -141,14 +141,23 @@ def figure(runs: list[dict], modes: list[str], path: str) -> None:
     save_figure(fig, path)
 
 
+def variants(args) -> list[tuple[str, str, dict]]:
+    """(label, mode, plan options) of each run per problem and seed: the modes asked for, and
+    with --exact-step an exact mode whose search checks motions every STEP rad per joint (how
+    much of a lazy mode's gain a coarser exact search gets by itself)."""
+    out = [(m, m, args.sampler_options if m.endswith("prefilter") else {}) for m in args.modes]
+    if args.exact_step:
+        out.append((f"exact-step{args.exact_step:g}", "exact", {"search_check": "step", "max_step": args.exact_step}))
+    return out
+
+
 def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) -> list[dict]:
     """Every seed and mode on one problem, modes interleaved so they share the machine's state."""
     runs = []
     prefilter.set_scene(scene)
     setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
     for seed in range(args.seeds):
-        for mode in args.modes:
-            options = args.sampler_options if mode.endswith("prefilter") else {}
+        for label, mode, options in variants(args):
             checker.forget()  # each run pays for its own gate
             r = planners.plan(robot, scene, start, goal, mode=mode, planner=args.planner, timeout=args.timeout,
                               prefilter=prefilter, checker=checker, seed=seed, range=args.range,
@@ -157,7 +166,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
             # state at REPORT_STEP along it penetrates (depths: a finer, separate check).
             depth = max_penetration(checker, r.path, REPORT_STEP) if r.solved else None
             valid = bool(r.dense_check.valid and depth <= 0) if r.solved else None
-            runs.append({"family": family, "problem": i, "seed": seed, "mode": mode, "solved": r.solved,
+            runs.append({"family": family, "problem": i, "seed": seed, "mode": label, "solved": r.solved,
                          "seconds": r.planning_seconds, "exact_checks": r.exact_checks,
                          "network_states": r.network_states, "network_seconds": r.network_seconds,
                          "pruned": r.pruned, "path_length": r.path_length, "dense_valid": valid,
@@ -166,7 +175,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
                          "certified": bool(r.dense_check.valid) if r.solved else None,
                          "max_depth_mm": depth * 1000 if r.solved else None})
             if valid is False:
-                print(f"\nINVALID PATH: {family} {i} seed {seed} mode {mode}: continuous check "
+                print(f"\nINVALID PATH: {family} {i} seed {seed} mode {label}: continuous check "
                       f"{'passed' if r.dense_check.valid else 'failed'}, deepest state at {REPORT_STEP} rad "
                       f"{depth * 1000:.2f} mm", file=sys.stderr)
     return runs
@@ -180,6 +189,8 @@ def main(argv=None) -> int:
     parser.add_argument("--random", type=int, default=20, help="random problems when --problems is absent")
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--modes", nargs="+", default=DEFAULT_MODES, choices=sorted(planners.MODES))
+    parser.add_argument("--exact-step", type=float, metavar="STEP",
+                        help="also run the exact mode with motions checked every STEP rad per joint in the search")
     parser.add_argument("--planner", default="RRTConnect")
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
@@ -193,6 +204,8 @@ def main(argv=None) -> int:
                         help="PrefilterSampler options, e.g. batch=256 keep=16 segment_points=4")
     parser.add_argument("--out", help="output path without extension")
     args = parser.parse_args(argv)
+    if args.exact_step is not None and not args.exact_step > 0:
+        parser.error(f"--exact-step must be a positive number of radians, got {args.exact_step}")
     args.sampler_options = {k: float(v) if "." in v else int(v) for k, v in (o.split("=", 1) for o in args.sampler)}
 
     robot = Robot.load("panda")
@@ -215,13 +228,14 @@ def main(argv=None) -> int:
         print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
     print(file=sys.stderr)
     failures = sum(1 for r in runs if r["dense_valid"] is False and r["mode"] != "exact-default")
-    summary = summarize(runs, args.modes)
-    table = markdown(summary, args.modes)
+    labels = [label for label, _, _ in variants(args)]
+    summary = summarize(runs, labels)
+    table = markdown(summary, labels)
     print(table)
     if args.out:
         write_json(args.out + ".json", {"args": vars(args), "machine": machine, "summary": summary, "runs": runs})
         write_atomic(args.out + ".md", table.encode())
-        figure(runs, args.modes, args.out + ".png")
+        figure(runs, labels, args.out + ".png")
     if failures:
         print(f"{failures} invalid paths from armfilter modes", file=sys.stderr)
     return 1 if failures else 0

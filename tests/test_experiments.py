@@ -51,10 +51,10 @@ def test_plan_benchmark_tiny(tmp_path):
     out = tmp_path / "bench"
     code = plan_benchmark.main(["--problems", str(mbm_dir()), "--families", "table_under_pick", "--ids", "1",
                                 "--seeds", "1", "--modes", "exact-default", "exact", "prefilter", "--timeout", "20",
-                                "--out", str(out)])
+                                "--exact-step", "0.1", "--out", str(out)])
     assert code == 0
     data = json.loads((tmp_path / "bench.json").read_text())
-    assert {r["mode"] for r in data["runs"]} == {"exact-default", "exact", "prefilter"}
+    assert {r["mode"] for r in data["runs"]} == {"exact-default", "exact", "prefilter", "exact-step0.1"}
     # Each run pays for its own gate: the same path certified by an earlier run is certified again.
     assert all(r["gate_states"] > 0 for r in data["runs"] if r["mode"] == "exact")
     for r in data["runs"]:
