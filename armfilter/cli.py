@@ -222,6 +222,8 @@ def cmd_evaluate(args) -> int:
                   f"precision {r['link']['precision']:.2%}, accuracy {r['link']['accuracy']:.2%}; per state: recall "
                   f"{r['state']['recall']:.2%}, precision {r['state']['precision']:.2%}, free flagged "
                   f"{r['state']['false_flag_rate']:.2%}")
+            deep = [b for b in r["by_depth"] if b["kind"] == "depth" and b["from_m"] >= 0.01][0]
+            print(f"  colliding links deeper than 1 cm ({deep['share']:.1%} of them): recall {deep['flagged']:.2%}")
     if args.json:
         from .figures import confusion_matrices, threshold_sweep
         from .io import write_json

@@ -53,6 +53,29 @@ def sweep(pred: np.ndarray, true: np.ndarray, thresholds=SWEEP) -> list[dict]:
     return rows
 
 
+BAND_EDGES = (0.0, 0.001, 0.002, 0.005, 0.01, np.inf)
+"""Metres: the bands of true depth (colliding links) and true clearance (free ones) that
+`by_depth` reports; clearance 0.01 is the label of every link free by 1 cm or more."""
+
+
+def by_depth(pred: np.ndarray, true: np.ndarray, threshold: float = 0.0) -> list[dict]:
+    """Per-link decisions by how deep (colliding links) or how clear (free ones) each link
+    really is: per band, its links, their share of the colliding (free) links, and the share
+    flagged (recall in a depth band, false-flag rate in a clearance band)."""
+    flagged = pred > threshold
+    depth = np.asarray(true, dtype=np.float64)
+    edges = np.float32(BAND_EDGES).astype(np.float64)  # compared as the float32 labels are stored
+    rows = []
+    for kind, of, value in (("depth", depth > 0, depth), ("clearance", depth <= 0, -depth)):
+        for k in range(len(edges) - 1):
+            lo, hi = edges[k], edges[k + 1]
+            band = of & ((value > lo) & (value <= hi) if kind == "depth" else (value >= lo) & (value < hi))
+            n = int(band.sum())
+            rows.append({"kind": kind, "from_m": BAND_EDGES[k], "to_m": BAND_EDGES[k + 1], "links": n,
+                         "share": n / max(int(of.sum()), 1), "flagged": float(flagged[band].mean()) if n else float("nan")})
+    return rows
+
+
 FREE_FLAG_LIMIT = 0.03
 """The rule for the threshold the planner modes use: the largest state recall with at most this
 share of free states flagged (chosen on validation data, per robot: experiments.ship_model)."""
@@ -67,4 +90,5 @@ def choose_threshold(rows: list[dict], limit: float = FREE_FLAG_LIMIT) -> dict |
 
 def report(pred: np.ndarray, true: np.ndarray, bodies: tuple[str, ...], threshold: float = 0.0) -> dict:
     rows = sweep(pred, true)
-    return {**metrics(pred, true, bodies, threshold), "sweep": rows, "chosen_threshold": choose_threshold(rows)}
+    return {**metrics(pred, true, bodies, threshold), "sweep": rows, "chosen_threshold": choose_threshold(rows),
+            "by_depth": by_depth(pred, true, threshold)}

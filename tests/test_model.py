@@ -6,7 +6,7 @@ import torch
 from armfilter.checkpoint import CheckpointError, load_model, read_checkpoint, save_model
 from armfilter.data import GenerationConfig, generate
 from armfilter.exact import ExactChecker
-from armfilter.evaluate import choose_threshold, confusion, metrics, sweep
+from armfilter.evaluate import by_depth, choose_threshold, confusion, metrics, sweep
 from armfilter.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.model import CollisionDepthNet, FastNet, KANLinear, NetConfig
 from armfilter.prefilter import Prefilter
@@ -62,6 +62,19 @@ def test_metrics_on_hand_made_arrays():
     assert rows[1]["state_false_flag_rate"] == 0.0 and rows[0]["state_false_flag_rate"] == 0.5
     assert choose_threshold(rows, 0.01)["threshold"] == 0.005
     assert np.isnan(confusion(np.array([True]), np.array([False]))["recall"])  # no collisions: undefined
+
+
+def test_decisions_by_depth_band():
+    """Links put in bands by their true depth or clearance (float32 labels, as stored: the free
+    label -0.01 lands in the 'clear by 1 cm or more' band) and the share flagged in each."""
+    true = np.float32([[0.0005, 0.0005, 0.003, 0.02], [-0.0005, -0.01, -0.01, 0.0]])
+    pred = np.float32([[-0.001, 0.001, 0.002, 0.03], [0.001, -0.01, 0.002, -0.002]])
+    rows = {(r["kind"], r["from_m"]): r for r in by_depth(pred, true)}
+    assert rows[("depth", 0.0)]["links"] == 2 and rows[("depth", 0.0)]["flagged"] == 0.5
+    assert rows[("depth", 0.002)]["flagged"] == 1.0 and rows[("depth", 0.01)]["share"] == 0.25
+    assert rows[("clearance", 0.0)]["links"] == 2 and rows[("clearance", 0.0)]["flagged"] == 0.5  # -0.0005 and 0
+    assert rows[("clearance", 0.01)]["links"] == 2 and rows[("clearance", 0.01)]["flagged"] == 0.5
+    assert sum(r["links"] for r in rows.values()) == true.size
 
 
 @pytest.fixture(scope="module")
