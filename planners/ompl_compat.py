@@ -66,7 +66,7 @@ def quiet() -> None:
 
 
 def solve(setup, seconds: float) -> bool:
-    """setup.solve for at most `seconds`, found an exact solution path or not. The clock is
+    """setup.solve for at most `seconds`; True when it found an exact solution path. The clock is
     checked in the planner's loop: OMPL's solve(t) for t >= 1 s starts a thread that checks it,
     which cost ~0.7 ms per call on a 2-core machine (a tenth of an easy plan)."""
     return bool(setup.solve(ob.timedPlannerTerminationCondition(seconds))) and setup.haveExactSolutionPath()

@@ -158,7 +158,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
         raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
     if search_check not in SEARCH_CHECKS:
         raise ArmfilterError(f"search_check must be one of {SEARCH_CHECKS}, got {search_check!r}")
-    if lazy_threshold is not None and not (isinstance(lazy_threshold, (int, float)) and np.isfinite(lazy_threshold)):
+    if lazy_threshold is not None and not (isinstance(lazy_threshold, (int, float, np.floating)) and np.isfinite(lazy_threshold)):
         raise ArmfilterError(f"lazy_threshold must be a finite number of metres, got {lazy_threshold!r}")
     if checker is None:
         checker = ExactChecker(robot, scene)
