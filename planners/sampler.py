@@ -39,6 +39,13 @@ class UniformSampler(StateSampler):
 
 
 @dataclass
+class Switch:
+    """Whether the network takes part in sampling, shared by a setup's PrefilterSamplers (OMPL
+    allocates them lazily, during a solve, so they cannot be switched one by one beforehand)."""
+    on: bool = True
+
+
+@dataclass
 class SamplerStats:
     refills: int = 0
     drawn: int = 0
@@ -73,7 +80,8 @@ class PrefilterSampler(StateSampler):
 
     def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 256,
                  threshold: float | None = None, segment_points: int = 0, keep: int = 64,
-                 uniform_fraction: float = 0.05, local_batch: int = 16, seed: int | tuple = 0, record: bool = False):
+                 uniform_fraction: float = 0.05, local_batch: int = 16, seed: int | tuple = 0, record: bool = False,
+                 switch: Switch | None = None):
         super().__init__(space)
         self.prefilter, self.goal = prefilter, np.asarray(goal, dtype=np.float64)
         self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
@@ -84,6 +92,10 @@ class PrefilterSampler(StateSampler):
         self.queue: list[np.ndarray] = []
         self.stats = SamplerStats()
         self.record = record
+        self.switch = switch or Switch()
+        self.uniform = UniformSampler(space, lower, upper, seed)
+        """Serves every sample while the switch is off: the samples are then a UniformSampler's
+        with the same seed, the ones an exact mode's setup draws."""
 
     # ---------------------------------------------------------------- batches
     def _predict_max(self, states: np.ndarray) -> np.ndarray:
@@ -121,6 +133,9 @@ class PrefilterSampler(StateSampler):
 
     # ---------------------------------------------------------------- OMPL's interface
     def sampleUniform(self, state) -> None:
+        if not self.switch.on:
+            self.uniform.sampleUniform(state)
+            return
         if self.rng.random() < self.uniform_fraction:
             self._serve(state, self.rng.uniform(self.lower, self.upper), "uniform")
             return
@@ -132,12 +147,18 @@ class PrefilterSampler(StateSampler):
             self._serve(state, self.rng.uniform(self.lower, self.upper), "uniform")
 
     def sampleUniformNear(self, state, near, distance) -> None:
+        if not self.switch.on:
+            self.uniform.sampleUniformNear(state, near, distance)
+            return
         centre = np.array(read_state(near, len(self.lower)))
         candidates = np.clip(centre + self.rng.uniform(-distance, distance, size=(self.local_batch, len(centre))),
                              self.lower, self.upper)
         self._serve(state, self._first_free(candidates), "local")
 
     def sampleGaussian(self, state, mean, std_dev) -> None:
+        if not self.switch.on:
+            self.uniform.sampleGaussian(state, mean, std_dev)
+            return
         centre = np.array(read_state(mean, len(self.lower)))
         candidates = np.clip(centre + self.rng.normal(0.0, std_dev, size=(self.local_batch, len(centre))),
                              self.lower, self.upper)

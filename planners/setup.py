@@ -16,17 +16,18 @@ from armfilter.scene import Scene
 
 from . import ompl_compat as oc
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
-from .sampler import PrefilterSampler, UniformSampler
+from .sampler import PrefilterSampler, Switch, UniformSampler
 from .validity import ExactValidityChecker
 
 MODES = {
     "exact": "plain OMPL's search (or the search_check asked for), then the exact gate certifies the path and "
              "what fails is re-planned with certified motions",
     "exact-default": "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
-    "prefilter": "as exact, with samples from PrefilterSampler",
-    "lazy": "the network decides motions in the search (the states it flags are confirmed exactly); the path is "
-            "shortened with those checks, then the exact gate verifies it and what fails is re-planned exactly",
-    "lazy+prefilter": "lazy, with samples from PrefilterSampler",
+    "prefilter": "as exact, with samples from PrefilterSampler once the search has run NETWORK_AFTER seconds",
+    "lazy": "once the search has run NETWORK_AFTER seconds, the network decides motions (the states it flags are "
+            "confirmed exactly); the path is shortened with those checks, then the exact gate verifies it and what "
+            "fails is re-planned exactly",
+    "lazy+prefilter": "lazy, with samples from PrefilterSampler once the search has run NETWORK_AFTER seconds",
 }
 NETWORK_MODES = ("prefilter", "lazy", "lazy+prefilter")
 LAZY_SEARCH_SHARE = 0.25
@@ -35,10 +36,11 @@ search takes over with the rest (so a misleading network costs time, never compl
 GATE_RESERVE = 0.25
 """The share of `plan`'s timeout the search leaves to the exact gate and its repairs: an anytime
 planner (BIT*, RRT*) searches until its time is up, and would leave them none."""
-LAZY_AFTER = 0.05
-"""Seconds the lazy modes search with exact motion checks before the network decides motions:
-problems an exact search solves at once never pay for predictions (or for repairing what the
-network missed), and the network takes over where the search is long."""
+NETWORK_AFTER = 0.05
+"""Seconds every network mode searches as the exact mode does (exact motion checks, uniform
+samples) before the network joins in: problems an exact search solves at once never pay for
+predictions (or for repairing what the network missed), and the network takes over where the
+search is long."""
 
 SEARCH_CHECKS = ("batch", "ompl", "step", "certified")
 SEARCH_STEP = 0.05
@@ -73,6 +75,8 @@ class PlanningContext:
     motion: StepMotionValidator | None
     prefilter: Prefilter | None
     samplers: list = field(default_factory=list)
+    switch: Switch = field(default_factory=Switch)
+    """Whether the PrefilterSamplers use the network (plan switches it off for its first phase)."""
     start: np.ndarray | None = None
     goal: np.ndarray | None = None
 
@@ -193,7 +197,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
                               prefilter if uses_network else None, start=start, goal=goal)
     if mode.endswith("prefilter"):
         context.samplers = oc.install_sampler(space, lambda s, n: PrefilterSampler(
-            s, prefilter, goal, robot.lower, robot.upper, seed=(seed, n), **sampler_options))
+            s, prefilter, goal, robot.lower, robot.upper, seed=(seed, n), switch=context.switch, **sampler_options))
     else:
         context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, seed=(seed, n)))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
@@ -282,18 +286,23 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     return None, repaired, dense
 
 
-def _lazy_search(setup, budget: float, lazy_after: float) -> tuple[bool, bool]:
-    """The lazy modes' search: exact (the exact mode's search: OMPL's motion checks in one
-    compiled call each) for the first `lazy_after` seconds, then, if no path was found, the
-    same planner goes on (its trees kept) with the network deciding motions, until `budget`
-    seconds in all. Returns (solved, whether the network decided motions)."""
-    si, network = setup.getSpaceInformation(), setup.armfilter.motion
+def _network_search(setup, budget: float, network_after: float) -> tuple[bool, bool]:
+    """The network modes' search: the exact mode's (OMPL's motion checks in one compiled call
+    each, uniform samples) for the first `network_after` seconds; then, if no path was found,
+    the same planner goes on (its trees kept) with the network's part switched on (the
+    PrefilterSampler's samples, the lazy modes' network-decided motions), until `budget`
+    seconds in all. Returns (solved, whether the network took part)."""
+    ctx, si = setup.armfilter, setup.getSpaceInformation()
     start = time.perf_counter()
-    if lazy_after > 0:
-        exact = StepMotionValidator(si, setup.armfilter.checker)  # a name: OMPL does not keep it alive
-        si.setMotionValidator(exact)
-        solved = oc.solve(setup, min(lazy_after, budget))
-        si.setMotionValidator(network)
+    if network_after > 0:
+        exact = StepMotionValidator(si, ctx.checker)  # a name: OMPL does not keep it alive
+        if ctx.mode.startswith("lazy"):
+            si.setMotionValidator(exact)
+        ctx.switch.on = False
+        solved = oc.solve(setup, min(network_after, budget))
+        ctx.switch.on = True
+        if ctx.mode.startswith("lazy"):
+            si.setMotionValidator(ctx.motion)
         if solved:
             return True, False
     remaining = budget - (time.perf_counter() - start)
@@ -301,7 +310,8 @@ def _lazy_search(setup, budget: float, lazy_after: float) -> tuple[bool, bool]:
 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
-         timeout: float = 10.0, simplify: bool = False, lazy_after: float = LAZY_AFTER, **options) -> PlanResult:
+         timeout: float = 10.0, simplify: bool = False, network_after: float = NETWORK_AFTER,
+         **options) -> PlanResult:
     """Plan, verify the path with the exact gate and repair what fails; the path comes back as
     a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
     found) returns only paths that pass armfilter.paths.check_path with the setup's guarantee.
@@ -318,15 +328,15 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
     pf = ctx.prefilter
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     t0 = time.perf_counter()
-    network_decided = False
-    if mode.startswith("lazy"):
-        solved, network_decided = _lazy_search(setup, timeout * LAZY_SEARCH_SHARE, lazy_after)
+    network_used = False
+    if mode in NETWORK_MODES:
+        budget = timeout * (LAZY_SEARCH_SHARE if mode.startswith("lazy") else 1 - GATE_RESERVE)
+        solved, network_used = _network_search(setup, budget, network_after)
     else:
-        search = timeout if mode == "exact-default" else timeout * (1 - GATE_RESERVE)
-        solved = oc.solve(setup, search)
+        solved = oc.solve(setup, timeout if mode == "exact-default" else timeout * (1 - GATE_RESERVE))
     if solved and simplify:
         setup.simplifySolution()
-    elif solved and network_decided:  # one cheap shortcut pass, with network motion checks
+    elif solved and network_used and mode.startswith("lazy"):  # one cheap shortcut pass, with network motion checks
         oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
     path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
     repaired, dense, fell_back = 0, None, False

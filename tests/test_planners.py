@@ -86,7 +86,8 @@ def test_uniform_fraction_is_honoured(panda):
 @needs_mbm
 def test_rrtconnect_draws_from_the_prefilter_sampler(panda, prefilter):
     scene, start, goal = problem(panda, "box", 1)
-    result = plan(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, timeout=20, record=True)
+    result = plan(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, timeout=20, record=True,
+                  network_after=0)  # the sampler from the start
     assert result.solved and result.dense_check.valid
     assert result.pruned > 0 and result.network_states > 0
 
@@ -168,7 +169,7 @@ def test_every_returned_path_is_densely_valid(panda, prefilter, family):
     for i, mode in [(1, "exact"), (2, "prefilter"), (3, "lazy"), (4, "lazy+prefilter")]:
         scene, start, goal = problem(panda, family, i)
         result = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker,
-                      timeout=20, seed=i, lazy_after=0)  # lazy modes: the network decides from the start
+                      timeout=20, seed=i, network_after=0)  # lazy modes: the network decides from the start
         if result.solved:
             assert result.dense_check.valid, (family, i, mode, result.dense_check)
             assert np.allclose(result.path[0], start) and np.allclose(result.path[-1], goal)
@@ -343,7 +344,7 @@ def test_lazy_mode_is_safe_with_a_network_that_is_always_wrong(panda, depth):
     prefilter = blind(Prefilter.load("panda", robot=panda), depth)
     for seed in range(3):
         result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
-                      timeout=20, lazy_after=0)  # the network decides from the start
+                      timeout=20, network_after=0)  # the network decides from the start
         assert result.solved
         assert result.dense_check.valid and check_path(ExactChecker(panda, scene), result.path).valid
         assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0
@@ -365,22 +366,24 @@ def test_lazy_mode_with_the_shipped_model_on_a_thin_plate(panda):
     prefilter = Prefilter.load("panda", robot=panda)
     for seed in range(3):
         result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
-                      timeout=20, lazy_after=0)  # the network decides from the start
+                      timeout=20, network_after=0)  # the network decides from the start
         assert result.solved and result.dense_check.valid
         assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0
 
 
 @needs_mbm
-def test_lazy_hands_over_to_the_network_only_when_the_exact_search_is_slow(panda, prefilter):
-    """An easy problem solved by the exact phase: the lazy mode returns exact's path and makes no
-    prediction; with lazy_after=0 the network decides from the start; with a long exact phase
-    the network is never asked."""
+@pytest.mark.parametrize("mode", ["lazy", "prefilter", "lazy+prefilter"])
+def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_slow(panda, prefilter, mode):
+    """An easy problem solved in the first phase: a network mode returns exact's path (the same
+    samples, the same motion checks, so the same tree) and makes no prediction; with
+    network_after=0 the network takes part from the start."""
     scene, start, goal = problem(panda, "table_pick", 1)
     exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), seed=0)
     assert exact.solved and exact.planning_seconds < 1.0
-    long_exact_phase = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, seed=0, lazy_after=5.0,
+    long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, seed=0, network_after=5.0,
                             checker=ExactChecker(panda, scene))
     assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
-    network = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, seed=0, lazy_after=0,
+    assert long_exact_phase.exact_checks == exact.exact_checks
+    network = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, seed=0, network_after=0,
                    checker=ExactChecker(panda, scene))
     assert network.solved and network.dense_check.valid and network.network_states > 0
