@@ -295,13 +295,14 @@ def _network_search(setup, budget: float, network_after: float) -> tuple[bool, b
     ctx, si = setup.armfilter, setup.getSpaceInformation()
     start = time.perf_counter()
     if network_after > 0:
-        exact = StepMotionValidator(si, ctx.checker)  # a name: OMPL does not keep it alive
-        if ctx.mode.startswith("lazy"):
+        lazy = ctx.mode.startswith("lazy")
+        exact = StepMotionValidator(si, ctx.checker) if lazy else None  # a name: OMPL does not keep it alive
+        if lazy:
             si.setMotionValidator(exact)
         ctx.switch.on = False
         solved = oc.solve(setup, min(network_after, budget))
         ctx.switch.on = True
-        if ctx.mode.startswith("lazy"):
+        if lazy:
             si.setMotionValidator(ctx.motion)
         if solved:
             return True, False
@@ -321,6 +322,8 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
     """
     if not 0 < timeout < float("inf"):
         raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
+    if not 0 <= network_after < float("inf"):
+        raise ArmfilterError(f"network_after must be a number of seconds >= 0, got {network_after!r}")
     oc.quiet()
     setup = make_setup(robot, scene, start, goal, mode, planner, **options)
     ctx = setup.armfilter

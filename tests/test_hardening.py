@@ -121,6 +121,12 @@ def test_plan_refuses_a_timeout_that_is_not_positive(panda, timeout):
         plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, timeout=timeout)
 
 
+@pytest.mark.parametrize("after", [-1, float("nan"), float("inf")])
+def test_plan_refuses_a_network_after_that_is_not_a_duration(panda, after):
+    with pytest.raises(ArmfilterError, match="network_after must be a number of seconds"):
+        plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", network_after=after)
+
+
 @pytest.mark.parametrize("threshold", [float("nan"), "0.01"])
 def test_make_setup_refuses_a_lazy_threshold_that_is_not_a_number(panda, threshold):
     with pytest.raises(ArmfilterError, match="lazy_threshold must be a finite number"):
