@@ -67,12 +67,13 @@ def by_depth(pred: np.ndarray, true: np.ndarray, threshold: float = 0.0) -> list
     edges = np.float32(BAND_EDGES).astype(np.float64)  # compared as the float32 labels are stored
     rows = []
     for kind, of, value in (("depth", depth > 0, depth), ("clearance", depth <= 0, -depth)):
+        total = max(int(of.sum()), 1)
         for k in range(len(edges) - 1):
             lo, hi = edges[k], edges[k + 1]
             band = of & ((value > lo) & (value <= hi) if kind == "depth" else (value >= lo) & (value < hi))
             n = int(band.sum())
             rows.append({"kind": kind, "from_m": BAND_EDGES[k], "to_m": BAND_EDGES[k + 1], "links": n,
-                         "share": n / max(int(of.sum()), 1), "flagged": float(flagged[band].mean()) if n else float("nan")})
+                         "share": n / total, "flagged": float(flagged[band].mean()) if n else float("nan")})
     return rows
 
 

@@ -26,7 +26,7 @@ from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
 from experiments.ompl_log import logs_to_sqlite
 from experiments.run_statistics import time_statistics
-from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
+from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 from planners import ompl_compat as oc
 
 DEFAULT_PLANNERS = ["RRTConnect", "RRT", "PRM", "LazyPRM", "KPIECE1", "BKPIECE1", "LBKPIECE1", "EST", "SBL"]
@@ -99,9 +99,7 @@ def figure(table: dict, path: Path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
-    parser.add_argument("--families", nargs="*", default=["box", "table_pick"])
-    parser.add_argument("--ids", default="1-2")
+    add_problem_arguments(parser, ids="1-2", families=["box", "table_pick"])
     parser.add_argument("--planners", nargs="+", default=DEFAULT_PLANNERS)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     parser.add_argument("--runs", type=int, default=3, help="runs per planner and problem")

@@ -23,7 +23,7 @@ from armfilter.io import write_atomic, write_json
 from armfilter.machine import this_machine
 from armfilter.paths import segment_states
 from armfilter.scene import Scene
-from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
+from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 
 
 def per_item_us(fn, items) -> float:
@@ -80,9 +80,7 @@ def measure_scene(robot: Robot, scene: Scene, states: int, motions: int, reach: 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
-    parser.add_argument("--families", nargs="*")
-    parser.add_argument("--ids", default="1-2")
+    add_problem_arguments(parser, ids="1-2")
     parser.add_argument("--states", type=int, default=1000)
     parser.add_argument("--motions", type=int, default=200)
     parser.add_argument("--reach", type=float, default=0.5, help="radians per joint of the measured motions")

@@ -46,6 +46,13 @@ def id_list(text: str) -> list[int]:
     return out
 
 
+def add_problem_arguments(parser, ids: str, families: list[str] | None = None) -> None:
+    """--problems, --families and --ids, as every benchmark over MotionBenchMaker problems takes them."""
+    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS), help="a folder of MoveIt scene/request YAML")
+    parser.add_argument("--families", nargs="*", default=families)
+    parser.add_argument("--ids", default=ids, help="problem numbers, e.g. 1-5,9")
+
+
 def mbm_problems(root: Path, families: list[str] | None, ids: list[int], robot: Robot):
     for fam in sorted(p.name for p in root.iterdir() if p.is_dir()):
         if families and fam not in families:
@@ -183,9 +190,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
-    parser.add_argument("--families", nargs="*")
-    parser.add_argument("--ids", default="1-5", help="problem numbers, e.g. 1-5,9")
+    add_problem_arguments(parser, ids="1-5")
     parser.add_argument("--random", type=int, default=20, help="random problems when --problems is absent")
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--modes", nargs="+", default=DEFAULT_MODES, choices=sorted(planners.MODES))

@@ -25,7 +25,7 @@ from armfilter import Robot
 from armfilter.exact import ExactChecker
 from armfilter.io import write_json
 from armfilter.machine import this_machine
-from experiments.plan_benchmark import DEFAULT_PROBLEMS, id_list, mbm_problems
+from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 from planners import ompl_compat as oc
 from planners.motion import StepMotionValidator
 from planners.setup import GATE_RESERVE, make_setup, repair
@@ -94,9 +94,7 @@ def summarize(runs: list[dict]) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--problems", default=str(DEFAULT_PROBLEMS))
-    parser.add_argument("--families", nargs="*")
-    parser.add_argument("--ids", default="1-10")
+    add_problem_arguments(parser, ids="1-10")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--out", help="output path without extension (writes OUT.json)")
@@ -104,7 +102,8 @@ def main(argv=None) -> int:
     root = Path(args.problems)
     if not root.is_dir():
         raise SystemExit(f"--problems {root}: not a folder of MoveIt scene/request YAML")
-    print(this_machine().describe(threads=1))
+    machine = this_machine().describe(threads=1)
+    print(machine)
     robot = Robot.load("panda")
     problems = list(mbm_problems(root, args.families, id_list(args.ids), robot))
     checker = ExactChecker(robot, problems[0][2]) if problems else None
@@ -128,8 +127,7 @@ def main(argv=None) -> int:
               f"{e['median_search_checks_s'] * 1e3:.1f} | {e['median_rest_s'] * 1e3:.1f} | {e['median_search_checks']:.0f} | "
               f"{e['share_search_checks']:.0%} | {e['bound_median']:.2f}x | {e['bound_mean']:.2f}x | {e['bound_p95']:.2f}x |")
     if args.out:
-        write_json(args.out + ".json", {"args": vars(args), "machine": this_machine().describe(threads=1),
-                                        "summary": summary, "runs": runs})
+        write_json(args.out + ".json", {"args": vars(args), "machine": machine, "summary": summary, "runs": runs})
     return 0
 
 
