@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .depth import DEFAULT_CLEARANCE
 from .errors import ArmfilterError
 
 
@@ -142,7 +143,7 @@ def cmd_generate(args) -> int:
 
     preset = PRESETS[args.preset]
     config = GenerationConfig(args.robot, args.envs or preset["envs"], args.states or preset["states"], args.seed,
-                              scenes=parse_mix(args.scenes))
+                              scenes=parse_mix(args.scenes), clearance=args.voxel_clearance)
     try:
         manifest = generate(config, args.out, workers=args.workers, executor=args.executor)
     except KeyboardInterrupt:
@@ -271,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", default="paper", metavar="MIX",
                    help="scene families and shares, e.g. paper=0.4,shelf=0.2,table=0.2,bin=0.2 "
                         "(armfilter.scene_families; default: the paper's random scenes only)")
+    p.add_argument("--voxel-clearance", type=float, default=DEFAULT_CLEARANCE, metavar="METRES",
+                   help="voxel values keep probe distances up to this far from obstacles, farther reads "
+                        f"-METRES (default {DEFAULT_CLEARANCE}: the paper's); recorded in the feature layout")
     p.set_defaults(func=cmd_generate)
     p = sub.add_parser("export-raw", help="write a dataset in the paper's raw float32 record layout")
     p.add_argument("--data", required=True)

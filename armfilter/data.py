@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .depth import DEFAULT_CLEARANCE
 from .errors import ArmfilterError
 from .io import check_output, write_atomic, write_json
 from .progress import Progress
@@ -55,20 +56,27 @@ class GenerationConfig:
     resolution: float = 0.04
     scenes: tuple[tuple[str, float], ...] = PAPER_SCENES
     """The scene families (armfilter.scene_families) shards draw from and their shares."""
+    clearance: float = DEFAULT_CLEARANCE
+    """The voxel values' floor (VoxelGrid): probes free by this much or more read -clearance."""
 
     def __post_init__(self):
         if self.envs <= 0 or self.states <= 0:
             raise ArmfilterError(f"envs and states must be positive, got {self.envs}, {self.states}")
+        if not 0 < self.clearance <= 1:
+            raise ArmfilterError(f"clearance must be in (0, 1] metres, got {self.clearance}")
         if not self.scenes or any(name not in FAMILIES or not share > 0 for name, share in self.scenes):
             raise ArmfilterError(f"scenes must be (family, share) pairs with families from {FAMILIES} and "
                                  f"positive shares, got {self.scenes!r}")
 
     def describe(self) -> dict:
         """Everything the shards depend on, including the generator's fixed choices. The paper's
-        scenes alone are described as before scene families existed (old datasets still match)."""
+        scenes alone and the default clearance are described as before those options existed (old
+        datasets still match)."""
         out = {**asdict(self), "shard_format": SHARD_FORMAT, "workspace": PAPER_WORKSPACE,
                "keep_out": BASE_KEEP_OUT, "generator": "Scene.random"}
         del out["scenes"]
+        if self.clearance == DEFAULT_CLEARANCE:
+            del out["clearance"]
         if self.scenes != PAPER_SCENES:
             out.update(generator="armfilter.scene_families", scenes=[list(p) for p in self.scenes])
         return out
@@ -101,7 +109,7 @@ def _worker_context(config: GenerationConfig):
 
         robot = Robot.load(config.robot)
         empty = Scene(())
-        grid = VoxelGrid(robot, empty, resolution=config.resolution)
+        grid = VoxelGrid(robot, empty, resolution=config.resolution, clearance=config.clearance)
         _context.clear()
         _context.update(config=config, robot=robot, checker=ExactChecker(robot, empty), grid=grid,
                         builder=FeatureBuilder(robot, grid))
@@ -224,7 +232,7 @@ def _open_manifest(config: GenerationConfig, out: Path) -> dict:
     if any(out.glob("shard-*.npz")):
         raise DatasetError(f"{out} has shards but no {MANIFEST}; use an empty folder")
     robot = Robot.load(config.robot)
-    layout = FeatureLayout.for_robot(robot, resolution=config.resolution)
+    layout = FeatureLayout.for_robot(robot, resolution=config.resolution, clearance=config.clearance)
     return {"format": SHARD_FORMAT, "config": config.describe(), "config_digest": config.digest,
             "robot": {"name": robot.name, "fingerprint": robot.fingerprint}, "layout": layout.to_dict(),
             "shards": {}}

@@ -16,9 +16,7 @@ from .errors import ArmfilterError
 from .fastpath import SparseInputs, sparse_inputs
 from .features import FeatureBuilder, FeatureLayout, require_robot
 from .robot import Robot
-from .scene import Scene
 from .shards import ShardError, read_shard, sha256
-from .voxels import VoxelGrid
 
 
 class Dataset:
@@ -45,9 +43,7 @@ class Dataset:
         self.robot = robot or Robot.load(made_for["name"])
         require_robot(self.robot, made_for["name"], made_for["fingerprint"], f"dataset {self.folder}")
         self.layout = FeatureLayout.from_dict(layout)
-        grid = VoxelGrid(self.robot, Scene(()), resolution=self.layout.resolution,
-                         probe_radius=self.layout.probe_radius, max_index=self.layout.max_index)
-        self.builder = FeatureBuilder(self.robot, grid)
+        self.builder = FeatureBuilder(self.robot, self.layout.grid(self.robot))
         self.builder.layout.require(self.layout, f"dataset {self.folder}")
         self.envs = sorted(int(k) for k in self.manifest["shards"])
         """Indices of the environments (shards) the manifest lists as complete."""

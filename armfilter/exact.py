@@ -14,14 +14,13 @@ from .broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from .bullet import pb
 from .certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk, coarse_to_fine,
                         first_touching, motion_terms, state_reach, touching)
+from .depth import FREE_DEPTH
 from .hulls import HullBounds
 from .motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from .paths import interpolated_states
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from .scene import Obstacle, Scene
 
-FREE_DEPTH = -0.01
-"""The depth of a body that is at least 1 cm away from everything."""
 
 
 class PybulletWorld:

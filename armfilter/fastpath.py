@@ -2,7 +2,7 @@
 compiled pass.
 
 The first layer (1854 -> 256, no bias) holds most of the network's multiply-adds, and nearly
-every voxel input equals the free value f = FREE_DEPTH. With x = (pose and origin values p,
+every voxel input equals the grid's free value f (VoxelGrid.free_value). With x = (pose and origin values p,
 voxel values v) and W's columns split the same way,
 
     W x = W_p p + f * (sum of W's voxel columns) + sum over voxels with v != f of (v - f) W[:, c]
@@ -24,7 +24,6 @@ import numpy as np
 import torch
 
 from .broadphase import body_frames
-from .exact import FREE_DEPTH
 from .features import FeatureBuilder
 from .model import CollisionDepthNet, FastNet
 
@@ -271,8 +270,8 @@ class SparsePredictor:
             w = net.project.weight.detach().double().numpy()  # (projection, dim)
             self.w_pose = np.ascontiguousarray(w[:, pose_columns].T, dtype=np.float32)  # (n_bodies * 10, projection)
             self.w_voxel = np.ascontiguousarray(w[:, voxel_columns].T, dtype=np.float32)  # (voxels, projection)
-            self.free = np.float32(FREE_DEPTH)
-            self.free_sum = (w[:, voxel_columns].sum(axis=1) * FREE_DEPTH).astype(np.float32)
+            self.free = features.grid.free_value
+            self.free_sum = (w[:, voxel_columns].sum(axis=1) * -features.grid.clearance).astype(np.float32)
             self.norm = tuple(t.detach().float().numpy().copy() for t in (net.norm.weight, net.norm.bias))
             self.eps = np.float32(net.norm.eps)
             self.mlp = ([(layer.weight.detach().float().numpy().T.copy(), layer.bias.detach().float().numpy().copy())
@@ -365,11 +364,11 @@ def sparse_inputs(builder: FeatureBuilder, q) -> SparseInputs:
     vals = np.empty((len(qs), len(voxel_columns)), dtype=np.float32)
     for attempt in range(2):
         status = _sparse_rows(qs, offsets, terms, tool, ref, sizes, starts, grid.array, grid.not_free_bits,
-                              grid.max_index, grid.resolution, np.float32(FREE_DEPTH), pose, counts, cols, vals)
+                              grid.max_index, grid.resolution, grid.free_value, pose, counts, cols, vals)
         if status == 0:
             break
         builder.prepare(qs)  # computes missing voxels; raises for a patch outside the grid
     else:
         raise RuntimeError("voxels still missing after FeatureBuilder.prepare")  # a bug, not bad input
     used = np.arange(cols.shape[1])[None, :] < counts[:, None]
-    return SparseInputs(pose.astype(np.float32), counts, cols[used], vals[used] + np.float32(FREE_DEPTH))
+    return SparseInputs(pose.astype(np.float32), counts, cols[used], vals[used] + grid.free_value)

@@ -16,6 +16,8 @@ import torch
 
 from .errors import ArmfilterError
 from .robot import Robot
+from .scene import Scene
+from .depth import DEFAULT_CLEARANCE
 from .voxels import VoxelGrid, probe_radius_for
 
 LAYOUT_VERSION = 1
@@ -51,7 +53,10 @@ def default_patch_sizes(robot: Robot) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class FeatureLayout:
-    """What an input vector means; stored with datasets and models, compared on load."""
+    """What an input vector means; stored with datasets and models, compared on load.
+
+    `clearance`: the voxel values' floor (VoxelGrid); layouts stored before it existed have the
+    default, which is what they were made with."""
 
     robot: str
     robot_fingerprint: str
@@ -61,22 +66,30 @@ class FeatureLayout:
     probe: str
     probe_radius: float
     max_index: int
+    clearance: float = DEFAULT_CLEARANCE
     version: int = LAYOUT_VERSION
 
     @classmethod
     def for_robot(cls, robot: Robot, resolution: float = 0.04, probe_radius: float | None = None,
-                  max_index: int = 75, patch_sizes: tuple[int, ...] | None = None) -> FeatureLayout:
+                  max_index: int = 75, patch_sizes: tuple[int, ...] | None = None,
+                  clearance: float = DEFAULT_CLEARANCE) -> FeatureLayout:
         """The layout for `robot` and a VoxelGrid made with the same parameters (its defaults)."""
         sizes = tuple(patch_sizes) if patch_sizes is not None else default_patch_sizes(robot)
         if len(sizes) != len(robot.bodies) or any(s not in PATCH_SIZES for s in sizes):
             raise ArmfilterError(f"patch_sizes must give one of {PATCH_SIZES} for each of {len(robot.bodies)} bodies, "
                              f"got {sizes}")
         return cls(robot.name, robot.fingerprint, robot.body_names, sizes, float(resolution), "sphere",
-                   probe_radius_for(resolution, probe_radius), int(max_index))
+                   probe_radius_for(resolution, probe_radius), int(max_index), float(clearance))
 
     @classmethod
     def for_grid(cls, robot: Robot, grid: VoxelGrid, patch_sizes: tuple[int, ...] | None = None) -> FeatureLayout:
-        return cls.for_robot(robot, grid.resolution, grid.probe_radius, grid.max_index, patch_sizes)
+        return cls.for_robot(robot, grid.resolution, grid.probe_radius, grid.max_index, patch_sizes, grid.clearance)
+
+    def grid(self, robot: Robot, scene: Scene = Scene(())) -> VoxelGrid:
+        """A VoxelGrid for `robot` with this layout's parameters (`robot` must be the layout's)."""
+        require_robot(robot, self.robot, self.robot_fingerprint, "the feature layout")
+        return VoxelGrid(robot, scene, resolution=self.resolution, probe_radius=self.probe_radius,
+                         max_index=self.max_index, clearance=self.clearance)
 
     @property
     def body_dims(self) -> tuple[int, ...]:

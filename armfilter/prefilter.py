@@ -15,11 +15,10 @@ from .checkpoint import CheckpointError, load_model, read_checkpoint
 from .errors import ArmfilterError
 from .fastpath import PARALLEL_FROM, SparsePredictor
 from .machine import this_machine
-from .features import FeatureBuilder, FeatureLayout
+from .features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from .model import FastNet
 from .robot import Robot
 from .scene import Scene
-from .voxels import VoxelGrid
 
 PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
@@ -37,18 +36,24 @@ class Prefilter:
     Call `set_scene` before `predict`; the voxel grid is cached per scene.
     """
 
-    def __init__(self, net, robot: Robot, precision: str = "float32", info: dict | None = None, threads: int = 1):
+    def __init__(self, net, robot: Robot, precision: str = "float32", info: dict | None = None, threads: int = 1,
+                 layout: FeatureLayout | None = None):
+        """layout: the inputs `net` was trained on (a checkpoint's); default the robot's default layout."""
         if precision not in PRECISIONS:
             raise ArmfilterError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+        layout = layout or FeatureLayout.for_robot(robot)
+        if net.config.input_dim != layout.dim:
+            raise LayoutMismatchError(f"the network takes {net.config.input_dim} inputs, its layout has {layout.dim}")
         self.robot, self.precision, self.info = robot, precision, info or {}
         self.threads = threads
         """Threads for a prediction of PARALLEL_FROM states or more (numba; torch too in
         predict_reference), restored after the call; smaller batches run on one. 1 by default:
         planner batches are small, and a thread pool competing with other busy threads stalls."""
         self.fast = FastNet(net, PRECISIONS[precision])
-        self.grid = VoxelGrid(robot, Scene(()))
+        self.grid = layout.grid(robot)
         self._has_scene = False
         self.features = FeatureBuilder(robot, self.grid)
+        layout.require(self.features.layout, "the prefilter's inputs")
         self.sparse = SparsePredictor(net, self.features)
         self.threshold = float(self.info.get("threshold", 0.0))
         """Decision threshold shipped with the model (metres); 0.0 unless the model says otherwise."""
@@ -66,13 +71,13 @@ class Prefilter:
             raise CheckpointError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
         payload = read_checkpoint(path)
         robot = robot or Robot.load(payload["robot"]["name"])
-        net, payload = load_model(path, robot, FeatureLayout.for_robot(robot), payload)
+        net, payload = load_model(path, robot, payload=payload)
         info = payload["info"]
         if precision is None:  # the model's choice where the CPU runs it natively, else float32
             precision = info.get("precision", "float32")
             if precision == "bfloat16" and not this_machine().native_bf16:
                 precision = "float32"
-        return cls(net, robot, precision, info, threads)
+        return cls(net, robot, precision, info, threads, FeatureLayout.from_dict(payload["layout"]))
 
     @property
     def scene(self) -> Scene:

@@ -16,7 +16,6 @@ import torch.nn.functional as F
 from .checkpoint import read_checkpoint, save_model
 from .dataset import Dataset
 from .errors import ArmfilterError
-from .exact import FREE_DEPTH
 from .fastpath import SparseInputs, layout_columns
 from .io import check_output, write_atomic, write_json
 from .model import CollisionDepthNet, NetConfig
@@ -53,7 +52,7 @@ class SparseForward:
         pose_columns, voxel_columns, _ = layout_columns(layout)
         self.net, self.device = net, device
         self.pose_columns = torch.as_tensor(pose_columns, device=device)
-        self.dim = layout.dim
+        self.dim, self.clearance = layout.dim, layout.clearance
         self.voxel_columns = torch.as_tensor(voxel_columns, device=device)
 
     def __call__(self, inputs: SparseInputs) -> torch.Tensor:
@@ -62,7 +61,7 @@ class SparseForward:
     def dense(self, inputs: SparseInputs) -> torch.Tensor:
         """The (N, dim) inputs: free everywhere but at the pose values and the non-free voxels."""
         d, n = self.device, len(inputs.counts)
-        x = torch.full((n, self.dim), FREE_DEPTH, dtype=torch.float32, device=d)
+        x = torch.full((n, self.dim), -self.clearance, dtype=torch.float32, device=d)
         x[:, self.pose_columns] = torch.from_numpy(inputs.pose).to(d)
         rows = torch.from_numpy(np.repeat(np.arange(n), inputs.counts)).to(d)
         x[rows, self.voxel_columns[torch.from_numpy(inputs.cols).to(d)]] = torch.from_numpy(inputs.vals).to(d)

@@ -3,8 +3,10 @@
 The lattice is aligned to the robot base frame: voxel (i, j, k) is centred at
 (i, j, k) * resolution, for indices in [-max_index, max_index] on each axis (the paper's
 -75..75, i.e. +-3 m at 4 cm). Its value is the penetration depth of a probe sphere at the
-voxel centre against the obstacles and the robot's base, with the exact checker's convention:
-max(-0.01, -signed_distance(probe, world)); -0.01 is free by 1 cm or more.
+voxel centre against the obstacles and the robot's base, floored at the grid's clearance c:
+max(-c, -signed_distance(probe, world)), so -c is free by c or more. The default c = 0.01 m is
+the exact checker's convention (FREE_DEPTH); a larger c keeps the distances of probes up to c
+from an obstacle (a truncated signed distance field) at the price of fewer free voxels.
 
 Values are computed the first time they are asked for, in batches, and cached in a dense array
 (NaN marks a voxel not yet computed). Obstacles are primitives, so their part is the exact
@@ -20,7 +22,8 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from .bullet import pb
 from .errors import ArmfilterError
-from .exact import FREE_DEPTH, PybulletWorld
+from .depth import DEFAULT_CLEARANCE
+from .exact import PybulletWorld
 from .geometry import signed_distance
 from .robot import Robot
 from .scene import Scene
@@ -41,16 +44,21 @@ class VoxelGrid:
     """Probe depths on a lattice of `resolution` metres, computed lazily and cached."""
 
     def __init__(self, robot: Robot, scene: Scene, resolution: float = 0.04, probe_radius: float | None = None,
-                 max_index: int = 75, method: str = "analytic"):
+                 max_index: int = 75, method: str = "analytic", clearance: float = DEFAULT_CLEARANCE):
         if method not in METHODS:
             raise ArmfilterError(f"method must be one of {METHODS}, got {method!r}")
         if not resolution > 0 or not max_index > 0:
             raise ArmfilterError(f"resolution and max_index must be positive, got {resolution}, {max_index}")
+        if not 0 < clearance <= 1:
+            raise ArmfilterError(f"clearance must be in (0, 1] metres, got {clearance}")
         self.robot = robot
         self.resolution = float(resolution)
         self.probe_radius = probe_radius_for(resolution, probe_radius)
         self.max_index = int(max_index)
         self.method = method
+        self.clearance = float(clearance)
+        self.free_value = np.float32(-self.clearance)
+        """The value of a voxel whose probe is free by `clearance` or more."""
         self.probes = 0
         """Number of voxel values computed so far (each one probe test)."""
         self._scene = scene
@@ -160,7 +168,7 @@ class VoxelGrid:
     @property
     def not_free_bits(self) -> np.ndarray:
         """Bit i (word i // 64, bit i % 64) of this uint64 array is set unless the voxel at flat
-        position i of `array` is known to be free (FREE_DEPTH): a 1/32 size summary of `array`
+        position i of `array` is known to be free (`free_value`): a 1/32 size summary of `array`
         that lets a reader skip free rows without touching the values. Read-only."""
         view = self._not_free.view()
         view.flags.writeable = False
@@ -169,7 +177,7 @@ class VoxelGrid:
     def _store(self, flat: np.ndarray, values: np.ndarray) -> None:
         """Write values at distinct flat positions and keep not_free_bits in step."""
         self._values.reshape(-1)[flat] = values
-        free = values == np.float32(FREE_DEPTH)
+        free = values == self.free_value
         word, bit = flat >> 6, np.uint64(1) << (flat & 63).astype(np.uint64)
         np.bitwise_and.at(self._not_free, word[free], ~bit[free])
         np.bitwise_or.at(self._not_free, word[~free], bit[~free])
@@ -198,14 +206,14 @@ class VoxelGrid:
     def probe_depths(self, centres: np.ndarray) -> np.ndarray:
         """Depth of a probe sphere at each of `centres` (M, 3) against obstacles and the base."""
         r = self.probe_radius
-        depth = np.full(len(centres), FREE_DEPTH)
+        depth = np.full(len(centres), -self.clearance)
         near_base = np.ones(len(centres), dtype=bool)
         if self.method == "analytic":
             for ob in self.scene.obstacles:
                 sd = signed_distance(centres, ob.kind, ob.size, ob.position, ob.rotation())
                 np.maximum(depth, r - sd, out=depth)
             box = self.robot.base_box
-            reach = r - FREE_DEPTH + 0.02  # the 0.01 m band, the probe and pybullet's margins
+            reach = r + self.clearance + 0.02  # the clearance band, the probe and pybullet's margins
             near_base = (np.all(centres >= box[0] - reach, axis=-1) & np.all(centres <= box[1] + reach, axis=-1)
                          if box is not None else np.zeros(len(centres), dtype=bool))
         if near_base.any():
@@ -233,11 +241,11 @@ class VoxelGrid:
     def _pybullet_probes(self, centres: np.ndarray, targets) -> np.ndarray:
         world = self._pybullet()
         cid, probe = world.client, self._probe_id
-        out = np.full(len(centres), FREE_DEPTH)
+        out = np.full(len(centres), -self.clearance)
         for m, c in enumerate(centres.tolist()):
             pb.resetBasePositionAndOrientation(probe, c, [0, 0, 0, 1], physicsClientId=cid)
             for body, link in targets:
-                for p in pb.getClosestPoints(probe, body, -FREE_DEPTH, linkIndexB=link, physicsClientId=cid):
+                for p in pb.getClosestPoints(probe, body, self.clearance, linkIndexB=link, physicsClientId=cid):
                     out[m] = max(out[m], -p[8])
         return out
 

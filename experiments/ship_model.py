@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     if chosen is None:
         raise SystemExit(f"no swept threshold flags at most {FREE_FLAG_LIMIT:.0%} of the validation data's free states")
     robot = Robot.load(payload["robot"]["name"])
-    layout = FeatureLayout.for_robot(robot)
+    layout = FeatureLayout.from_dict(payload["layout"])
     net, payload = load_model(path, robot, layout, payload)
     info = {**payload["info"], "threshold": chosen["threshold"], "precision": args.precision,
             "threshold_rule": f"lowest threshold with at most {FREE_FLAG_LIMIT:.0%} of free validation states flagged",

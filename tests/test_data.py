@@ -10,6 +10,7 @@ import pytest
 
 from armfilter.data import MANIFEST, DatasetError, GenerationConfig, generate, shard_name
 from armfilter.dataset import Dataset, export_raw, read_raw
+from armfilter.errors import ArmfilterError
 from armfilter.features import FeatureBuilder, LayoutMismatchError
 from armfilter.shards import ShardError, read_shard, sha256
 from armfilter.voxels import VoxelGrid
@@ -72,6 +73,17 @@ def test_killed_generation_resumes_to_the_same_dataset(tmp_path):
 def test_another_config_in_the_same_folder_is_refused(reference):
     with pytest.raises(DatasetError, match="holds another dataset"):
         generate(GenerationConfig("panda", envs=6, states=48, seed=4), reference, progress=False)
+
+
+def test_the_voxel_clearance_is_part_of_the_config_only_when_set():
+    """Datasets made before the option existed keep their digest; another clearance is another
+    dataset; a clearance that is not a positive distance is refused."""
+    assert "clearance" not in CONFIG.describe()
+    wide = GenerationConfig("panda", envs=6, states=48, seed=3, clearance=0.05)
+    assert wide.describe()["clearance"] == 0.05 and wide.digest != CONFIG.digest
+    for bad in (0.0, -0.05, float("nan")):
+        with pytest.raises(ArmfilterError, match="clearance must be in"):
+            GenerationConfig("panda", envs=6, states=48, clearance=bad)
 
 
 def test_reader_equals_feature_builder_from_scratch(reference, panda):

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from armfilter.checkpoint import save_model
 from armfilter.exact import FREE_DEPTH
 from armfilter.fastpath import PARALLEL_FROM, _matmul_serial, gelu_
+from armfilter.features import FeatureLayout, LayoutMismatchError
 from armfilter.model import CollisionDepthNet, NetConfig
 from armfilter.prefilter import Prefilter
 from armfilter.scene import Scene
@@ -46,6 +48,28 @@ def test_kan_head_fast_path_equals_the_reference(panda):
     assert np.abs(prefilter.predict(q) - reference).max() < 1e-5 * max(1.0, float(np.abs(reference).max()))
 
 
+def test_a_model_with_a_wider_clearance_predicts_on_its_own_inputs(panda, tmp_path):
+    """A checkpoint's layout decides the grid: saved with clearance 0.05, the loaded Prefilter
+    reads a 0.05 grid, and its compiled path equals the reference on those inputs."""
+    torch.manual_seed(2)
+    net = CollisionDepthNet(NetConfig(head="mlp"))
+    layout = FeatureLayout.for_robot(panda, clearance=0.05)
+    save_model(tmp_path / "wide.pt", net, layout, panda)
+    prefilter = Prefilter.load(tmp_path / "wide.pt")
+    assert prefilter.grid.clearance == 0.05 and prefilter.features.layout == layout
+    prefilter.set_scene(scenes()[-1])
+    q = panda.sample(300, 4)
+    reference = prefilter.predict_reference(q)
+    assert np.abs(prefilter.predict(q) - reference).max() < 1e-5
+    x = prefilter.features(q)
+    assert ((x < FREE_DEPTH - 1e-4) & (x > -0.05 + 1e-4)).any()  # inputs in the band the clearance adds
+    default = Prefilter(net, panda)
+    default.set_scene(scenes()[-1])
+    assert np.abs(default.predict(q) - reference).max() > 1e-4  # the grid matters: not the default's inputs
+    with pytest.raises(LayoutMismatchError, match="takes 1854 inputs, its layout has"):
+        Prefilter(net, panda, layout=FeatureLayout.for_robot(panda, patch_sizes=(3,) * 8))
+
+
 def test_gelu_and_matmul_against_torch():
     rng = np.random.default_rng(0)
     x = rng.normal(0, 3, size=(7, 301)).astype(np.float32)
@@ -65,21 +89,22 @@ def test_gelu_and_matmul_against_torch():
         assert np.abs(out - (1 + a.astype(np.float64) @ w)).max() < 1e-3
 
 
-def test_not_free_bits_summarise_the_values(panda):
+@pytest.mark.parametrize("clearance", [-FREE_DEPTH, 0.05])
+def test_not_free_bits_summarise_the_values(panda, clearance):
     """Bit i is clear exactly where value i is known free, after lazy fills and imports."""
-    grid = VoxelGrid(panda, Scene.random(4))
+    grid = VoxelGrid(panda, Scene.random(4), clearance=clearance)
 
     def check():
         values = grid.array.reshape(-1)
         bits = np.unpackbits(grid.not_free_bits.view(np.uint8), bitorder="little")[:values.size].astype(bool)
-        assert np.array_equal(bits, ~(values == np.float32(FREE_DEPTH)))
+        assert np.array_equal(bits, ~(values == np.float32(-clearance)))
 
     check()
     rng = np.random.default_rng(0)
     grid.values(rng.integers(-30, 30, size=(4000, 3)))
     check()
     flat, values = grid.export_values()
-    other = VoxelGrid(panda, Scene.random(4))
+    other = VoxelGrid(panda, Scene.random(4), clearance=clearance)
     other.import_values(flat, values)
     assert np.array_equal(other.not_free_bits, grid.not_free_bits)
     changed = values.copy()

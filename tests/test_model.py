@@ -144,16 +144,18 @@ def test_shipped_models_load_and_predict_what_the_exact_checker_finds(any_robot)
     assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000 and 0 <= prefilter.threshold < 0.02
 
 
-@pytest.mark.parametrize("head", ["mlp", "kan"])
-def test_sparse_training_inputs_give_the_dense_networks_outputs_and_gradients(panda, tmp_path, head):
+@pytest.mark.parametrize("head, clearance", [("mlp", 0.01), ("kan", 0.01), ("mlp", 0.05)])
+def test_sparse_training_inputs_give_the_dense_networks_outputs_and_gradients(panda, tmp_path, head, clearance):
     """Dataset.batches(sparse=True) through SparseForward: the same inputs as the dense batches
-    (FeatureBuilder), so the same outputs and weight gradients, on a generated dataset."""
+    (FeatureBuilder), so the same outputs and weight gradients, on a generated dataset (with
+    the default voxel clearance and a wider one)."""
     from armfilter.data import GenerationConfig, generate
     from armfilter.dataset import Dataset
     from armfilter.train import SparseForward
 
-    generate(GenerationConfig("panda", envs=3, states=40, seed=5), tmp_path, progress=False)
+    generate(GenerationConfig("panda", envs=3, states=40, seed=5, clearance=clearance), tmp_path, progress=False)
     data = Dataset(tmp_path)
+    assert data.layout.clearance == data.builder.grid.clearance == clearance
     torch.manual_seed(0)
     net = CollisionDepthNet(NetConfig(head=head))
     forward = SparseForward(net, data.layout, torch.device("cpu"))

@@ -3,6 +3,7 @@ import pybullet as pb
 import pytest
 import torch
 
+from armfilter.errors import ArmfilterError
 from armfilter.exact import FREE_DEPTH, PybulletWorld
 from armfilter.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.scene import Obstacle, Scene
@@ -19,26 +20,28 @@ def scenes():
     return out
 
 
-def direct_probe(robot, scene, centres, radius):
-    """Reference: a pybullet probe sphere at each centre, closest points to obstacles and base."""
+def direct_probe(robot, scene, centres, radius, clearance=-FREE_DEPTH):
+    """Reference: a pybullet probe sphere at each centre, closest points to obstacles and base
+    within `clearance`."""
     world = PybulletWorld(robot, scene)
     cid = world.client
     probe = pb.createMultiBody(0, pb.createCollisionShape(pb.GEOM_SPHERE, radius=radius, physicsClientId=cid),
                                physicsClientId=cid)
     targets = [(oid, -1) for oid in world.obstacle_ids] + [(world.robot_id, world.link_index[n]) for n in robot.base_links]
-    out = np.full(len(centres), FREE_DEPTH)
+    out = np.full(len(centres), -clearance)
     for m, c in enumerate(np.asarray(centres).tolist()):
         pb.resetBasePositionAndOrientation(probe, c, [0, 0, 0, 1], physicsClientId=cid)
         for body, link in targets:
-            for p in pb.getClosestPoints(probe, body, 0.01, linkIndexB=link, physicsClientId=cid):
+            for p in pb.getClosestPoints(probe, body, clearance, linkIndexB=link, physicsClientId=cid):
                 out[m] = max(out[m], -p[8])
     world.close()
     return out
 
 
-@pytest.mark.parametrize("scene", scenes(), ids=lambda s: s.name)
-def test_patch_values_equal_direct_probes(panda, scene):
-    grid = VoxelGrid(panda, scene)
+@pytest.mark.parametrize("scene, clearance", [(s, -FREE_DEPTH) for s in scenes()] + [(scenes()[-1], 0.05)],
+                         ids=lambda v: v.name if isinstance(v, Scene) else f"clearance{v}")
+def test_patch_values_equal_direct_probes(panda, scene, clearance):
+    grid = VoxelGrid(panda, scene, clearance=clearance)
     builder = FeatureBuilder(panda, grid)
     q = panda.sample(60, 3)
     x = builder(q)
@@ -55,8 +58,26 @@ def test_patch_values_equal_direct_probes(panda, scene):
     # Make sure the comparison covers colliding and near-miss voxels, not only free space.
     corner_values = grid.array[~np.isnan(grid.array)]
     assert (corner_values > 0).any()
-    reference = direct_probe(panda, scene, np.array(centres), grid.probe_radius)
+    reference = direct_probe(panda, scene, np.array(centres), grid.probe_radius, clearance)
     assert np.abs(np.array(picks) - reference).max() < 1e-3
+    if clearance > -FREE_DEPTH:  # the band the clearance adds is sampled too
+        assert ((reference < FREE_DEPTH - 0.005) & (reference > -clearance + 0.005)).sum() > 20
+
+
+def test_a_clearance_keeps_the_distances_the_default_floors(panda):
+    """Where the default grid reads more than -0.01 both grids agree; below it the wider one
+    keeps the probe's distance down to its own floor."""
+    scene = Scene.random(1)
+    index = np.random.default_rng(2).integers(-25, 26, size=(20000, 3))
+    narrow = VoxelGrid(panda, scene).values(index)
+    wide_grid = VoxelGrid(panda, scene, clearance=0.05)
+    wide = wide_grid.values(index)
+    above = narrow > FREE_DEPTH
+    assert above.sum() > 100 and np.array_equal(wide[above], narrow[above])
+    assert wide.min() == wide_grid.free_value == np.float32(-0.05)
+    assert np.all(wide[~above] <= np.float32(FREE_DEPTH)) and ((wide > -0.05) & ~above).sum() > 100
+    with pytest.raises(ArmfilterError, match="clearance must be in"):
+        VoxelGrid(panda, scene, clearance=0.0)
 
 
 @pytest.mark.parametrize("scene", scenes(), ids=lambda s: s.name)
@@ -143,3 +164,9 @@ def test_layout_mismatch_is_named(panda):
     with pytest.raises(LayoutMismatchError, match="resolution: 0.05 != expected 0.04"):
         layout.require(other)
     assert FeatureLayout.from_dict(layout.to_dict()) == layout
+    stored_before_clearance = {k: v for k, v in layout.to_dict().items() if k != "clearance"}
+    assert FeatureLayout.from_dict(stored_before_clearance) == layout  # what it was made with
+    wide = FeatureLayout.for_robot(panda, clearance=0.05)
+    with pytest.raises(LayoutMismatchError, match="clearance: 0.05 != expected 0.01"):
+        layout.require(wide)
+    assert wide.grid(panda).clearance == 0.05
