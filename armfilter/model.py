@@ -5,9 +5,9 @@ same widths. `KANLinear` follows the efficient-kan formulation: out = SiLU(x) @ 
 B(x) @ (W_spline * scale), with B the B-spline bases of order k on a uniform grid over
 `grid_range`, extended by k knots on each side.
 
-Two evaluation paths give the same function: `forward` (training) computes the bases with the
-Cox-de Boor recursion over all knots; `fast` (inference) uses the closed form on a uniform grid,
-where only k + 1 bases are non-zero, and one fused matmul per KAN layer.
+A KAN layer is one matmul of [SiLU(x), B(x)] with the fused base and spline weights; the
+bases come in closed form on the uniform grid, where only k + 1 are non-zero (the tests check
+them, and their gradients, against the Cox-de Boor recursion). FastNet fuses the weights once.
 """
 from __future__ import annotations
 
@@ -63,36 +63,15 @@ class KANLinear(nn.Module):
         nn.init.kaiming_uniform_(self.spline_scale, a=5**0.5)
 
     def bases(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, in) -> (B, in, grid_size + order) B-spline bases, by the Cox-de Boor recursion."""
-        g = self.knots
-        x = x.unsqueeze(-1)
-        b = ((x >= g[:-1]) & (x < g[1:])).to(x.dtype)
-        for p in range(1, self.spline_order + 1):
-            b = ((x - g[:-(p + 1)]) / (g[p:-1] - g[:-(p + 1)]) * b[..., :-1]
-                 + (g[p + 1:] - x) / (g[p + 1:] - g[1:-p]) * b[..., 1:])
-        return b
-
-    def scaled_spline_weight(self) -> torch.Tensor:
-        return self.spline_weight * self.spline_scale.unsqueeze(-1)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        base = F.linear(F.silu(x), self.base_weight)
-        spline = F.linear(self.bases(x).reshape(x.shape[0], -1), self.scaled_spline_weight().reshape(self.out_features, -1))
-        return base + spline
-
-    def fused_weight(self) -> torch.Tensor:
-        """(in * (1 + grid + order), out): the base and spline weights for one matmul."""
-        spline = self.scaled_spline_weight().permute(1, 2, 0).reshape(-1, self.out_features)
-        return torch.cat([self.base_weight.t(), spline], dim=0).contiguous()
-
-    def fast(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-        """The same function as `forward`, from the closed-form uniform bases (k + 1 non-zero)."""
+        """(B, in) -> (B, in, grid_size + order) B-spline bases. On a uniform grid only k + 1 are
+        non-zero at any x, in closed form in x's offset t within its knot interval (a local de
+        Boor recursion), and scattered into place: several times cheaper to run and to
+        differentiate than the Cox-de Boor recursion over all knots, and equal to it."""
         k, n_basis = self.spline_order, self.grid_size + self.spline_order
         u = (x - self.start) / self.step
         interval = torch.floor(u)
         t = u - interval
-        # Local de Boor on t: values[m] is the basis (interval - k + m), m = 0..k.
-        values = [torch.ones_like(t)]
+        values = [torch.ones_like(t)]  # values[m]: the basis (interval - k + m), m = 0..k
         for p in range(1, k + 1):
             nxt = []
             for m in range(p + 1):
@@ -103,9 +82,22 @@ class KANLinear(nn.Module):
         index = interval.long().unsqueeze(-1) - k + torch.arange(k + 1, device=x.device)
         inside = (index >= 0) & (index < n_basis)
         dense = torch.zeros(*x.shape, n_basis + 1, dtype=x.dtype, device=x.device)  # last slot: discarded
-        dense.scatter_(-1, torch.where(inside, index, n_basis), torch.stack(values, dim=-1) * inside)
-        features = torch.cat([F.silu(x), dense[..., :n_basis].reshape(x.shape[0], -1)], dim=1)
-        return features @ weight
+        dense = dense.scatter(-1, torch.where(inside, index, n_basis), torch.stack(values, dim=-1) * inside)
+        return dense[..., :n_basis]
+
+    def scaled_spline_weight(self) -> torch.Tensor:
+        return self.spline_weight * self.spline_scale.unsqueeze(-1)
+
+    def fused_weight(self) -> torch.Tensor:
+        """(in * (1 + grid + order), out): the base and spline weights for one matmul."""
+        spline = self.scaled_spline_weight().permute(1, 2, 0).reshape(-1, self.out_features)
+        return torch.cat([self.base_weight.t(), spline], dim=0).contiguous()
+
+    def forward(self, x: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+        """SiLU(x) @ W_base + B(x) @ W_spline as one matmul; `weight`: fused_weight() computed
+        once (inference), else from the parameters (training)."""
+        features = torch.cat([F.silu(x), self.bases(x).reshape(x.shape[0], -1)], dim=1)
+        return features @ (self.fused_weight() if weight is None else weight)
 
 
 class CollisionDepthNet(nn.Module):
@@ -155,7 +147,7 @@ class FastNet:
         layers = self.net.head
         for i, (layer, weight) in enumerate(zip(layers, self.weights)):
             if weight is not None:
-                h = layer.fast(h.float(), weight)
+                h = layer(h.float(), weight)
             else:
                 h = layer(h)
                 if i < len(layers) - 1:

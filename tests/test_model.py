@@ -20,17 +20,36 @@ def features(panda):
     return FeatureBuilder(panda, VoxelGrid(panda, Scene.random(2)))(panda.sample(512, 0))
 
 
+def cox_de_boor(layer: KANLinear, x: torch.Tensor) -> torch.Tensor:
+    """Reference: the B-spline bases (B, in, grid + order) by the Cox-de Boor recursion over all knots."""
+    g = layer.knots
+    x = x.unsqueeze(-1)
+    b = ((x >= g[:-1]) & (x < g[1:])).to(x.dtype)
+    for p in range(1, layer.spline_order + 1):
+        b = ((x - g[:-(p + 1)]) / (g[p:-1] - g[:-(p + 1)]) * b[..., :-1]
+             + (g[p + 1:] - x) / (g[p + 1:] - g[1:-p]) * b[..., 1:])
+    return b
+
+
 @pytest.mark.parametrize("order", [1, 2, 3])
-def test_closed_form_bases_equal_cox_de_boor(order):
+def test_closed_form_bases_and_gradients_equal_cox_de_boor(order):
+    torch.manual_seed(order)
     layer = KANLinear(5, 3, grid_size=4, spline_order=order)
-    x = torch.linspace(-2.5, 2.5, 1000).reshape(-1, 5)
-    with torch.no_grad():
-        slow = layer(x)
-        fast = layer.fast(x, layer.fused_weight())
-        bases = layer.bases(x)
-    assert torch.allclose(slow, fast, atol=1e-5)
+    x = torch.linspace(-2.5, 2.5, 1000).reshape(-1, 5).requires_grad_()
+    bases = layer.bases(x)
+    reference = cox_de_boor(layer, x)
+    assert torch.allclose(bases, reference, atol=1e-6)
     inside = (x > -1) & (x < 1)
     assert torch.allclose(bases.sum(-1)[inside], torch.ones(()), atol=1e-6)  # partition of unity
+    out = layer(x)
+    expected = (torch.nn.functional.silu(x) @ layer.base_weight.t()
+                + cox_de_boor(layer, x).reshape(len(x), -1) @ layer.scaled_spline_weight().reshape(3, -1).t())
+    assert torch.allclose(out, expected, atol=1e-5)
+    weights = [x, layer.base_weight, layer.spline_weight, layer.spline_scale]
+    got = torch.autograd.grad(out.square().sum(), weights)
+    want = torch.autograd.grad(expected.square().sum(), weights)
+    for a, b in zip(got, want):
+        assert torch.allclose(a, b, atol=1e-4 * max(1.0, float(b.abs().max())))
 
 
 @pytest.mark.parametrize("config", [NetConfig(), NetConfig(head="mlp"), NetConfig(grid_size=5, spline_order=3)],
