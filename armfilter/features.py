@@ -14,10 +14,10 @@ import numba
 import numpy as np
 import torch
 
+from .depth import DEFAULT_CLEARANCE
 from .errors import ArmfilterError
 from .robot import Robot
 from .scene import Scene
-from .depth import DEFAULT_CLEARANCE
 from .voxels import VoxelGrid, probe_radius_for
 
 LAYOUT_VERSION = 1

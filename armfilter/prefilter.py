@@ -53,7 +53,7 @@ class Prefilter:
         self.grid = layout.grid(robot)
         self._has_scene = False
         self.features = FeatureBuilder(robot, self.grid)
-        layout.require(self.features.layout, "the prefilter's inputs")
+        self.features.layout.require(layout, "the model")
         self.sparse = SparsePredictor(net, self.features)
         self.threshold = float(self.info.get("threshold", 0.0))
         """Decision threshold shipped with the model (metres); 0.0 unless the model says otherwise."""
@@ -77,7 +77,10 @@ class Prefilter:
             precision = info.get("precision", "float32")
             if precision == "bfloat16" and not this_machine().native_bf16:
                 precision = "float32"
-        return cls(net, robot, precision, info, threads, FeatureLayout.from_dict(payload["layout"]))
+        try:
+            return cls(net, robot, precision, info, threads, FeatureLayout.from_dict(payload["layout"]))
+        except LayoutMismatchError as e:
+            raise LayoutMismatchError(f"{path}: {e}") from None
 
     @property
     def scene(self) -> Scene:

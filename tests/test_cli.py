@@ -50,6 +50,16 @@ def test_errors_are_reported_with_exit_code_2(capsys):
     assert main(["check", "--scene", "missing.json"]) == 2
 
 
+def test_generate_records_the_voxel_clearance_in_the_layout(tmp_path, capsys):
+    out = tmp_path / "data"
+    assert main(["generate", "--envs", "1", "--states", "16", "--workers", "1", "--voxel-clearance", "0.03",
+                 "--out", str(out)]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["layout"]["clearance"] == 0.03 and manifest["config"]["clearance"] == 0.03
+    assert main(["generate", "--envs", "1", "--voxel-clearance", "0", "--out", str(tmp_path / "bad")]) == 2
+    assert "clearance must be in (0, 1] metres, got 0.0" in capsys.readouterr().err
+
+
 def test_show_voxels_writes_a_png(tmp_path):
     path = tmp_path / "fig.png"
     assert main(["show-voxels", "--seed", "1", "--body", "tool", "--out", str(path)]) == 0

@@ -66,8 +66,12 @@ def test_a_model_with_a_wider_clearance_predicts_on_its_own_inputs(panda, tmp_pa
     default = Prefilter(net, panda)
     default.set_scene(scenes()[-1])
     assert np.abs(default.predict(q) - reference).max() > 1e-4  # the grid matters: not the default's inputs
-    with pytest.raises(LayoutMismatchError, match="takes 1854 inputs, its layout has"):
-        Prefilter(net, panda, layout=FeatureLayout.for_robot(panda, patch_sizes=(3,) * 8))
+    small = FeatureLayout.for_robot(panda, patch_sizes=(3,) * 8)
+    with pytest.raises(LayoutMismatchError, match="takes 1854 inputs, its layout has 296"):
+        Prefilter(net, panda, layout=small)
+    save_model(tmp_path / "small.pt", CollisionDepthNet(NetConfig(input_dim=small.dim, head="mlp")), small, panda)
+    with pytest.raises(LayoutMismatchError, match=r"small.pt: the model was made for another input layout: patch_sizes"):
+        Prefilter.load(tmp_path / "small.pt")  # the compiled path builds the default patches only
 
 
 def test_gelu_and_matmul_against_torch():
