@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from concurrent.futures import ThreadPoolExecutor
 import os
 from pathlib import Path
 from typing import Iterator
@@ -88,26 +89,42 @@ class Dataset:
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
     def batches(self, envs: list[int], batch_size: int = 1024, shuffle: bool = True, seed: int = 0,
-                pool: int = 8, sparse: bool = False) -> Iterator[tuple]:
+                pool: int = 8, sparse: bool = False, prefetch: bool = True) -> Iterator[tuple]:
         """(inputs, labels) batches over `envs`: torch (B, dim) float32 inputs, or with sparse=True
         SparseInputs (what training reads: no free voxel is built), and torch labels.
 
         With shuffle, environments come in a seeded random order and the states of `pool`
-        environments at a time are mixed, so every batch draws from several environments.
+        environments at a time are mixed, so every batch draws from several environments. With
+        prefetch, a background thread reads and builds the next `pool` environments while the
+        caller works on the current ones (the same batches, in the same order; do not call
+        `load` meanwhile, the reader uses the dataset's voxel grid).
         """
         rng = np.random.default_rng(seed)
         order = rng.permutation(envs) if shuffle else list(envs)
+        load = self.load_sparse if sparse else (lambda k: self.load(k)[:2])
+
+        def read(group):
+            return [load(k) for k in group]
+
+        groups = [order[start:start + pool] for start in range(0, len(order), pool)]
         carry = None
-        for start in range(0, len(order), pool):
-            group = [self.load_sparse(k) if sparse else self.load(k)[:2] for k in order[start:start + pool]]
-            parts = ([carry] if carry is not None else []) + group
-            x = SparseInputs.concatenate([p[0] for p in parts]) if sparse else np.concatenate([p[0] for p in parts])
-            y = np.concatenate([p[1] for p in parts])
-            rows = rng.permutation(len(y)) if shuffle else np.arange(len(y))
-            full = len(y) // batch_size * batch_size
-            for b in range(0, full, batch_size):
-                yield _select(x, rows[b:b + batch_size], sparse), torch.from_numpy(y[rows[b:b + batch_size]])
-            carry = (_select(x, rows[full:], sparse, torch_out=False), y[rows[full:]])
+        with ThreadPoolExecutor(max_workers=1) as reader:  # the only user of the builder's grid meanwhile
+            pending = reader.submit(read, groups[0]) if groups else None
+            for i in range(len(groups)):
+                group = pending.result()
+                ahead = i + 1 < len(groups)
+                if ahead and prefetch:
+                    pending = reader.submit(read, groups[i + 1])
+                parts = ([carry] if carry is not None else []) + group
+                x = SparseInputs.concatenate([p[0] for p in parts]) if sparse else np.concatenate([p[0] for p in parts])
+                y = np.concatenate([p[1] for p in parts])
+                rows = rng.permutation(len(y)) if shuffle else np.arange(len(y))
+                full = len(y) // batch_size * batch_size
+                for b in range(0, full, batch_size):
+                    yield _select(x, rows[b:b + batch_size], sparse), torch.from_numpy(y[rows[b:b + batch_size]])
+                carry = (_select(x, rows[full:], sparse, torch_out=False), y[rows[full:]])
+                if ahead and not prefetch:
+                    pending = reader.submit(read, groups[i + 1])
         if carry is not None and len(carry[1]):
             yield _select(carry[0], np.arange(len(carry[1])), sparse), torch.from_numpy(carry[1])
 

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 
 from armfilter.data import MANIFEST, DatasetError, GenerationConfig, generate, shard_name
 from armfilter.dataset import Dataset, export_raw, read_raw
@@ -117,6 +118,9 @@ def test_split_is_by_environment_and_batches_cover_the_split(reference):
     assert not np.array_equal(got, x_all)  # shuffled across environments
     order = np.lexsort(got.T[::-1])
     assert np.array_equal(got[order], x_all[np.lexsort(x_all.T[::-1])])
+    inline = list(data.batches(train, batch_size=32, shuffle=True, seed=0, pool=2, prefetch=False))
+    assert len(inline) == len(batches)  # the background reader changes nothing
+    assert all(torch.equal(a, c) and torch.equal(b, d) for (a, b), (c, d) in zip(batches, inline))
 
 
 def test_raw_layout_round_trip(reference, tmp_path):
@@ -152,6 +156,10 @@ def test_corrupt_shard_is_never_read_as_data(reference, tmp_path):
     (tmp_path / shard_name(1)).write_bytes(bytes(raw))
     with pytest.raises(ShardError, match="does not match the manifest"):
         Dataset(tmp_path).load(1)
+    for prefetch in (True, False):  # read by the background reader or not, the error reaches the caller
+        with pytest.raises(ShardError, match="does not match the manifest"):
+            list(Dataset(tmp_path).batches([0, 2, 1], batch_size=16, shuffle=False, pool=1, sparse=True,
+                                           prefetch=prefetch))
 
 
 def test_ray_executor_gives_the_same_shards(reference, tmp_path):
