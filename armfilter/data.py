@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .depth import DEFAULT_CLEARANCE
+from .depth import DEFAULT_CLEARANCE, checked_clearance
 from .errors import ArmfilterError
 from .io import check_output, write_atomic, write_json
 from .progress import Progress
@@ -62,8 +62,7 @@ class GenerationConfig:
     def __post_init__(self):
         if self.envs <= 0 or self.states <= 0:
             raise ArmfilterError(f"envs and states must be positive, got {self.envs}, {self.states}")
-        if not 0 < self.clearance <= 1:
-            raise ArmfilterError(f"clearance must be in (0, 1] metres, got {self.clearance}")
+        checked_clearance(self.clearance)
         if not self.scenes or any(name not in FAMILIES or not share > 0 for name, share in self.scenes):
             raise ArmfilterError(f"scenes must be (family, share) pairs with families from {FAMILIES} and "
                                  f"positive shares, got {self.scenes!r}")

@@ -22,7 +22,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from .bullet import pb
 from .errors import ArmfilterError
-from .depth import DEFAULT_CLEARANCE
+from .depth import DEFAULT_CLEARANCE, checked_clearance
 from .exact import PybulletWorld
 from .geometry import signed_distance
 from .robot import Robot
@@ -49,14 +49,12 @@ class VoxelGrid:
             raise ArmfilterError(f"method must be one of {METHODS}, got {method!r}")
         if not resolution > 0 or not max_index > 0:
             raise ArmfilterError(f"resolution and max_index must be positive, got {resolution}, {max_index}")
-        if not 0 < clearance <= 1:
-            raise ArmfilterError(f"clearance must be in (0, 1] metres, got {clearance}")
         self.robot = robot
         self.resolution = float(resolution)
         self.probe_radius = probe_radius_for(resolution, probe_radius)
         self.max_index = int(max_index)
         self.method = method
-        self.clearance = float(clearance)
+        self.clearance = checked_clearance(clearance)
         self.free_value = np.float32(-self.clearance)
         """The value of a voxel whose probe is free by `clearance` or more."""
         self.probes = 0
