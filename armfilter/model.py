@@ -80,10 +80,9 @@ class KANLinear(nn.Module):
                 nxt.append((left + right) / p)
             values = nxt
         index = interval.long().unsqueeze(-1) - k + torch.arange(k + 1, device=x.device)
-        inside = (index >= 0) & (index < n_basis)
-        dense = torch.zeros(*x.shape, n_basis + 1, dtype=x.dtype, device=x.device)  # last slot: discarded
-        dense = dense.scatter(-1, torch.where(inside, index, n_basis), torch.stack(values, dim=-1) * inside)
-        return dense[..., :n_basis]
+        inside = (index >= 0) & (index < n_basis)  # bases beyond the grid's ends add zero at an end
+        dense = torch.zeros(*x.shape, n_basis, dtype=x.dtype, device=x.device)
+        return dense.scatter_add(-1, index.clamp(0, n_basis - 1), torch.stack(values, dim=-1) * inside)
 
     def scaled_spline_weight(self) -> torch.Tensor:
         return self.spline_weight * self.spline_scale.unsqueeze(-1)
