@@ -1,11 +1,12 @@
 """Each benchmark script end to end on a tiny configuration, and its summary statistics."""
 import json
 
+import numpy as np
 import pytest
 
 from conftest import mbm_dir
-from experiments import (checker_speed, exact_primitives, network_speed, plan_benchmark, prediction_speed, search_share,
-                         ship_model)
+from experiments import (checker_speed, exact_primitives, network_speed, patch_coverage, plan_benchmark, prediction_speed,
+                         search_share, ship_model)
 
 
 def test_checker_speed_tiny(tmp_path):
@@ -28,6 +29,40 @@ def test_exact_primitives_tiny(tmp_path):
     assert 0 < summary["colliding states"] < 1 and summary["state_is_valid free"] > 0
     assert summary["certify_motion free (per motion)"] > 0 and "CPU" in data["machine"]
     assert "certify_motion colliding" in (tmp_path / "prim.md").read_text()
+
+
+def test_patch_coverage_against_the_feature_vectors_origins(any_robot, tmp_path):
+    """Distances beyond each patch, recomputed from the patch origins the network is given and
+    the bodies' poses as quaternions; the reference point itself is always deep inside."""
+    from armfilter.features import FeatureBuilder
+    from armfilter.scene import Scene
+    from armfilter.voxels import VoxelGrid
+
+    builder = FeatureBuilder(any_robot, VoxelGrid(any_robot, Scene(())))
+    q = any_robot.sample(40, 9)
+    got = patch_coverage.distance_beyond_patches(builder, q)
+    x, frames, ref = builder(q), any_robot.fk(q, reference=False), any_robot.fk(q)
+    res = builder.layout.resolution
+    for b, (body, size, start) in enumerate(zip(any_robot.bodies, builder.layout.patch_sizes, builder.layout.offsets)):
+        points = np.concatenate([h for h in body.hulls if len(h)])
+        for k in range(len(q)):
+            (px, py, pz), (qx, qy, qz, qw) = frames[k, b, :3], frames[k, b, 3:]
+            rot = np.array([[1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+                            [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+                            [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)]])
+            world = np.array([px, py, pz]) + points @ rot.T
+            origin = x[k, start + 7:start + 10].astype(np.float64)
+            lo, hi = origin - res / 2, origin + (size - 0.5) * res
+            expected = np.maximum(lo - world, world - hi).max(axis=1)
+            assert np.abs(got[b][k] - expected).max() < 1e-5  # the origin is stored in float32
+            centre = np.maximum(lo - ref[k, b, :3], ref[k, b, :3] - hi).max()
+            assert centre <= -(size - 1) / 2 * res + 1e-6
+    out = tmp_path / "coverage"
+    assert patch_coverage.main(["--robot", any_robot.name, "--states", "30", "--out", str(out)]) == 0
+    rows = json.loads((tmp_path / "coverage.json").read_text())["bodies"]
+    assert "| body | patch |" in (tmp_path / "coverage.md").read_text()
+    assert [r["body"] for r in rows] == list(any_robot.body_names)
+    assert all(0 <= r["outside_reach"] <= r["outside_cells"] <= 1 for r in rows)
 
 
 def test_prediction_speed_tiny(tmp_path):
