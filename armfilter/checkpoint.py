@@ -1,7 +1,7 @@
 """Model checkpoints: weights, architecture, feature layout and robot, loadable with weights_only.
 
 A checkpoint is a torch.save'd dict of plain values and tensors:
-    format, kind, net (NetConfig), layout (FeatureLayout), robot {name, fingerprint},
+    format, kind, net (NetConfig), layout (FeatureLayout), robot {name, fingerprint, parts},
     state_dict, info (free-form: training and test metrics), sha256
 sha256 is a digest of everything else in the dict (every tensor's bytes included): torch's
 reader does not check the archive's CRCs, so without it a damaged file would load with wrong
@@ -38,7 +38,7 @@ def save_model(path: str | os.PathLike, net: CollisionDepthNet, layout: FeatureL
                info: dict | None = None, extra: dict | None = None) -> None:
     """Write a model checkpoint (atomically). `extra` adds entries (e.g. optimizer state)."""
     payload = {"format": CHECKPOINT_FORMAT, "kind": KIND, "net": net.config.to_dict(), "layout": layout.to_dict(),
-               "robot": {"name": robot.name, "fingerprint": robot.fingerprint},
+               "robot": robot.record,
                "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()}, "info": info or {}}
     payload.update(extra or {})
     payload["sha256"] = content_digest(payload)
@@ -104,7 +104,7 @@ def load_model(path: str | os.PathLike, robot: Robot, layout: FeatureLayout | No
     """The network of a checkpoint made for `robot` (and `layout`, when given) and its dict.
     `payload`: the checkpoint's dict when it has been read already (read_checkpoint(path))."""
     payload = payload if payload is not None else read_checkpoint(path)
-    require_robot(robot, payload["robot"]["name"], payload["robot"]["fingerprint"], f"model {path}")
+    require_robot(robot, payload["robot"], f"model {path}")
     if layout is not None:
         layout.require(FeatureLayout.from_dict(payload["layout"]), f"model {path}")
     net = CollisionDepthNet(NetConfig.from_dict(payload["net"]))

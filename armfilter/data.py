@@ -233,7 +233,7 @@ def _open_manifest(config: GenerationConfig, out: Path) -> dict:
     robot = Robot.load(config.robot)
     layout = FeatureLayout.for_robot(robot, resolution=config.resolution, clearance=config.clearance)
     return {"format": SHARD_FORMAT, "config": config.describe(), "config_digest": config.digest,
-            "robot": {"name": robot.name, "fingerprint": robot.fingerprint}, "layout": layout.to_dict(),
+            "robot": robot.record, "layout": layout.to_dict(),
             "shards": {}}
 
 

@@ -42,7 +42,7 @@ class Dataset:
                                f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''}); re-run the "
                                f"generation to repair it")
         self.robot = robot or Robot.load(made_for["name"])
-        require_robot(self.robot, made_for["name"], made_for["fingerprint"], f"dataset {self.folder}")
+        require_robot(self.robot, made_for, f"dataset {self.folder}")
         self.layout = FeatureLayout.from_dict(layout)
         self.builder = FeatureBuilder(self.robot, self.layout.grid(self.robot))
         self.builder.layout.require(self.layout, f"dataset {self.folder}")

@@ -29,12 +29,15 @@ class LayoutMismatchError(ArmfilterError):
     """Features, data or a model made for another robot or input layout."""
 
 
-def require_robot(robot: Robot, made_for_name: str, made_for_fingerprint: str, what: str) -> None:
+def require_robot(robot: Robot, made_for: dict | Robot, what: str) -> None:
     """Raise LayoutMismatchError unless `what` (a model, dataset, grid, prefilter) was made for
-    a robot with `robot`'s fingerprint: the one check every consumer of robot-bound data uses."""
-    if made_for_fingerprint != robot.fingerprint:
-        raise LayoutMismatchError(f"{what} was made for robot {made_for_name!r} (fingerprint {made_for_fingerprint}), "
-                                  f"not {robot.name!r} ({robot.fingerprint})")
+    `robot`: `made_for` is a Robot or its stored `record` (name, fingerprint, parts). The one
+    check every consumer of robot-bound data uses; the error names the parts that differ."""
+    record = made_for.record if isinstance(made_for, Robot) else made_for
+    differences = robot.differences(record)
+    if differences:
+        raise LayoutMismatchError(f"{what} was made for another robot than {robot.name!r} (made for "
+                                  f"{record.get('name')!r}): " + "; ".join(differences))
 
 
 def default_patch_sizes(robot: Robot) -> tuple[int, ...]:
@@ -87,7 +90,7 @@ class FeatureLayout:
 
     def grid(self, robot: Robot, scene: Scene = Scene(())) -> VoxelGrid:
         """A VoxelGrid for `robot` with this layout's parameters (`robot` must be the layout's)."""
-        require_robot(robot, self.robot, self.robot_fingerprint, "the feature layout")
+        require_robot(robot, {"name": self.robot, "fingerprint": self.robot_fingerprint}, "the feature layout")
         return VoxelGrid(robot, scene, resolution=self.resolution, probe_radius=self.probe_radius,
                          max_index=self.max_index, clearance=self.clearance)
 
@@ -126,7 +129,7 @@ class FeatureBuilder:
     """`builder(q)` -> (N, layout.dim) float32 inputs: batched FK, index arithmetic, patch gathers."""
 
     def __init__(self, robot: Robot, grid: VoxelGrid, patch_sizes: tuple[int, ...] | None = None):
-        require_robot(robot, grid.robot.name, grid.robot.fingerprint, "the voxel grid")
+        require_robot(robot, grid.robot, "the voxel grid")
         self.robot, self.grid = robot, grid
         self.layout = FeatureLayout.for_grid(robot, grid, patch_sizes)
         self._sizes, self._offsets = np.array(self.layout.patch_sizes), np.array(self.layout.offsets)

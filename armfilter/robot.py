@@ -25,6 +25,10 @@ from .transforms import axis_rotation_terms, matrix_to_quaternion
 ARM_JOINT_TYPES = ("revolute", "continuous")
 LIMIT_TOLERANCE = 1e-9
 """Radians by which a joint value may pass its limit and still count as within it."""
+FINGERPRINT_DECIMALS = 9
+"""Derived numbers (metres, radians, rotation entries) are rounded to 1e-9 before they are
+hashed, so that last-bit differences of other CPUs' sin/cos and matrix kernels do not change a
+robot's identity; any change a model could notice is far larger."""
 
 
 class UnknownRobotError(ArmfilterError):
@@ -76,6 +80,7 @@ class Robot:
         tool_transform: np.ndarray | None,
         base_box: np.ndarray | None,
         base_hulls: tuple[np.ndarray, ...] = (),
+        identity: dict[str, str] | None = None,
     ):
         self.name = name
         self.urdf_path = Path(urdf_path)
@@ -92,6 +97,10 @@ class Robot:
         """(2, 3) lower and upper corner of the base links' geometry in the base frame, or None."""
         self.base_hulls = base_hulls
         """Per base link (as `base_links`): its convex hull's vertices in the base frame."""
+        self.identity = dict(identity or {})
+        """What defines the robot for a model, part by part ("kinematics", "limits of <joint>",
+        "collision geometry of <link>", ...) -> a digest of that part's content: never of where
+        its files are installed. See `fingerprint` and `differences`."""
         self._torch_cache: dict[torch.device, tuple] = {}
 
     def __repr__(self) -> str:
@@ -249,15 +258,45 @@ class Robot:
 
     @cached_property
     def fingerprint(self) -> str:
-        """A hash of everything that defines this robot's kinematics and collision geometry."""
+        """A hash of `identity`: the same robot gives the same fingerprint wherever its URDF and
+        meshes are installed, and any change to its kinematics, limits, collision geometry,
+        held joints, tool or allowed pairs gives another."""
         h = hashlib.sha256()
-        h.update(self.urdf_path.read_bytes())
-        for value in (self.joint_names, self.base_links, self.body_names, sorted(map(sorted, self.allowed_pairs)),
-                      sorted(self.fixed_joint_values.items())):
-            h.update(repr(value).encode())
-        for b in self.bodies:
-            h.update(np.asarray(b.reference_offset, dtype=np.float64).tobytes())
+        for part in sorted(self.identity):
+            h.update(f"{part}={self.identity[part]};".encode())
         return h.hexdigest()[:16]
+
+    @property
+    def record(self) -> dict:
+        """{name, fingerprint, parts}: what datasets and models store of the robot they were made for."""
+        return {"name": self.name, "fingerprint": self.fingerprint, "parts": dict(self.identity)}
+
+    def differences(self, record: dict) -> list[str]:
+        """What differs between this robot and a stored `record` (empty when it is this robot)."""
+        if record.get("fingerprint") == self.fingerprint:
+            return []
+        parts = record.get("parts")
+        if not parts:
+            return [f"fingerprint {record.get('fingerprint')} != {self.fingerprint} (the file records no "
+                    f"parts: it was made by an armfilter older than content fingerprints)"]
+        out = [f"{part} differs" for part in sorted(set(parts) & set(self.identity)) if parts[part] != self.identity[part]]
+        out += [f"{part} only in this robot" for part in sorted(set(self.identity) - set(parts))]
+        out += [f"{part} only in the robot it was made for" for part in sorted(set(parts) - set(self.identity))]
+        return out
+
+
+def _digest(*values) -> str:
+    """A short content hash of numbers and strings; arrays are rounded (FINGERPRINT_DECIMALS)."""
+    h = hashlib.sha256()
+    for v in values:
+        if isinstance(v, (bytes, bytearray)):
+            h.update(b"b"); h.update(v)
+        elif isinstance(v, (str, int)) or v is None:
+            h.update(repr(v).encode())
+        else:
+            a = np.round(np.asarray(v, dtype=np.float64), FINGERPRINT_DECIMALS) + 0.0  # + 0.0: no -0.0
+            h.update(f"{a.shape}".encode()); h.update(a.tobytes())
+    return h.hexdigest()[:16]
 
 
 class _RobotBuilder:
@@ -429,7 +468,46 @@ class _RobotBuilder:
             tool_transform=tool_transform,
             base_box=base_box,
             base_hulls=tuple(convex_hull_vertices(self.points_in_frame(root, (n,))) for n in base_links),
+            identity=self.identity(arm, steps, tool_transform, bodies, base_links, root, allowed, fixed_values),
         )
+
+    def identity(self, arm, steps, tool_transform, bodies, base_links, root, allowed, fixed_values) -> dict[str, str]:
+        """Robot.identity: per part, a digest of what a model of this robot sees."""
+        parts = {
+            "kinematics": _digest(*(j.name for j in arm), *(x for s in steps for x in (s.offset, s.rot_terms))),
+            "tool": _digest(tool_transform if tool_transform is not None else "none",
+                            *(f"{b.name}:{','.join(b.links)}" for b in bodies)),
+            "base links": _digest(root, *base_links),
+            "held joint values": _digest(*sorted(fixed_values), np.array([fixed_values[k] for k in sorted(fixed_values)])),
+            "allowed pairs": _digest(*sorted("|".join(sorted(p)) for p in allowed)),
+        }
+        for j in arm:
+            parts[f"limits of {j.name}"] = _digest(np.array([j.limit.lower, j.limit.upper]))
+        frames = {link: b.links[0] for b in bodies for link in b.links}
+        frames.update({link: root for link in base_links})
+        for link, frame in frames.items():
+            if self.has_geometry(link):
+                parts[f"collision geometry of {link}"] = _digest(self.transform_between(frame, link),
+                                                                *self.collision_content(link))
+        return parts
+
+    def collision_content(self, link: str) -> list:
+        """A link's collision elements as hashable values: kind, size, origin, and for a mesh its
+        file's bytes and scale (never its path)."""
+        out = []
+        for col in self.links[link].collisions:
+            out.append(np.array(col.origin if col.origin is not None else np.eye(4), dtype=np.float64))
+            g = col.geometry
+            if g.box is not None:
+                out += ["box", np.asarray(g.box.size)]
+            elif g.sphere is not None:
+                out += ["sphere", np.array([g.sphere.radius])]
+            elif g.cylinder is not None:
+                out += ["cylinder", np.array([g.cylinder.radius, g.cylinder.length])]
+            elif g.mesh is not None:
+                mesh = resolve_mesh_path(g.mesh.filename, self.path.parent).read_bytes()
+                out += ["mesh", hashlib.sha256(mesh).digest(), np.asarray(g.mesh.scale if g.mesh.scale is not None else 1.0)]
+        return out
 
     def rigid_root(self, link: str, arm_links: list[str]) -> str:
         """The arm link (or the root) that `link` is rigidly attached to."""

@@ -174,7 +174,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     uses_network = mode in NETWORK_MODES
     if uses_network:
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
-        require_robot(robot, prefilter.robot.name, prefilter.robot.fingerprint, "the prefilter")
+        require_robot(robot, prefilter.robot, "the prefilter")
         prefilter.set_scene(scene)
     oc.seed(seed + 1)  # OMPL takes 0 as "no seed"; our own samplers are seeded per setup below
     lower, upper = (robot.lower, robot.upper) if bounds is None else _check_bounds(bounds, robot)

@@ -2,6 +2,7 @@
 traceback from somewhere else); one test per case found trying armfilter as a new user, and a
 fuzz test over malformed scene files and states."""
 import json
+import re
 import subprocess
 import sys
 
@@ -194,8 +195,10 @@ def test_make_setup_checks_sampler_options_at_once(panda):
 # 14 -------------------------------------------------------------- one place for each rule
 def test_the_robot_fingerprint_is_compared_in_one_place():
     sources = [p for p in list((REPO / "armfilter").rglob("*.py")) + list((REPO / "planners").rglob("*.py"))]
-    comparing = [p.name for p in sources if "fingerprint !=" in p.read_text() or "!= robot.fingerprint" in p.read_text()]
-    assert comparing == ["features.py"]
+    comparing = sorted(p.name for p in sources if re.search(r"fingerprint\S* *[!=]=|[!=]= *\S*fingerprint", p.read_text()))
+    assert comparing == ["robot.py"]  # Robot.differences
+    raising = sorted(p.name for p in sources if ".differences(" in p.read_text())
+    assert raising == ["features.py"]  # require_robot
 
 
 # 15 -------------------------------------------------------------- one median

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pybullet as pb
 import pytest
@@ -140,3 +142,67 @@ def test_from_urdf_reads_a_custom_arm(tmp_path):
 def test_from_urdf_missing_file():
     with pytest.raises(FileNotFoundError, match="nowhere.urdf"):
         Robot.from_urdf("nowhere.urdf")
+
+
+# ----------------------------------------------------------------- fingerprints: content, never paths
+def copied_panda(tmp_path, edit_urdf=lambda text: text, edit_link5=False) -> Robot:
+    """The built-in Panda built from a copy of its files in another folder, optionally edited."""
+    import shutil
+
+    import pybullet_data
+
+    folder = tmp_path / "elsewhere" / "franka_panda"
+    shutil.copytree(Path(pybullet_data.getDataPath()) / "franka_panda", folder)
+    urdf = folder / "panda.urdf"
+    urdf.write_text(edit_urdf(urdf.read_text()))
+    if edit_link5:
+        mesh = folder / "meshes" / "collision" / "link5.obj"
+        lines = mesh.read_text().splitlines()
+        first = next(i for i, line in enumerate(lines) if line.startswith("v "))
+        x, y, z = map(float, lines[first].split()[1:4])
+        lines[first] = f"v {x + 0.002} {y} {z}"
+        mesh.write_text("\n".join(lines) + "\n")
+    return Robot.from_urdf(urdf, name="panda", tip_link="panda_link7", joint_values={
+        "panda_finger_joint1": builtin_robots.PANDA_FINGER_OPENING,
+        "panda_finger_joint2": builtin_robots.PANDA_FINGER_OPENING})
+
+
+def test_the_fingerprint_is_the_same_for_a_copy_of_the_files_elsewhere(panda, tmp_path):
+    copy = copied_panda(tmp_path)
+    assert copy.urdf_path != panda.urdf_path
+    assert copy.fingerprint == panda.fingerprint
+    assert copy.differences(panda.record) == []
+
+
+def test_a_changed_mesh_or_limit_changes_the_fingerprint_and_is_named(panda, tmp_path):
+    moved = copied_panda(tmp_path / "a", edit_link5=True)
+    assert moved.fingerprint != panda.fingerprint
+    assert moved.differences(panda.record) == ["collision geometry of panda_link5 differs"]
+    limited = copied_panda(tmp_path / "b", lambda t: t.replace('lower="-2.9671" upper="2.9671" velocity="2.1750"',
+                                                              'lower="-2.9" upper="2.9671" velocity="2.1750"', 1))
+    assert limited.differences(panda.record) == ["limits of panda_joint1 differs"]
+
+
+def test_a_model_for_another_geometry_is_refused_naming_the_part(panda, tmp_path):
+    from armfilter.features import LayoutMismatchError
+    from armfilter.prefilter import Prefilter
+
+    with pytest.raises(LayoutMismatchError, match="collision geometry of panda_link5 differs"):
+        Prefilter.load("panda", robot=copied_panda(tmp_path, edit_link5=True))
+
+
+def test_xarm7_fingerprint_does_not_depend_on_the_install_folder(xarm7, tmp_path):
+    """The reported bug: the composed xArm7 URDF holds absolute mesh paths of the installing
+    machine; a copy of example-robot-data's xArm files in another folder is the same robot."""
+    import shutil
+
+    from importlib import metadata
+
+    share = Path(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))
+    source = share / "example-robot-data" / "robots" / "xarm_description"
+    other_share = tmp_path / "other" / "share"
+    shutil.copytree(source, other_share / "example-robot-data" / "robots" / "xarm_description")
+    composed = builtin_robots._compose_xarm7(other_share / "example-robot-data" / "robots" / "xarm_description"
+                                             / "urdf" / "xarm7.urdf", other_share)
+    assert str(other_share) in composed.read_text() and composed != xarm7.urdf_path
+    assert Robot.from_urdf(composed, name="xarm7", tip_link="link7").fingerprint == xarm7.fingerprint
