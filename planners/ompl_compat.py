@@ -47,18 +47,18 @@ def _skip_second_copy(lib: str, path: str) -> None:
 ob, og, ou = _import_ompl()
 
 
-_seeded = False
-
-
 def seed(value: int) -> bool:
-    """Seed OMPL's random numbers, once per process: OMPL can only be seeded before its first
-    random number (later calls change nothing and return False)."""
-    global _seeded
-    if _seeded:
-        return False
-    ou.RNG.setSeed(int(value))
-    _seeded = True
-    return True
+    """Seed OMPL's random numbers; True when it took effect. OMPL takes a seed only before its
+    first random number (any planner or sampler made earlier in the process, by armfilter or the
+    user, draws one): later calls change nothing, return False, and print nothing (OMPL itself
+    would log an error line on stderr)."""
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)
+    try:
+        ou.RNG.setSeed(int(value))
+    finally:
+        ou.setLogLevel(level)
+    return ou.RNG.getSeed() == int(value)
 
 
 def quiet() -> None:

@@ -19,7 +19,9 @@ def test_quickstart_is_two_commands_and_ci_runs_the_test_one():
     commands = readme_commands()
     assert len(commands) == 2 and all("\n" not in c for c in commands)
     assert "pytest" in commands[1]
-    assert commands[1] in (REPO / ".ci" / "run").read_text()
+    ci = subprocess.run(["bash", str(REPO / ".ci" / "run"), "--print-command"], capture_output=True, text=True)
+    assert ci.stdout.strip() == commands[1]
+    assert "python -m venv" in (REPO / ".ci" / "run").read_text()  # in a new virtual environment
 
 
 def test_library_never_imports_planners_or_experiments():
@@ -32,19 +34,34 @@ def python_blocks(markdown: str) -> list[str]:
     return re.findall(r"```python\n(.*?)```", markdown, flags=re.S)
 
 
-def test_every_python_block_of_the_readme_runs_as_written(tmp_path):
-    """The README's Python blocks, in order, as one script (later blocks use earlier names),
-    run in an empty folder: every name they use is defined, every call works."""
-    blocks = python_blocks((REPO / "README.md").read_text())
-    assert len(blocks) >= 5
-    script = tmp_path / "readme.py"
-    script.write_text("\n".join(blocks))
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600,
-                         env=env)
+def run_python(script, tmp_path) -> subprocess.CompletedProcess:
+    path = tmp_path / "script.py"
+    path.write_text(script)
+    return subprocess.run([sys.executable, str(path)], cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+README_BLOCKS = python_blocks((REPO / "README.md").read_text())
+
+
+@pytest.mark.parametrize("index", range(len(README_BLOCKS)))
+def test_each_python_block_of_the_readme_runs_as_written_on_its_own(tmp_path, index):
+    """A reader copies one block into a file in an empty folder: every name it uses is defined
+    in it, every call works, and nothing but its own output is printed."""
+    out = run_python(README_BLOCKS[index], tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "pybullet build time" not in out.stderr
+    other = [line for line in out.stderr.splitlines() if line.strip() and "ETA" not in line]  # progress bars
+    assert other == [], out.stderr[-3000:]
     assert "Info:" not in out.stdout  # OMPL's log lines are off in the example
+
+
+def test_the_readme_blocks_run_one_after_another_without_ompl_errors(tmp_path):
+    """In one process: the plain OMPL example draws OMPL random numbers before plan() seeds
+    OMPL, which OMPL answers with an error line on stderr unless armfilter keeps it quiet."""
+    assert len(README_BLOCKS) >= 5
+    out = run_python("\n".join(README_BLOCKS), tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "Random number generation already started" not in out.stderr and "Error" not in out.stderr, out.stderr
 
 
 @pytest.mark.parametrize("problems", ["mbm", "none"])
