@@ -61,6 +61,18 @@ class Workspace:
 
 
 @numba.njit(cache=True)
+def ends_within(a: np.ndarray, b: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """Whether both (dof,) states lie in [lower, upper] (NaN never does): a motion's ends
+    validated in about a microsecond, on every call of the exact motion checks."""
+    if a.shape[0] != lower.shape[0] or b.shape[0] != lower.shape[0]:
+        return False
+    for i in range(lower.shape[0]):
+        if not (lower[i] <= a[i] <= upper[i] and lower[i] <= b[i] <= upper[i]):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
 def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise) -> float:
     """The terms of the straight motion a -> b that every checked state on it uses: delta = b - a,
     |delta|, per pair the speed W |delta| (metres per unit of t) and rise B (armfilter.

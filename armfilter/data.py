@@ -85,6 +85,14 @@ class GenerationConfig:
         return hashlib.sha256(json.dumps(self.describe(), sort_keys=True).encode()).hexdigest()[:16]
 
 
+def config_differences(stored: dict, wanted: dict) -> str:
+    """The fields in which two described configs differ (compared as JSON stores them)."""
+    stored, wanted = json.loads(json.dumps(stored)), json.loads(json.dumps(wanted))
+    items = [f"{k}: {json.dumps(stored.get(k))} there, {json.dumps(wanted.get(k))} asked"
+             for k in sorted(set(stored) | set(wanted), key=str) if stored.get(k) != wanted.get(k)]
+    return "; ".join(items) or "the same fields, another digest (a damaged manifest)"
+
+
 def scene_seed(seed: int, k: int) -> int:
     """The scene seed of shard k: a 32-bit number derived from (seed, k)."""
     return int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
@@ -225,8 +233,8 @@ def _open_manifest(config: GenerationConfig, out: Path) -> dict:
     if path.is_file():
         manifest = json.loads(path.read_text())
         if manifest.get("config_digest") != config.digest:
-            raise DatasetError(f"{out} holds another dataset (config {manifest.get('config')}); "
-                               f"use a new folder for {config.describe()}")
+            raise DatasetError(f"{out} holds another dataset: {config_differences(manifest.get('config') or {}, config.describe())}; "
+                               f"use a new folder, or the same settings to resume")
         return manifest
     if any(out.glob("shard-*.npz")):
         raise DatasetError(f"{out} has shards but no {MANIFEST}; use an empty folder")

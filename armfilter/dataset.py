@@ -49,6 +49,16 @@ class Dataset:
         self.envs = sorted(int(k) for k in self.manifest["shards"])
         """Indices of the environments (shards) the manifest lists as complete."""
 
+    def verify(self) -> None:
+        """ShardError naming every shard whose bytes do not match the manifest's sha256: what
+        training calls before its first step, so that a damaged shard does not stop it mid-epoch."""
+        damaged = [shard_name(k) for k in self.envs
+                   if sha256(self.folder / shard_name(k)) != self.manifest["shards"][str(k)]["sha256"]]
+        if damaged:
+            raise ShardError(f"{self.folder}: {len(damaged)} shard(s) do not match the manifest ("
+                             f"{', '.join(damaged[:3])}{', ...' if len(damaged) > 3 else ''}); re-run the "
+                             f"generation to repair them")
+
     def __len__(self) -> int:
         return sum(self.manifest["shards"][str(k)]["states"] for k in self.envs)
 

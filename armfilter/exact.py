@@ -13,11 +13,12 @@ import numpy as np
 from .broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from .bullet import pb
 from .certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk, coarse_to_fine,
-                        first_touching, motion_terms, state_reach, touching)
+                        ends_within, first_touching, motion_terms, state_reach, touching)
 from .depth import FREE_DEPTH
 from .hulls import HullBounds
 from .motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from .paths import interpolated_states
+from .errors import ArmfilterError
 from .robot import LIMIT_TOLERANCE, InvalidStateError, Robot
 from .scene import Obstacle, Scene
 
@@ -144,6 +145,9 @@ class ExactChecker:
         self.pair_queries = 0
         """Number of exact (pybullet) pair distance queries so far."""
         self._lower, self._upper = robot.lower - LIMIT_TOLERANCE, robot.upper + LIMIT_TOLERANCE
+        finite = np.finfo(np.float64).max
+        self._range = {True: (self._lower, self._upper),  # what a motion's ends may hold
+                       False: (np.full(robot.dof, -finite), np.full(robot.dof, finite))}
         self._radii = joint_radii(robot)
         self._joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))], dtype=np.int64)
         self._axes = robot.kinematic_arrays()[2]
@@ -297,12 +301,14 @@ class ExactChecker:
         found = self._colliding(qs, coarse_to_fine(len(qs)), first_only=True)
         return found[0] if found else -1
 
-    def motion_collides(self, a: np.ndarray, b: np.ndarray, n: int) -> bool:
+    def motion_collides(self, a, b, n: int, check_limits: bool = True) -> bool:
         """Whether one of the n states a + i / n (b - a), i = 1..n, collides: the states OMPL's
         DiscreteMotionValidator checks for a motion it splits into n segments, in its order (the
-        end, then coarse to fine). a and b are (dof,) float64 states already checked (a planner's
-        own), so they are not validated again."""
-        return bool(self._colliding(interpolated_states(a, b, n), coarse_to_fine(n), first_only=True))
+        end, then coarse to fine). a and b are validated (InvalidStateError)."""
+        a, b = self._ends(a, b, check_limits)
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
+            raise ArmfilterError(f"motion_collides: n (the number of segments) must be a positive integer, got {n!r}")
+        return bool(self._colliding(interpolated_states(a, b, int(n)), coarse_to_fine(int(n)), first_only=True))
 
     def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
         """(N,) bool: True where no body penetrates anything (the same answer as depths <= 0)."""
@@ -318,22 +324,40 @@ class ExactChecker:
         values raises InvalidStateError. Independent of pybullet's process-wide contact
         thresholds (it uses closest-point queries only).
         """
-        if len(values) != self.robot.dof:
-            raise InvalidStateError(f"a state of {self.robot.name} has {self.robot.dof} joint values, got {len(values)}")
         try:
             q = np.array(values, dtype=np.float64)
         except (TypeError, ValueError):
-            raise InvalidStateError(f"joint values must be numbers, got {values!r}") from None
+            raise InvalidStateError(f"joint values must be a sequence of {self.robot.dof} numbers, got {values!r}") from None
+        if q.shape != (self.robot.dof,):
+            raise InvalidStateError(f"a state of {self.robot.name} is a sequence of {self.robot.dof} joint values, "
+                                    f"got {values!r}")
         self.checks += 1
         if not ((q >= self._lower).all() and (q <= self._upper).all()):  # NaN fails both
             return False
         return not self._collides(q)
 
+    def _ends(self, a, b, check_limits: bool) -> tuple[np.ndarray, np.ndarray]:
+        """A motion's ends as (dof,) float64 arrays, validated as `Robot.validate` does (one
+        fast test; Robot.validate's InvalidStateError, naming the end, when it fails)."""
+        try:
+            qa, qb = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
+        except (TypeError, ValueError):
+            qa = qb = None
+        if qa is not None and qa.ndim == 1 and qb.ndim == 1 and ends_within(qa, qb, *self._range[check_limits]):
+            return qa, qb
+        for end, q in (("start", a), ("end", b)):
+            try:
+                if np.ndim(q) != 1:
+                    raise InvalidStateError(f"must be a sequence of {self.robot.dof} joint values, got {q!r}")
+                self.robot.validate(q, check_limits)
+            except InvalidStateError as e:
+                raise InvalidStateError(f"motion {end}: {e}") from None
+        raise AssertionError("unreachable: one end failed the fast test")  # pragma: no cover
+
     # ------------------------------------------------------------------ certified motions
-    def _start_motion(self, a, b) -> tuple[np.ndarray, float]:
-        """Motion a -> b's terms into the workspace (armfilter.certifier.motion_terms): a as
-        float64 and the span."""
-        a, b = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
+    def _start_motion(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+        """Motion a -> b's terms (ends validated by `_ends`) into the workspace
+        (armfilter.certifier.motion_terms): a and the span."""
         return a, motion_terms(a, b, self._motion_bound, *self._work.terms)
 
     def _reach(self, a: np.ndarray, t: float, need: float) -> float:
@@ -368,7 +392,7 @@ class ExactChecker:
                 reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
         return reach
 
-    def certify_motion(self, a, b) -> MotionCertificate:
+    def certify_motion(self, a, b, check_limits: bool = True) -> MotionCertificate:
         """Whether no state on the straight joint-space motion a -> b penetrates anything
         (continuously, not at sampled states): see armfilter.motion_bound.
 
@@ -380,7 +404,10 @@ class ExactChecker:
         the motion invalid; so does a checked state that certifies less than
         CERTIFY_RESOLUTION radians around itself (a graze closer than the bound resolves).
         Motions certified before in the same scene (either direction) are answered from a cache.
+        Both ends are validated first (InvalidStateError; outside the joint limits too, unless
+        check_limits=False).
         """
+        a, b = self._ends(a, b, check_limits)
         key = _motion_key(a, b)
         if key in self._certified:
             return MotionCertificate(True, None, 0)
@@ -422,10 +449,11 @@ class ExactChecker:
         self._certified.clear()
         self.hulls.forget_warm_starts()
 
-    def certified_fraction(self, a, b) -> float:
+    def certified_fraction(self, a, b, check_limits: bool = True) -> float:
         """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:
-        all of it; 0.0 when the start itself collides), by stepping from the start."""
-        a, span = self._start_motion(a, b)
+        all of it; 0.0 when the start itself collides), by stepping from the start. Both ends
+        are validated first (InvalidStateError)."""
+        a, span = self._start_motion(*self._ends(a, b, check_limits))
         t = 0.0
         while t < 1.0:
             r = self._reach(a, t, 1.0 - t)

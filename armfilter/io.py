@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 from .errors import ArmfilterError
@@ -14,25 +15,37 @@ class OutputPathError(ArmfilterError):
 
 
 def check_output(path: str | os.PathLike, folder: bool = False) -> Path:
-    """Refuse, before any work, an output that cannot be written: a file (or, with folder=True,
-    a folder) at `path`, creatable by this process. Creates nothing."""
+    """Refuse, before any work, an output that cannot be written: a file at `path` in a folder
+    that exists, or (folder=True) a folder at `path`, made with its parents when the work
+    writes it. The folder that would receive it is probed with a temporary file, created and
+    removed at once (permission bits alone do not tell: /proc allows root everything)."""
     path = Path(path)
     if path.exists():
         if folder and not path.is_dir():
             raise OutputPathError(f"{path}: exists and is not a folder")
         if not folder and path.is_dir():
             raise OutputPathError(f"{path}: is a folder, not a file")
-        if not os.access(path, os.W_OK):
-            raise OutputPathError(f"{path}: not writable")
+        _probe(path if folder else path.parent, path)
         return path
     parent = path.parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
         raise OutputPathError(f"cannot write {path}: {parent} is a file")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputPathError(f"cannot write {path}: {parent} is not writable")
+    if not folder and parent != path.parent:
+        raise OutputPathError(f"cannot write {path}: the folder {path.parent} does not exist")
+    _probe(parent, path)
     return path
+
+
+def _probe(folder: Path, path: Path) -> None:
+    """OutputPathError unless a file can be created (and removed) in `folder`."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".armfilter-probe-", dir=folder)
+    except OSError as e:
+        raise OutputPathError(f"cannot write {path}: {folder} does not take new files ({e.strerror})") from None
+    os.close(fd)
+    os.unlink(name)
 
 
 def write_atomic(path: str | os.PathLike, data: bytes) -> None:

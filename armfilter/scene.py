@@ -25,6 +25,13 @@ BASE_KEEP_OUT = ((-0.15, -0.15, 0.0), (0.15, 0.15, 0.4))
 """A box around the base column that random obstacles may not intersect, so that no scene
 buries the first joints (a scene in which every state collides teaches nothing)."""
 
+MAX_OBSTACLE_SIZE = 100.0
+"""Metres: the largest side, radius or height an obstacle may have. Beyond a sane range the
+checker's arithmetic overflows (a box with sides 1e100 was silently ignored: 14% of states
+reported colliding where all were); 100 m covers a floor or a wall of any robot cell."""
+MAX_OBSTACLE_DISTANCE = 100.0
+"""Metres: the farthest any coordinate of an obstacle's centre may lie from the robot's base."""
+
 
 class SceneFormatError(ArmfilterError):
     """A scene or request file, or scene dictionary, that cannot be read; names file and field."""
@@ -62,8 +69,12 @@ class Obstacle:
             if value is None or len(value) != length or not all(math.isfinite(v) for v in value):
                 raise SceneFormatError(f"obstacle {self.name!r}: {attr} must be {length} finite numbers, got {raw!r}")
             object.__setattr__(self, attr, value)
-        if min(self.size) <= 0:
-            raise SceneFormatError(f"obstacle {self.name!r}: size must be positive, got {self.size}")
+        if min(self.size) <= 0 or max(self.size) > MAX_OBSTACLE_SIZE:
+            raise SceneFormatError(f"obstacle {self.name!r}: size must be positive and at most {MAX_OBSTACLE_SIZE:g} m, "
+                                   f"got {self.size}")
+        if max(abs(v) for v in self.position) > MAX_OBSTACLE_DISTANCE:
+            raise SceneFormatError(f"obstacle {self.name!r}: position must lie within {MAX_OBSTACLE_DISTANCE:g} m of the "
+                                   f"base in x, y and z, got {self.position}")
         norm = math.sqrt(sum(v * v for v in self.orientation))
         if abs(norm - 1.0) > 1e-6:
             raise SceneFormatError(f"obstacle {self.name!r}: orientation is not a unit quaternion (norm {norm:.6g})")

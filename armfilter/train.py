@@ -84,6 +84,7 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     run = Path(run_dir)
     check_output(run, folder=True)
     data = Dataset(data_dir)  # every shard the manifest lists is checked to be there
+    data.verify()  # and to hold what the manifest says, before the first step
     checkpoint = run / "checkpoint.pt"
     if resume and not checkpoint.is_file():
         raise ArmfilterError(f"--resume: {checkpoint} does not exist (nothing to resume; leave out --resume to start)")

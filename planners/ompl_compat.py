@@ -72,6 +72,13 @@ def solve(setup, seconds: float) -> bool:
     return bool(setup.solve(ob.timedPlannerTerminationCondition(seconds))) and setup.haveExactSolutionPath()
 
 
+def solve_until(setup, stop) -> bool:
+    """setup.solve until `stop()` (a Python callable OMPL asks between iterations) is true; True
+    when it found an exact solution path."""
+    condition = ob.PlannerTerminationCondition(ob.PlannerTerminationConditionFn(stop))
+    return bool(setup.solve(condition)) and setup.haveExactSolutionPath()
+
+
 def make_space(lower, upper) -> "ob.RealVectorStateSpace":
     space = ob.RealVectorStateSpace(len(lower))
     bounds = ob.RealVectorBounds(len(lower))

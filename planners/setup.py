@@ -23,24 +23,34 @@ MODES = {
     "exact": "plain OMPL's search (or the search_check asked for), then the exact gate certifies the path and "
              "what fails is re-planned with certified motions",
     "exact-default": "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
-    "prefilter": "as exact, with samples from PrefilterSampler once the search has run NETWORK_AFTER seconds",
-    "lazy": "once the search has run NETWORK_AFTER seconds, the network decides motions (the states it flags are "
+    "prefilter": "as exact, with samples from PrefilterSampler once the search has checked NETWORK_AFTER motions",
+    "lazy": "once the search has checked NETWORK_AFTER motions, the network decides motions (the states it flags are "
             "confirmed exactly); the path is shortened with those checks, then the exact gate verifies it and what "
             "fails is re-planned exactly",
-    "lazy+prefilter": "lazy, with samples from PrefilterSampler once the search has run NETWORK_AFTER seconds",
+    "lazy+prefilter": "lazy, with samples from PrefilterSampler once the search has checked NETWORK_AFTER motions",
 }
 NETWORK_MODES = ("prefilter", "lazy", "lazy+prefilter")
-LAZY_SEARCH_SHARE = 0.25
+LAZY_SEARCH_SHARE = 0.5
 """The share of `plan`'s timeout the lazy modes' network-decided search may use before an exact
-search takes over with the rest (so a misleading network costs time, never completeness)."""
+search takes over with the rest (so a misleading network costs time, never completeness); a
+safety net behind LAZY_SEARCH_MOTIONS, which binds first on the problems measured."""
+LAZY_SEARCH_MOTIONS = 5_000
+"""Motions the lazy modes' network-decided search may check before the exact search takes over
+(as LAZY_SEARCH_SHARE of the time, whichever comes first): the hand-over is by work done, so a
+seeded run is the same on any machine unless its timeout binds. The demo problem's lazy searches
+that solved checked 762-5,171 motions (3 seeds each, lazy and lazy+prefilter); lazy+prefilter
+checked about 2,000 motions a second there (2-core Xeon), so 5,000 end before the clock's share
+of a 10 s timeout."""
 GATE_RESERVE = 0.25
 """The share of `plan`'s timeout the search leaves to the exact gate and its repairs: an anytime
 planner (BIT*, RRT*) searches until its time is up, and would leave them none."""
-NETWORK_AFTER = 0.05
-"""Seconds every network mode searches as the exact mode does (exact motion checks, uniform
-samples) before the network joins in: problems an exact search solves at once never pay for
-predictions (or for repairing what the network missed), and the network takes over where the
-search is long."""
+NETWORK_AFTER = 250
+"""Motions every network mode's search checks exactly, as the exact mode does (uniform samples),
+before the network joins in: problems an exact search solves at once never pay for predictions
+(or for repairing what the network missed), and the network takes over where the search is
+long. A count of work, not seconds, so a seeded run hands over at the same point on any machine
+(measured: 212-291 motions in the first 50 ms of the exact search, MBM problems 1-25, 2-core
+Xeon, the old clock-based hand-over)."""
 
 SEARCH_CHECKS = ("batch", "ompl", "step", "certified")
 SEARCH_STEP = 0.05
@@ -162,6 +172,9 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
         raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
     if search_check not in SEARCH_CHECKS:
         raise ArmfilterError(f"search_check must be one of {SEARCH_CHECKS}, got {search_check!r}")
+    if search_check == "ompl" and mode == "prefilter":
+        raise ArmfilterError("mode 'prefilter' hands over to the network after NETWORK_AFTER motions, which armfilter "
+                             "cannot count in OMPL's own motion validator: use search_check 'batch', 'step' or 'certified'")
     if lazy_threshold is not None and not (isinstance(lazy_threshold, (int, float, np.floating)) and np.isfinite(lazy_threshold)):
         raise ArmfilterError(f"lazy_threshold must be a finite number of metres, got {lazy_threshold!r}")
     if checker is None:
@@ -286,32 +299,36 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     return None, repaired, dense
 
 
-def _network_search(setup, budget: float, network_after: float) -> tuple[bool, bool]:
+def _network_search(setup, budget: float, network_after: int) -> tuple[bool, bool]:
     """The network modes' search: the exact mode's (OMPL's motion checks in one compiled call
-    each, uniform samples) for the first `network_after` seconds; then, if no path was found,
+    each, uniform samples) for its first `network_after` motions; then, if no path was found,
     the same planner goes on (its trees kept) with the network's part switched on (the
     PrefilterSampler's samples, the lazy modes' network-decided motions), until `budget`
     seconds in all. Returns (solved, whether the network took part)."""
     ctx, si = setup.armfilter, setup.getSpaceInformation()
-    start = time.perf_counter()
+    deadline = time.perf_counter() + budget
     if network_after > 0:
         lazy = ctx.mode.startswith("lazy")
-        exact = StepMotionValidator(si, ctx.checker) if lazy else None  # a name: OMPL does not keep it alive
+        exact = StepMotionValidator(si, ctx.checker) if lazy else ctx.motion
         if lazy:
             si.setMotionValidator(exact)
         ctx.switch.on = False
-        solved = oc.solve(setup, min(network_after, budget))
+        stop = exact.motions + network_after
+        solved = oc.solve_until(setup, lambda: exact.motions >= stop or time.perf_counter() >= deadline)
         ctx.switch.on = True
         if lazy:
             si.setMotionValidator(ctx.motion)
         if solved:
             return True, False
-    remaining = budget - (time.perf_counter() - start)
-    return remaining > 0 and oc.solve(setup, remaining), True
+    if not ctx.mode.startswith("lazy"):
+        remaining = deadline - time.perf_counter()
+        return remaining > 0 and oc.solve(setup, remaining), True
+    stop = ctx.motion.motions + LAZY_SEARCH_MOTIONS
+    return oc.solve_until(setup, lambda: ctx.motion.motions >= stop or time.perf_counter() >= deadline), True
 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
-         timeout: float = 10.0, simplify: bool = False, network_after: float = NETWORK_AFTER,
+         timeout: float = 10.0, simplify: bool = False, network_after: int = NETWORK_AFTER,
          **options) -> PlanResult:
     """Plan, verify the path with the exact gate and repair what fails; the path comes back as
     a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
@@ -320,10 +337,11 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
     """
-    if not 0 < timeout < float("inf"):
+    if not (isinstance(timeout, (int, float, np.integer, np.floating)) and not isinstance(timeout, bool)
+            and 0 < timeout < float("inf")):
         raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
-    if not 0 <= network_after < float("inf"):
-        raise ArmfilterError(f"network_after must be a number of seconds >= 0, got {network_after!r}")
+    if not (isinstance(network_after, (int, np.integer)) and not isinstance(network_after, bool) and network_after >= 0):
+        raise ArmfilterError(f"network_after must be a number of motions >= 0 (an integer), got {network_after!r}")
     oc.quiet()
     setup = make_setup(robot, scene, start, goal, mode, planner, **options)
     ctx = setup.armfilter

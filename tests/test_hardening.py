@@ -116,15 +116,15 @@ def test_predict_before_set_scene_is_an_error(panda):
     assert prefilter.predict(panda.sample(4, 0)).shape == (4, 8)
 
 
-@pytest.mark.parametrize("timeout", [-1, 0, float("nan"), float("inf")])
+@pytest.mark.parametrize("timeout", [-1, 0, float("nan"), float("inf"), "10", None, True])
 def test_plan_refuses_a_timeout_that_is_not_positive(panda, timeout):
     with pytest.raises(ArmfilterError, match="timeout must be a positive number"):
         plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, timeout=timeout)
 
 
-@pytest.mark.parametrize("after", [-1, float("nan"), float("inf")])
-def test_plan_refuses_a_network_after_that_is_not_a_duration(panda, after):
-    with pytest.raises(ArmfilterError, match="network_after must be a number of seconds"):
+@pytest.mark.parametrize("after", [-1, float("nan"), float("inf"), 0.05, "10"])
+def test_plan_refuses_a_network_after_that_is_not_a_number_of_motions(panda, after):
+    with pytest.raises(ArmfilterError, match="network_after must be a number of motions"):
         plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", network_after=after)
 
 

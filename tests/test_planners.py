@@ -380,7 +380,7 @@ def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_sl
     scene, start, goal = problem(panda, "table_pick", 1)
     exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), seed=0)
     assert exact.solved and exact.planning_seconds < 1.0
-    long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, seed=0, network_after=5.0,
+    long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, seed=0, network_after=100_000,
                             checker=ExactChecker(panda, scene))
     assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
     assert long_exact_phase.exact_checks == exact.exact_checks
