@@ -4,7 +4,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +31,17 @@ def positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
     if not 0 < value < float("inf"):
         raise argparse.ArgumentTypeError(f"must be a positive number, got {value}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
     return value
 
 
@@ -77,9 +87,8 @@ def cmd_check(args) -> int:
     q = robot.sample(args.states, np.random.default_rng([args.seed, 1]))
     fk_s = median_seconds(lambda: robot.fk(q))
     with ExactChecker(robot, scene) as checker:
-        t0 = time.perf_counter()
-        depths = checker.depths(q)
-        check_s = time.perf_counter() - t0
+        depths = checker.depths(q)  # also the warm-up: the first call loads the compiled kernels
+        check_s = median_seconds(lambda: checker.depths(q), repeats=3, warmup=0)
     colliding = depths > 0
     report = {
         "robot": robot.name,
@@ -93,14 +102,15 @@ def cmd_check(args) -> int:
         "exact_us_per_state": check_s / len(q) * 1e6,
         "fk_us_per_state": fk_s / len(q) * 1e6,
         "fk_timing": "median of 5 warm runs over the whole batch",
+        "exact_timing": "median of 3 warm runs of depths over the whole batch",
         "machine": {"cpus": os.cpu_count(), "torch_threads": __import__("torch").get_num_threads()},
     }
     print(f"{robot.name} in scene {scene.name!r} ({len(scene.obstacles)} obstacles), {len(q)} uniform states:")
     print(f"  colliding states: {report['colliding_state_fraction']:.1%}")
     for b, f in report["colliding_body_fraction"].items():
         print(f"    {b:16s} {f:6.1%}")
-    print(f"  exact check: {report['exact_us_per_state']:.1f} us/state; "
-          f"batched FK: {report['fk_us_per_state']:.2f} us/state (batch {len(q)})")
+    print(f"  exact check (depths): {report['exact_us_per_state']:.1f} us/state; "
+          f"batched FK: {report['fk_us_per_state']:.2f} us/state (batch {len(q)}, warm calls, medians)")
     if args.json:
         from .io import write_json
 
@@ -289,7 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=positive_int, default=1024)
     p.add_argument("--lr", type=positive_float, default=0.002)
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
-    p.add_argument("--arch", choices=["kan", "mlp"], default="kan", help="the head after Linear-LayerNorm-GELU")
+    p.add_argument("--arch", choices=["kan", "mlp"], default="mlp",
+                   help="the head after Linear-LayerNorm-GELU: mlp (what the shipped models use) or the paper's kan")
     p.add_argument("--widths", type=positive_int, nargs="+", default=[256, 128, 64, 8])
     p.add_argument("--grid-size", type=positive_int, default=4)
     p.add_argument("--spline-order", type=positive_int, default=2)
@@ -304,12 +315,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", help="a folder of MoveIt scene YAML: states sampled there, labelled exactly")
     p.add_argument("--states-per-scene", type=positive_int, default=256)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threshold", type=float, default=0.0)
+    p.add_argument("--threshold", type=finite_float, default=0.0,
+                   help="metres: a link predicted deeper than this counts as flagged")
     p.add_argument("--precision", choices=["float32", "bfloat16"], help="default: the model's own")
     p.add_argument("--json", help="write the report here, and PNGs beside it")
     p.set_defaults(func=cmd_evaluate, output_files=("json",))
     add_plugin_commands(sub)
+    for command in sub.choices.values():
+        show_defaults(command)
     return parser
+
+
+def show_defaults(parser: argparse.ArgumentParser) -> None:
+    """Every option's --help line ends with its default (argparse shows none for options
+    without help text, and ArgumentDefaultsHelpFormatter none for those either)."""
+    for action in parser._actions:
+        if action.default is None or action.default is False or action.default == argparse.SUPPRESS \
+                or not action.option_strings:
+            continue
+        if action.help is None:
+            action.help = "default: %(default)s"
+        elif "%(default)" not in action.help and "default" not in action.help:
+            action.help += " (default: %(default)s)"
 
 
 def add_plugin_commands(sub) -> None:

@@ -329,8 +329,7 @@ class ExactChecker:
         except (TypeError, ValueError):
             raise InvalidStateError(f"joint values must be a sequence of {self.robot.dof} numbers, got {values!r}") from None
         if q.shape != (self.robot.dof,):
-            raise InvalidStateError(f"a state of {self.robot.name} is a sequence of {self.robot.dof} joint values, "
-                                    f"got {values!r}")
+            raise InvalidStateError(f"a state of {self.robot.name} has {self.robot.dof} joint values, got {values!r}")
         self.checks += 1
         if not ((q >= self._lower).all() and (q <= self._upper).all()):  # NaN fails both
             return False

@@ -36,8 +36,8 @@ def require_robot(robot: Robot, made_for: dict | Robot, what: str) -> None:
     record = made_for.record if isinstance(made_for, Robot) else made_for
     differences = robot.differences(record)
     if differences:
-        raise LayoutMismatchError(f"{what} was made for another robot than {robot.name!r} (made for "
-                                  f"{record.get('name')!r}): " + "; ".join(differences))
+        raise LayoutMismatchError(f"{what} was made for robot {record.get('name')!r}, not this {robot.name!r}: "
+                                  + "; ".join(differences))
 
 
 def default_patch_sizes(robot: Robot) -> tuple[int, ...]:

@@ -150,25 +150,30 @@ def threshold_sweep(rows: list[dict], path: str | Path, chosen: dict | None = No
     save_figure(fig, path)
 
 
-def scene_with_path(scene: Scene, arm_frames: np.ndarray, tool_path: np.ndarray, path: str | Path,
-                    title: str = "") -> None:
-    """A scene, the arm at some waypoints (K, n_bodies, 3 link-frame positions) and a tool path."""
+def scene_with_paths(scene: Scene, paths: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path,
+                     title: str = "") -> None:
+    """A scene once per entry of `paths` (label -> the arm at some waypoints, (K, n_bodies, 3)
+    link-frame positions, and a tool path (M, 3)), side by side: one panel per planner mode."""
     plt = _pyplot()
-    fig = plt.figure(figsize=(7, 6))
-    ax = fig.add_subplot(projection="3d")
-    for ob in scene.obstacles:
-        _draw_obstacle(ax, ob, alpha=0.25)
-    for k, frames in enumerate(arm_frames):
-        chain = np.concatenate([np.zeros((1, 3)), frames])
-        shade = 0.25 + 0.6 * k / max(len(arm_frames) - 1, 1)
-        ax.plot(*chain.T, "-o", color=(shade, shade, shade), markersize=2, linewidth=1.5)
-    ax.plot(*tool_path.T, "-", color="red", linewidth=2)
-    ax.set_xlim(-0.4, 1.0)
-    ax.set_ylim(-0.7, 0.7)
-    ax.set_zlim(0.0, 1.2)
-    ax.set_box_aspect((1.4, 1.4, 1.2))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    ax.set_title(title)
+    columns = min(len(paths), 3)
+    rows = -(-len(paths) // columns)
+    fig = plt.figure(figsize=(5 * columns, 4.5 * rows))
+    for i, (label, (arm_frames, tool_path)) in enumerate(paths.items()):
+        ax = fig.add_subplot(rows, columns, i + 1, projection="3d")
+        for ob in scene.obstacles:
+            _draw_obstacle(ax, ob, alpha=0.25)
+        for k, frames in enumerate(arm_frames):
+            chain = np.concatenate([np.zeros((1, 3)), frames])
+            shade = 0.25 + 0.6 * k / max(len(arm_frames) - 1, 1)
+            ax.plot(*chain.T, "-o", color=(shade, shade, shade), markersize=2, linewidth=1.5)
+        ax.plot(*tool_path.T, "-", color="red", linewidth=2)
+        ax.set_xlim(-0.4, 1.0)
+        ax.set_ylim(-0.7, 0.7)
+        ax.set_zlim(0.0, 1.2)
+        ax.set_box_aspect((1.4, 1.4, 1.2))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.set_title(label)
+    fig.suptitle(title)
     save_figure(fig, path)

@@ -27,7 +27,8 @@ class NetConfig:
     input_dim: int = 1854
     projection: int = 256
     widths: tuple[int, ...] = (256, 128, 64, 8)
-    head: str = "kan"
+    head: str = "mlp"
+    """"mlp" (what the shipped models use: 4.5x faster to train) or "kan" (the paper's)."""
     grid_size: int = 4
     spline_order: int = 2
 

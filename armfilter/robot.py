@@ -166,7 +166,11 @@ class Robot:
         check_limits=False accepts finite values outside the joint limits (some benchmark
         problems state goals slightly past the URDF's limits).
         """
-        arr = q.detach().cpu().numpy() if torch.is_tensor(q) else np.asarray(q)
+        try:
+            arr = q.detach().cpu().numpy() if torch.is_tensor(q) else np.asarray(q)
+        except (TypeError, ValueError):  # ragged nesting: states of different lengths
+            raise InvalidStateError(f"joint states must have shape (N, {self.dof}) or ({self.dof},) for {self.name}, "
+                                    f"got rows of different lengths") from None
         if not np.issubdtype(arr.dtype, np.number):
             raise InvalidStateError(f"joint states must be numeric, got dtype {arr.dtype}")
         arr = arr.astype(np.float64, copy=False)

@@ -18,7 +18,7 @@ from armfilter.model import CollisionDepthNet, FastNet, NetConfig
 from armfilter.timing import median_seconds
 
 ARCHITECTURES = {
-    "kan-paper (grid 4, order 2)": NetConfig(),
+    "kan-paper (grid 4, order 2)": NetConfig(head="kan"),
     "kan (grid 5, order 3)": NetConfig(grid_size=5, spline_order=3),
     "kan [256, 32, 8]": NetConfig(widths=(256, 32, 8)),
     "mlp [256, 128, 64, 8]": NetConfig(head="mlp"),

@@ -19,7 +19,8 @@ DEMO_START = np.array([-0.2232, 0.491, 0.4401, -1.9672, 0.016, 3.2377, 1.1204])
 """The Panda's hand in the lower compartment."""
 DEMO_GOAL = np.array([0.2263, 1.1086, -1.5607, -0.6789, 1.4734, 2.378, 2.2998])
 """The Panda's hand in the upper compartment."""
-DEMO_MODES = ("exact-default", "exact", "prefilter", "lazy")
+DEMO_MODES = ("exact-default", "exact", "prefilter", "lazy", "lazy+prefilter")
+"""Every mode of planners.setup.MODES."""
 
 
 def register(subparsers) -> None:
@@ -28,14 +29,14 @@ def register(subparsers) -> None:
 
     p.add_argument("--seeds", type=positive_int, default=3, help="plans per mode (the table shows medians)")
     p.add_argument("--timeout", type=positive_float, default=20.0)
-    p.add_argument("--out", default="demo.png", help="PNG of the scene and the plugin's path")
+    p.add_argument("--out", default="demo.png", help="PNG of the scene and each mode's path")
     p.set_defaults(func=run, output_files=("out",))
 
 
 def run(args) -> int:
     from armfilter import Robot
     from armfilter.exact import ExactChecker
-    from armfilter.figures import scene_with_path
+    from armfilter.figures import scene_with_paths
     from armfilter.paths import densify
     from armfilter.prefilter import Prefilter
 
@@ -50,7 +51,8 @@ def run(args) -> int:
     print(f"Panda, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): hand from the lower to the "
           f"upper shelf compartment; RRT-Connect, {args.seeds} seeds per mode, medians")
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")
-    best = None
+    drawn = {}
+
     def run_once(mode: str, seed: int):
         checker.forget()  # each run pays for its own gate
         return plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, checker=checker,
@@ -63,12 +65,10 @@ def run(args) -> int:
         print(f"{mode:20s} {len(solved):>3d}/{len(results):<3d} {np.median([r.planning_seconds for r in results]):8.3f} "
               f"{np.median([r.exact_checks for r in results]):13.0f} {np.median([r.network_seconds for r in results]):10.3f} "
               f"{f'{valid}/{len(solved)} valid':>15s}")
-        if solved and (best is None or mode == "prefilter"):
-            best = solved[0]
-    if best is not None:
-        dense = densify(best.path)
-        scene_with_path(DEMO_SCENE, robot.fk(best.path, reference=False)[:, :, :3],
-                        robot.fk(dense)[:, -1, :3], args.out,
-                        title=f"{best.mode}: the hand's path (red) and the arm at the waypoints")
-        print(f"wrote {args.out}")
+        if solved:
+            drawn[f"{mode} (seed 0)" if results[0].solved else mode] = (
+                robot.fk(solved[0].path, reference=False)[:, :, :3], robot.fk(densify(solved[0].path))[:, -1, :3])
+    if drawn:
+        scene_with_paths(DEMO_SCENE, drawn, args.out, title="each mode's path: the hand (red), the arm at the waypoints")
+        print(f"wrote {args.out} ({len(drawn)} modes)")
     return 0

@@ -314,3 +314,184 @@ def test_fuzz_malformed_states_get_only_invalid_state_errors_or_false(panda):
         for call in (lambda: checker.is_valid(np.array(values, dtype=object)), lambda: prefilter.predict(values)):
             with pytest.raises(ArmfilterError):
                 call()
+
+
+# 21 ------------------------------------------------------------- found on a fresh install
+BAD_ENDS = {"nan": lambda q: [np.nan, *q[1:]], "inf": lambda q: [*q[:3], np.inf, *q[4:]],
+            "joint1 = 10 rad": lambda q: [10.0, *q[1:]], "6 values": lambda q: q[:6], "None": lambda q: None,
+            "text": lambda q: "q", "a batch": lambda q: [q, q]}
+
+
+@pytest.mark.parametrize("bad", sorted(BAD_ENDS))
+def test_every_checker_entry_point_refuses_a_bad_state_before_any_work(panda, bad):
+    from armfilter.robot import InvalidStateError
+
+    checker = ExactChecker(panda, Scene(()))  # empty scene: a motion nobody checked would be "valid"
+    a, b = panda.sample(2, 0).tolist()
+    q = BAD_ENDS[bad](b)
+    calls = {"certify_motion": lambda: checker.certify_motion(a, q),
+             "certify_motion (start)": lambda: checker.certify_motion(q, a),
+             "certified_fraction": lambda: checker.certified_fraction(a, q),
+             "motion_collides": lambda: checker.motion_collides(a, q, 8),
+             "first_collision": lambda: checker.first_collision([a, q]),
+             "depths": lambda: checker.depths([a, q]),
+             "is_valid": lambda: checker.is_valid([a, q])}
+    for name, call in calls.items():
+        before = checker.checks
+        with pytest.raises(InvalidStateError):
+            call()
+            pytest.fail(f"{name} accepted {bad}")
+        assert checker.checks == before, name  # refused before any state was checked
+    if bad in ("None", "text", "6 values", "a batch"):
+        with pytest.raises(InvalidStateError):
+            checker.state_is_valid(q)
+    else:
+        assert checker.state_is_valid(q) is False
+
+
+def test_a_motion_past_the_limits_is_checked_when_asked_for(panda):
+    """check_limits=False (benchmark goals a little past the URDF's limits) still refuses NaN."""
+    checker = ExactChecker(panda, Scene(()))
+    q = panda.sample(64, 0)
+    a = q[checker.is_valid(q)][0]  # no self-collision; joint 1 turns the whole arm, so past is free too
+    past = a.copy()
+    past[0] = panda.upper[0] + 1e-4
+    assert checker.certify_motion(a, past, check_limits=False).valid
+    with pytest.raises(ArmfilterError, match="outside its limits"):
+        checker.certify_motion(a, past)
+    with pytest.raises(ArmfilterError, match="non-finite"):
+        checker.certify_motion(a, [np.nan, *past[1:]], check_limits=False)
+    with pytest.raises(ArmfilterError, match="n .* must be a positive integer"):
+        checker.motion_collides(a, past, 0, check_limits=False)
+
+
+@pytest.mark.parametrize("field, value", [("size", [1e100, 1, 1]), ("size", [1e308, 1e308, 1e308]),
+                                          ("size", [100.5, 1, 1]), ("position", [0, 0, 1e100])])
+def test_obstacles_beyond_the_sane_range_are_refused(tmp_path, field, value):
+    from armfilter.scene import MAX_OBSTACLE_DISTANCE, MAX_OBSTACLE_SIZE
+
+    box = {"kind": "box", "size": [1, 1, 1], "position": [0, 0, 0], field: value}
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps({"obstacles": [box]}))
+    limit = MAX_OBSTACLE_SIZE if field == "size" else MAX_OBSTACLE_DISTANCE
+    with pytest.raises(SceneFormatError, match=f"{field} must .*{limit:g} m"):
+        Scene.load(path)
+    moveit = {"world": {"collision_objects": [{"id": "big", "primitives": [{"type": "box", "dimensions": box["size"]}],
+                                               "primitive_poses": [{"position": box["position"],
+                                                                    "orientation": [0, 0, 0, 1]}]}]}}
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(moveit))
+    with pytest.raises(SceneFormatError, match=f"{path}.*{field} must"):
+        Scene.from_moveit(path)
+
+
+def test_the_largest_box_allowed_is_checked_correctly(panda):
+    """A 100 m box around the robot: every state collides (a 1e100 box was silently ignored)."""
+    from armfilter.scene import MAX_OBSTACLE_SIZE, Obstacle
+
+    size = (MAX_OBSTACLE_SIZE,) * 3
+    with ExactChecker(panda, Scene((Obstacle("box", size, (0.0, 0.0, 0.0)),))) as checker:
+        q = panda.sample(64, 5)
+        assert not checker.is_valid(q).any() and (checker.depths(q) > 0).any(axis=1).all()
+
+
+@pytest.mark.parametrize("command", [
+    ["check", "--states", "8", "--json", "/proc/armfilter-x.json"],
+    ["demo", "--seeds", "1", "--out", "/proc/armfilter-x.png"],
+    ["evaluate", "--scenes", "{data}", "--json", "/proc/armfilter-x.json"],
+    ["export-raw", "--data", "{data}", "--out", "/proc/armfilter-x.bin"],
+    ["show-voxels", "--out", "/proc/armfilter-x.png"],
+    ["generate", "--envs", "1", "--states", "4", "--out", "/proc/armfilter-x"],
+])
+def test_outputs_that_cannot_take_a_file_are_refused_before_the_work(command, dataset):
+    out = cli(*[a.format(data=dataset) for a in command])
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.startswith("armfilter: error: cannot write /proc/armfilter-x"), out.stderr
+    assert "/proc does not take new files" in out.stderr and out.stdout == ""
+
+
+def test_a_file_output_in_a_missing_folder_is_refused_and_nothing_is_created(tmp_path):
+    missing = tmp_path / "no_such_folder"
+    out = cli("show-voxels", "--out", str(missing / "v.png"))
+    assert out.returncode == 2 and f"the folder {missing} does not exist" in out.stderr
+    assert not missing.exists()
+
+
+def test_evaluate_refuses_a_threshold_that_is_not_a_finite_number():
+    for value in ("nan", "inf"):
+        out = cli("evaluate", "--scenes", ".", "--threshold", value)
+        assert out.returncode == 2 and "--threshold: must be a finite number" in out.stderr
+
+
+def test_train_with_a_damaged_shard_fails_before_the_first_step(dataset, tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    for p in dataset.iterdir():
+        (data / p.name).write_bytes(p.read_bytes())
+    damaged = data / shard_name(2)
+    damaged.write_bytes(damaged.read_bytes()[:-100] + bytes(100))
+    run = tmp_path / "run"
+    out = cli("train", "--data", str(data), "--out", str(run), "--epochs", "1")
+    assert out.returncode == 2 and "do not match the manifest" in out.stderr and shard_name(2) in out.stderr
+    assert "epoch" not in out.stdout and not run.exists()
+
+
+def test_a_dataset_folder_reused_with_another_config_names_the_fields(dataset):
+    with pytest.raises(ArmfilterError) as e:
+        generate(GenerationConfig("panda", envs=3, states=64, seed=7), dataset, progress=False)
+    message = str(e.value)
+    assert "states: 32 there, 64 asked" in message and "seed: 0 there, 7 asked" in message
+    assert "envs" not in message and "workspace" not in message  # only what differs
+
+
+def test_check_times_warm_calls(monkeypatch, tmp_path, capsys):
+    """The reported speed is not the first call's (which loads the compiled kernels)."""
+    calls = []
+    original = ExactChecker.depths
+
+    def counting(self, q, check_limits=True):
+        calls.append(len(q))
+        return original(self, q, check_limits)
+
+    monkeypatch.setattr(ExactChecker, "depths", counting)
+    assert main(["check", "--states", "64", "--json", str(tmp_path / "r.json")]) == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert len(calls) >= 4 and "warm" in report["exact_timing"]  # one call for the answer, three timed
+    assert "warm calls" in capsys.readouterr().out
+
+
+def test_every_command_line_default_is_shown_and_train_defaults_to_the_shipped_head():
+    import argparse
+
+    from armfilter.cli import build_parser
+
+    commands = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices
+    for name, command in commands.items():
+        text = command.format_help()
+        for action in command._actions:
+            if action.option_strings and action.default not in (None, False, argparse.SUPPRESS):
+                shown = " ".join(map(str, action.default)) if isinstance(action.default, list) else str(action.default)
+                assert f"default: {action.default}" in " ".join(text.split()) or shown in text, (name, action.dest)
+    assert commands["train"].parse_args(["--data", "d", "--out", "o"]).arch == "mlp"
+    shipped = {read_checkpoint(p)["net"]["head"] for p in (REPO / "armfilter" / "models").glob("*.pt")}
+    assert shipped == {"mlp"}
+
+
+def test_the_demo_plans_and_draws_every_mode():
+    from planners.demo import DEMO_MODES
+    from planners.setup import MODES
+
+    assert set(DEMO_MODES) == set(MODES)
+
+
+@pytest.mark.parametrize("mode", ["exact", "prefilter", "lazy", "lazy+prefilter", "exact-default"])
+def test_a_seeded_run_repeats_its_path_and_counts(panda, mode):
+    """The hand-over to the network is by work done (motions), not by the clock: the same seed
+    gives the same path, exact checks and predictions (a fresh checker each time)."""
+    prefilter = Prefilter.load("panda", robot=panda)
+    runs = [plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, seed=0, timeout=20,
+                 checker=ExactChecker(panda, DEMO_SCENE)) for _ in range(2)]
+    assert runs[0].solved and runs[1].solved
+    assert np.array_equal(runs[0].path, runs[1].path)
+    assert runs[0].exact_checks == runs[1].exact_checks and runs[0].network_states == runs[1].network_states
+    assert runs[0].fell_back == runs[1].fell_back and runs[0].pruned == runs[1].pruned

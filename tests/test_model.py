@@ -52,7 +52,7 @@ def test_closed_form_bases_and_gradients_equal_cox_de_boor(order):
         assert torch.allclose(a, b, atol=1e-4 * max(1.0, float(b.abs().max())))
 
 
-@pytest.mark.parametrize("config", [NetConfig(), NetConfig(head="mlp"), NetConfig(grid_size=5, spline_order=3)],
+@pytest.mark.parametrize("config", [NetConfig(head="kan"), NetConfig(head="mlp"), NetConfig(head="kan", grid_size=5, spline_order=3)],
                          ids=["kan", "mlp", "kan-5-3"])
 def test_fast_path_equals_training_path(features, config):
     torch.manual_seed(0)

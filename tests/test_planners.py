@@ -249,7 +249,8 @@ def test_demo_problem_is_valid_and_the_demo_runs(panda, tmp_path):
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     for mode in DEMO_MODES:
-        assert mode in out.stdout
+        assert f"\n{mode} " in out.stdout
+    assert f"({len(DEMO_MODES)} modes)" in out.stdout  # each mode's path drawn
     assert (tmp_path / "d.png").stat().st_size > 20_000
 
 
