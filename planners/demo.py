@@ -66,8 +66,10 @@ def run(args) -> int:
               f"{np.median([r.exact_checks for r in results]):13.0f} {np.median([r.network_seconds for r in results]):10.3f} "
               f"{f'{valid}/{len(solved)} valid':>15s}")
         if solved:
-            drawn[f"{mode} (seed 0)" if results[0].solved else mode] = (
-                robot.fk(solved[0].path, reference=False)[:, :, :3], robot.fk(densify(solved[0].path))[:, -1, :3])
+            seed = next(i for i, r in enumerate(results) if r.solved)
+            first = results[seed]
+            label = f"{mode}, seed {seed}" + ("" if first.dense_check.valid else ": penetrates")
+            drawn[label] = (robot.fk(first.path, reference=False)[:, :, :3], robot.fk(densify(first.path))[:, -1, :3])
     if drawn:
         scene_with_paths(DEMO_SCENE, drawn, args.out, title="each mode's path: the hand (red), the arm at the waypoints")
         print(f"wrote {args.out} ({len(drawn)} modes)")
