@@ -1,17 +1,20 @@
 """armfilter: a learned per-link collision-depth pre-filter for OMPL motion planning.
 
-Submodules are imported when first used (`import armfilter.scene` needs numpy only), so the
-names below load armfilter.robot (and torch) on first access.
+The package's parts follow the data flow: robots -> scenes -> exact -> network -> data ->
+training (util: helpers; cli and figures on top). The names below are what a user needs; each
+loads its subpackage on first access (`import armfilter.scenes` needs numpy only).
 """
 from importlib import import_module
 
 __version__ = "0.1.0"
-__all__ = ["ArmfilterError", "Body", "InvalidStateError", "Robot", "UnknownRobotError", "__version__"]
-_LAZY = {"Body": "robot", "InvalidStateError": "robot", "Robot": "robot", "UnknownRobotError": "robot",
-         "ArmfilterError": "errors"}
+_LAZY = {"ArmfilterError": "errors", "Body": "robots", "InvalidStateError": "robots", "Robot": "robots",
+         "UnknownRobotError": "robots", "from_urdf": "robots", "Obstacle": "scenes", "Scene": "scenes",
+         "SceneFormatError": "scenes", "ExactChecker": "exact", "Prefilter": "network",
+         "CheckpointError": "network", "LayoutMismatchError": "network"}
+__all__ = sorted(_LAZY) + ["__version__"]
 
 
 def __getattr__(name: str):
     if name in _LAZY:
-        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        return getattr(import_module(f"armfilter.{_LAZY[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

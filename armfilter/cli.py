@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .depth import DEFAULT_CLEARANCE
-from .errors import ArmfilterError
+from armfilter.exact.depth import DEFAULT_CLEARANCE
+from armfilter.errors import ArmfilterError
 
 
 def positive_int(text: str) -> int:
@@ -46,8 +46,8 @@ def finite_float(text: str) -> float:
 
 
 def cmd_robots(args) -> int:
-    from .builtin_robots import MissingExtraError
-    from .robot import Robot
+    from armfilter.robots.builtin import MissingExtraError
+    from armfilter.robots.model import Robot
 
     for name in Robot.builtin_names():
         try:
@@ -67,20 +67,22 @@ def cmd_robots(args) -> int:
 
 def load_scene(spec: str | None, seed: int):
     """A scene from a file (.json, or MoveIt .yaml) or, without one, the paper's generator."""
-    from .scene import Scene
+    from armfilter.scenes.scene import Scene
 
     if spec is None:
         return Scene.random(seed)
     path = Path(spec)
     if path.suffix in (".yaml", ".yml"):
-        return Scene.from_moveit(path)
+        from armfilter.scenes.moveit import read_scene
+
+        return read_scene(path)
     return Scene.load(path)
 
 
 def cmd_check(args) -> int:
-    from .exact import ExactChecker
-    from .robot import Robot
-    from .timing import median_seconds
+    from armfilter.exact.checker import ExactChecker
+    from armfilter.robots.model import Robot
+    from armfilter.util.timing import median_seconds
 
     robot = Robot.load(args.robot)
     scene = load_scene(args.scene, args.seed)
@@ -112,7 +114,7 @@ def cmd_check(args) -> int:
     print(f"  exact check (depths): {report['exact_us_per_state']:.1f} us/state; "
           f"batched FK: {report['fk_us_per_state']:.2f} us/state (batch {len(q)}, warm calls, medians)")
     if args.json:
-        from .io import write_json
+        from armfilter.util.io import write_json
 
         write_json(args.json, report)
         print(f"  wrote {args.json}")
@@ -120,10 +122,10 @@ def cmd_check(args) -> int:
 
 
 def cmd_show_voxels(args) -> int:
-    from .features import FeatureBuilder
-    from .figures import show_voxels
-    from .robot import Robot
-    from .voxels import VoxelGrid
+    from armfilter.network.features import FeatureBuilder
+    from armfilter.figures import show_voxels
+    from armfilter.robots.model import Robot
+    from armfilter.network.voxels import VoxelGrid
 
     robot = Robot.load(args.robot)
     if args.body not in robot.body_names:
@@ -148,8 +150,8 @@ def cmd_show_voxels(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from .data import PRESETS, GenerationConfig, generate, print_summary
-    from .scene_families import parse_mix
+    from armfilter.data.generation import PRESETS, GenerationConfig, generate, print_summary
+    from armfilter.scenes.families import parse_mix
 
     preset = PRESETS[args.preset]
     config = GenerationConfig(args.robot, args.envs or preset["envs"], args.states or preset["states"], args.seed,
@@ -165,7 +167,7 @@ def cmd_generate(args) -> int:
 
 
 def cmd_export_raw(args) -> int:
-    from .dataset import Dataset, export_raw
+    from armfilter.data.dataset import Dataset, export_raw
 
     dataset = Dataset(args.data)
     envs = dataset.envs if args.split == "all" else dataset.split(seed=args.split_seed)[args.split == "test"]
@@ -175,8 +177,8 @@ def cmd_export_raw(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from .model import NetConfig
-    from .train import TrainConfig, train
+    from armfilter.network.model import NetConfig
+    from armfilter.training.train import TrainConfig, train
 
     net = NetConfig(head=args.arch, grid_size=args.grid_size, spline_order=args.spline_order,
                     projection=args.widths[0], widths=tuple(args.widths))
@@ -190,14 +192,14 @@ def cmd_train(args) -> int:
 def cmd_evaluate(args) -> int:
     import torch
 
-    from .evaluate import report
-    from .prefilter import Prefilter
+    from armfilter.training.evaluate import report
+    from armfilter.network.prefilter import Prefilter
 
     prefilter = Prefilter.load(args.model, precision=args.precision)
     bodies = prefilter.robot.body_names
     results = {"model": str(args.model), "precision": prefilter.precision}
     if args.data:
-        from .dataset import Dataset
+        from armfilter.data.dataset import Dataset
 
         data = Dataset(args.data, robot=prefilter.robot)
         envs = data.envs if args.split == "all" else data.split(seed=args.split_seed)[args.split == "test"]
@@ -209,7 +211,7 @@ def cmd_evaluate(args) -> int:
         results["dataset"] = {"folder": str(args.data), "split": args.split, "environments": len(envs),
                               **report(np.concatenate(preds), np.concatenate(labels), bodies, args.threshold)}
     if args.scenes:
-        from .exact import ExactChecker
+        from armfilter.exact.checker import ExactChecker
 
         paths = sorted(Path(args.scenes).rglob("scene*.yaml"))
         if not paths:
@@ -236,8 +238,8 @@ def cmd_evaluate(args) -> int:
             deep = [b for b in r["by_depth"] if b["kind"] == "depth" and b["from_m"] >= 0.01][0]
             print(f"  colliding links deeper than 1 cm ({deep['share']:.1%} of them): recall {deep['flagged']:.2%}")
     if args.json:
-        from .figures import confusion_matrices, threshold_sweep
-        from .io import write_json
+        from armfilter.figures import confusion_matrices, threshold_sweep
+        from armfilter.util.io import write_json
 
         write_json(args.json, results)
         stem = str(Path(args.json).with_suffix(""))
@@ -281,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", choices=["local", "ray"], default="local")
     p.add_argument("--scenes", default="paper", metavar="MIX",
                    help="scene families and shares, e.g. paper=0.4,shelf=0.2,table=0.2,bin=0.2 "
-                        "(armfilter.scene_families; default: the paper's random scenes only)")
+                        "(armfilter.scenes.families; default: the paper's random scenes only)")
     p.add_argument("--voxel-clearance", type=float, default=DEFAULT_CLEARANCE, metavar="METRES",
                    help="voxel values keep probe distances up to this far from obstacles, farther reads "
                         f"-METRES (default {DEFAULT_CLEARANCE}: the paper's); recorded in the feature layout")
@@ -351,7 +353,7 @@ def add_plugin_commands(sub) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Refused input (armfilter's own errors, a missing input file) is one line on stderr and
     exit status 2; anything else is a bug and shows its traceback."""
-    from .io import check_output
+    from armfilter.util.io import check_output
 
     args = build_parser().parse_args(argv)
     try:

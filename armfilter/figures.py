@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import write_atomic
-from .scene import Obstacle, Scene
+from armfilter.util.io import write_atomic
+from armfilter.scenes.scene import Obstacle, Scene
 
 
 def _pyplot():

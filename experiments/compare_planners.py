@@ -19,11 +19,11 @@ from pathlib import Path
 import planners
 from armfilter import Robot
 from armfilter.errors import ArmfilterError
-from armfilter.exact import ExactChecker
-from armfilter.io import write_atomic
-from armfilter.machine import this_machine
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene
+from armfilter.exact.checker import ExactChecker
+from armfilter.util.io import write_atomic
+from armfilter.util.machine import this_machine
+from armfilter.network.prefilter import Prefilter
+from armfilter.scenes.scene import Scene
 from experiments.ompl_log import logs_to_sqlite
 from experiments.run_statistics import time_statistics
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems

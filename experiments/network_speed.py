@@ -13,9 +13,9 @@ import sys
 
 import torch
 
-from armfilter.io import write_atomic, write_json
-from armfilter.model import CollisionDepthNet, FastNet, NetConfig
-from armfilter.timing import median_seconds
+from armfilter.util.io import write_atomic, write_json
+from armfilter.network.model import CollisionDepthNet, FastNet, NetConfig
+from armfilter.util.timing import median_seconds
 
 ARCHITECTURES = {
     "kan-paper (grid 4, order 2)": NetConfig(head="kan"),

@@ -17,10 +17,10 @@ import numpy as np
 import torch
 
 from armfilter import Robot
-from armfilter.features import FeatureBuilder
-from armfilter.io import write_atomic, write_json
-from armfilter.scene import Scene
-from armfilter.voxels import VoxelGrid
+from armfilter.network.features import FeatureBuilder
+from armfilter.util.io import write_atomic, write_json
+from armfilter.scenes.scene import Scene
+from armfilter.network.voxels import VoxelGrid
 
 
 def distance_beyond_patches(builder: FeatureBuilder, q: np.ndarray) -> list[np.ndarray]:

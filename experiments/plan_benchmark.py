@@ -21,13 +21,13 @@ import numpy as np
 
 import planners
 from armfilter import Robot
-from armfilter.exact import ExactChecker
-from armfilter.io import write_atomic, write_json
-from armfilter.machine import this_machine
-from armfilter.paths import max_penetration
-from armfilter.moveit import read_request
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene
+from armfilter.exact.checker import ExactChecker
+from armfilter.util.io import write_atomic, write_json
+from armfilter.util.machine import this_machine
+from armfilter.exact.paths import max_penetration
+from armfilter.scenes.moveit import read_request, read_scene
+from armfilter.network.prefilter import Prefilter
+from armfilter.scenes.scene import Scene
 from experiments.run_statistics import time_statistics
 
 DEFAULT_PROBLEMS = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
@@ -61,7 +61,7 @@ def mbm_problems(root: Path, families: list[str] | None, ids: list[int], robot: 
             scene_path = root / fam / f"scene{i:04d}.yaml"
             if scene_path.is_file():
                 request = read_request(root / fam / f"request{i:04d}.yaml", robot.joint_names)
-                yield fam, i, Scene.from_moveit(scene_path), request.start, request.goal
+                yield fam, i, read_scene(scene_path), request.start, request.goal
 
 
 def random_problems(robot: Robot, n: int, seed: int):
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
     parser.add_argument("--guarantee", choices=["continuous", "discrete"], default="continuous",
-                        help="what the safe modes certify (armfilter.paths.GUARANTEES)")
+                        help="what the safe modes certify (armfilter.exact.paths.GUARANTEES)")
     parser.add_argument("--model", default="panda")
     parser.add_argument("--threshold", type=float,
                         help="metres: the depth above which the network modes take a state as colliding "

@@ -16,12 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from armfilter.exact import ExactChecker
-from armfilter.io import write_atomic, write_json
-from armfilter.machine import this_machine
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene
-from armfilter.timing import median_seconds
+from armfilter.exact.checker import ExactChecker
+from armfilter.util.io import write_atomic, write_json
+from armfilter.util.machine import this_machine
+from armfilter.network.prefilter import Prefilter
+from armfilter.scenes.scene import Scene
+from armfilter.scenes.moveit import read_scene
+from armfilter.util.timing import median_seconds
 from experiments.plan_benchmark import DEFAULT_PROBLEMS
 
 
@@ -43,7 +44,7 @@ def main(argv=None) -> int:
     machine = this_machine().describe(threads=args.threads, precision="float32 (reference: " + args.precision + ")")
     print(machine)
     print(f"model {args.model} ({robot.name})")
-    scene = Scene.from_moveit(args.scene) if Path(args.scene).is_file() else Scene.random(0)
+    scene = read_scene(args.scene) if Path(args.scene).is_file() else Scene.random(0)
     prefilter.set_scene(scene)
     prefilter.warm_up(max(8192, max(args.batch)))
     rows = []

@@ -14,10 +14,10 @@ import numpy as np
 import torch
 
 from armfilter import Robot
-from armfilter.exact import ExactChecker
-from armfilter.io import write_json
-from armfilter.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
-from armfilter.timing import median_seconds
+from armfilter.exact.checker import ExactChecker
+from armfilter.util.io import write_json
+from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
+from armfilter.util.timing import median_seconds
 
 
 def main(argv=None) -> int:

@@ -22,9 +22,9 @@ import numpy as np
 
 import planners
 from armfilter import Robot
-from armfilter.exact import ExactChecker
-from armfilter.io import write_json
-from armfilter.machine import this_machine
+from armfilter.exact.checker import ExactChecker
+from armfilter.util.io import write_json
+from armfilter.util.machine import this_machine
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 from planners import ompl_compat as oc
 from planners.motion import StepMotionValidator

@@ -6,7 +6,7 @@ threshold, validation and test metrics recorded in the checkpoint.
 
 --validation is `armfilter evaluate --split all` on a dataset generated apart from the training
 data (another --seed: other scenes); the threshold the planner modes use is chosen there by
-armfilter.evaluate.choose_threshold (the largest state recall with at most FREE_FLAG_LIMIT of the
+armfilter.training.evaluate.choose_threshold (the largest state recall with at most FREE_FLAG_LIMIT of the
 free states flagged), never on the test data that the recorded metrics come from.
 """
 from __future__ import annotations
@@ -17,11 +17,11 @@ import sys
 from pathlib import Path
 
 from armfilter import Robot
-from armfilter.checkpoint import load_model, read_checkpoint, save_model
-from armfilter.evaluate import FREE_FLAG_LIMIT
-from armfilter.features import FeatureLayout
+from armfilter.network.checkpoint import load_model, read_checkpoint, save_model
+from armfilter.training.evaluate import FREE_FLAG_LIMIT
+from armfilter.network.features import FeatureLayout
 
-PACKAGE_MODELS = Path(__file__).resolve().parents[1] / "armfilter" / "models"
+PACKAGE_MODELS = Path(__file__).resolve().parents[1] / "armfilter" / "network" / "models"
 
 
 def headline(report: dict) -> dict:
@@ -40,7 +40,7 @@ def sweep_row(report: dict, threshold: float) -> dict:
 
 
 def dataset_seed(folder: str) -> int:
-    from armfilter.dataset import Dataset
+    from armfilter.data.dataset import Dataset
 
     return Dataset(folder).manifest["config"]["seed"]
 
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     parser.add_argument("--validation", required=True,
                         help="armfilter evaluate --split all --json output on a dataset generated with another seed")
     parser.add_argument("--precision", choices=["float32", "bfloat16"], default="float32")
-    parser.add_argument("--out", help="default: armfilter/models/<robot>.pt")
+    parser.add_argument("--out", help="default: armfilter/network/models/<robot>.pt")
     args = parser.parse_args(argv)
     evaluation = json.loads(Path(args.eval).read_text())
     validation = json.loads(Path(args.validation).read_text())["dataset"]

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from armfilter.scene import Obstacle, Scene
+from armfilter.scenes.scene import Obstacle, Scene
 
 DEMO_SCENE = Scene((
     Obstacle("box", (0.8, 1.2, 0.04), (0.65, 0.0, 0.18), name="table"),
@@ -35,17 +35,17 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from armfilter import Robot
-    from armfilter.exact import ExactChecker
+    from armfilter.exact.checker import ExactChecker
     from armfilter.figures import scene_with_paths
-    from armfilter.paths import densify
-    from armfilter.prefilter import Prefilter
+    from armfilter.exact.paths import densify
+    from armfilter.network.prefilter import Prefilter
 
     from .setup import plan
 
     robot = Robot.load("panda")
     prefilter = Prefilter.load("panda", robot=robot)
     checker = ExactChecker(robot, DEMO_SCENE)
-    from armfilter.machine import this_machine
+    from armfilter.util.machine import this_machine
 
     print(this_machine().describe(threads=prefilter.threads, precision=prefilter.PREDICT_PRECISION))
     print(f"Panda, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): hand from the lower to the "

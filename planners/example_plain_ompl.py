@@ -5,7 +5,7 @@ validator and the pre-filter sampler in an og.SimpleSetup, on a MotionBenchMaker
 
 Without arguments it plans bookshelf_small problem 1 from ../shared/mbm/panda (or
 $ARMFILTER_MBM), or the built-in demo shelf problem when those files are absent. The found
-path is checked with the exact continuous gate (armfilter.paths.check_path) before it is
+path is checked with the exact continuous gate (armfilter.exact.paths.check_path) before it is
 reported. Exit status 0 when a certified path was found, 1 when not.
 """
 from __future__ import annotations
@@ -20,11 +20,10 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from armfilter import Robot
-from armfilter.exact import ExactChecker
-from armfilter.moveit import read_request
-from armfilter.paths import check_path
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene
+from armfilter.exact.checker import ExactChecker
+from armfilter.scenes.moveit import read_request, read_scene
+from armfilter.exact.paths import check_path
+from armfilter.network.prefilter import Prefilter
 from planners import CertifiedMotionValidator, ExactValidityChecker, PrefilterSampler
 
 MBM = Path(os.environ.get("ARMFILTER_MBM", Path(__file__).resolve().parents[2] / "shared" / "mbm" / "panda"))
@@ -41,7 +40,7 @@ def problem(robot: Robot, argv: list[str]):
 
         return DEMO_SCENE, DEMO_START, DEMO_GOAL
     request = read_request(request_file, robot.joint_names)  # a MotionRequest: start, goal (arm joints)
-    return Scene.from_moveit(scene_file), request.start, request.goal
+    return read_scene(scene_file), request.start, request.goal
 
 
 def main(argv: list[str]) -> int:

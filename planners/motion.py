@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from armfilter.exact import ExactChecker
-from armfilter.paths import interpolated_states, segment_states
-from armfilter.prefilter import Prefilter
+from armfilter.exact.checker import ExactChecker
+from armfilter.exact.paths import interpolated_states, segment_states
+from armfilter.network.prefilter import Prefilter
 
 from .ompl_compat import MotionValidator, read_state, set_last_valid
 
@@ -14,8 +14,8 @@ class StepMotionValidator(MotionValidator):
     """A motion is valid when every state put on it passes the exact check, all of them in one
     call (ExactChecker.motion_collides or first_collision: box and hull bounds clear most states
     at once; the end first, then coarse to fine). The states: with max_step, those
-    armfilter.paths.segment_states puts on it (no joint moving more than max_step between
-    neighbours, the end included; with armfilter.paths.DENSE_STEP a path made of such motions
+    armfilter.exact.paths.segment_states puts on it (no joint moving more than max_step between
+    neighbours, the end included; with armfilter.exact.paths.DENSE_STEP a path made of such motions
     passes check_path state for state); without, the very states OMPL's DiscreteMotionValidator
     checks (the end and i / n of the way for the space's validSegmentCount n), so the answers,
     and the search, are OMPL's own. The start is taken as valid, as OMPL does.

@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from armfilter.prefilter import Prefilter
+from armfilter.network.prefilter import Prefilter
 
 from .ompl_compat import StateSampler, read_state, write_state
 
@@ -75,7 +75,7 @@ class PrefilterSampler(StateSampler):
     batch of 256 and no segment scoring (segment_points=0: the survivors are queued in the
     order drawn) cost least; the paper's N = 1024 with M = 8 segment points took 2-8x longer
     there (each refill costs more than the exact checks it saves). threshold defaults to the
-    model's (armfilter.evaluate.choose_threshold on validation data).
+    model's (armfilter.training.evaluate.choose_threshold on validation data).
     """
 
     def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 256,

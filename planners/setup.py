@@ -7,12 +7,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armfilter.errors import ArmfilterError
-from armfilter.exact import ExactChecker
-from armfilter.features import require_robot
-from armfilter.paths import DENSE_STEP, GUARANTEES, PathCheck, check_path, path_length
-from armfilter.prefilter import Prefilter
-from armfilter.robot import LIMIT_TOLERANCE, InvalidStateError, Robot
-from armfilter.scene import Scene
+from armfilter.exact.checker import ExactChecker
+from armfilter.network.features import require_robot
+from armfilter.exact.paths import DENSE_STEP, GUARANTEES, PathCheck, check_path, path_length
+from armfilter.network.prefilter import Prefilter
+from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
+from armfilter.scenes.scene import Scene
 
 from . import ompl_compat as oc
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
@@ -151,7 +151,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     for a bad start or goal.
 
     mode: one of MODES. guarantee: what `plan`'s exact gate certifies for the returned path,
-    "continuous" or "discrete" (armfilter.paths.GUARANTEES). search_check: how the exact modes
+    "continuous" or "discrete" (armfilter.exact.paths.GUARANTEES). search_check: how the exact modes
     check motions during the search: "batch" (the states OMPL's DiscreteMotionValidator checks
     at the space's default resolution, as plain OMPL does, in one compiled call per motion:
     OMPL's answers at a fraction of the cost; the gate and repair then make the path safe),
@@ -159,7 +159,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", pla
     apart per joint) or "certified" (CertifiedMotionValidator: every motion passes the
     continuous gate by construction). lazy_threshold: in the lazy modes, a state on a motion
     whose predicted depth is above it is checked exactly (default: the model's threshold,
-    armfilter.evaluate.choose_threshold on validation data; what the network misses, the gate
+    armfilter.training.evaluate.choose_threshold on validation data; what the network misses, the gate
     catches). bounds: (lower, upper) of the box the search samples, inside the joint limits
     (default: the limits).
     sampler_options go to PrefilterSampler (batch, threshold, segment_points, keep,
@@ -235,7 +235,7 @@ class PlanResult:
     pruned: int
     path_length: float | None
     dense_check: PathCheck | None
-    """The exact gate's check of the returned path (armfilter.paths.check_path with the
+    """The exact gate's check of the returned path (armfilter.exact.paths.check_path with the
     setup's guarantee); for "exact-default", a continuous check made for the report only."""
     repaired_segments: int
     fell_back: bool
@@ -332,7 +332,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
          **options) -> PlanResult:
     """Plan, verify the path with the exact gate and repair what fails; the path comes back as
     a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
-    found) returns only paths that pass armfilter.paths.check_path with the setup's guarantee.
+    found) returns only paths that pass armfilter.exact.paths.check_path with the setup's guarantee.
     The lazy modes fall back to an exact search when the network-decided one fails.
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).

@@ -6,7 +6,7 @@ import pybullet as pb
 import pytest
 
 from armfilter import Robot
-from armfilter.builtin_robots import MissingExtraError
+from armfilter.robots.builtin import MissingExtraError
 
 REPO = Path(__file__).resolve().parents[1]
 

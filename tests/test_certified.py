@@ -5,9 +5,10 @@ import torch
 import pybullet as pb
 import pytest
 
-from armfilter.exact import ExactChecker
-from armfilter.motion_bound import body_joint, joint_radii
-from armfilter.scene import Scene
+from armfilter.exact.checker import ExactChecker
+from armfilter.exact.motion_bound import body_joint, joint_radii
+from armfilter.scenes.scene import Scene
+from armfilter.scenes.moveit import read_scene
 from conftest import mbm_dir
 
 
@@ -15,7 +16,7 @@ def scenes(robot):
     out = [Scene.random(3), Scene.random(8)]
     root = mbm_dir()
     if root is not None:
-        out.append(Scene.from_moveit(root / "bookshelf_tall" / "scene0001.yaml"))
+        out.append(read_scene(root / "bookshelf_tall" / "scene0001.yaml"))
     return out
 
 
@@ -63,7 +64,7 @@ def test_box_bounds_never_exceed_pybullet_distances(panda):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_hull_bounds_never_exceed_pybullet_distances_and_are_tight(any_robot, seed):
-    """The convex-hull bound of every pair (armfilter.hulls), refined fully, against pybullet's
+    """The convex-hull bound of every pair (armfilter.exact.hulls), refined fully, against pybullet's
     closest points between the same shapes: never above them, and within a millimetre of them
     (pybullet's 1 mm hull margin is taken off exactly, so the slack is GJK's and the tolerance)."""
     robot = any_robot
@@ -174,7 +175,7 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
     force: no point of a body's box moves farther from its place at q(t0), within
     |t - t0| <= tau, than A tau + B tau^2 / 2; for two bodies a < b, relative to a's frame, with
     the joints after a's. (That the boxes hold the collision geometry is the box-bound test.)"""
-    from armfilter.motion_bound import growth_terms, local_rates
+    from armfilter.exact.motion_bound import growth_terms, local_rates
 
     robot = any_robot
     rng = np.random.default_rng(2)

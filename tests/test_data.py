@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from armfilter.data import MANIFEST, DatasetError, GenerationConfig, generate, shard_name
-from armfilter.dataset import Dataset, export_raw, read_raw
+from armfilter.data.generation import MANIFEST, DatasetError, GenerationConfig, generate, shard_name
+from armfilter.data.dataset import Dataset, export_raw, read_raw
 from armfilter.errors import ArmfilterError
-from armfilter.features import FeatureBuilder, LayoutMismatchError
-from armfilter.shards import ShardError, read_shard, sha256
-from armfilter.voxels import VoxelGrid
+from armfilter.network.features import FeatureBuilder, LayoutMismatchError
+from armfilter.data.shards import ShardError, read_shard, sha256
+from armfilter.network.voxels import VoxelGrid
 
 CONFIG = GenerationConfig("panda", envs=6, states=48, seed=3)
 
@@ -54,7 +54,7 @@ def test_rerun_repairs_only_what_is_broken(reference, tmp_path):
 def test_killed_generation_resumes_to_the_same_dataset(tmp_path):
     config = GenerationConfig("panda", envs=24, states=48, seed=5)
     killed, complete = tmp_path / "killed", tmp_path / "complete"
-    code = ("from armfilter.data import GenerationConfig, generate\n"
+    code = ("from armfilter.data.generation import GenerationConfig, generate\n"
             f"generate(GenerationConfig('panda', envs={config.envs}, states={config.states}, seed={config.seed}), "
             f"{str(killed)!r}, workers=2, progress=False)\n")
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
@@ -98,7 +98,7 @@ def test_reader_equals_feature_builder_from_scratch(reference, panda):
 
 
 def test_labels_equal_the_exact_checker(reference, panda):
-    from armfilter.exact import ExactChecker
+    from armfilter.exact.checker import ExactChecker
 
     shard = read_shard(reference / shard_name(0))
     with ExactChecker(panda, shard.scene) as checker:

@@ -6,8 +6,8 @@ import pytest
 DEPTH_TOLERANCE = 2e-4
 
 from armfilter import InvalidStateError
-from armfilter.exact import FREE_DEPTH, ExactChecker
-from armfilter.scene import Obstacle, Scene
+from armfilter.exact.checker import FREE_DEPTH, ExactChecker
+from armfilter.scenes.scene import Obstacle, Scene
 from conftest import closest_point_depths
 
 

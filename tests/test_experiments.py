@@ -34,9 +34,9 @@ def test_exact_primitives_tiny(tmp_path):
 def test_patch_coverage_against_the_feature_vectors_origins(any_robot, tmp_path):
     """Distances beyond each patch, recomputed from the patch origins the network is given and
     the bodies' poses as quaternions; the reference point itself is always deep inside."""
-    from armfilter.features import FeatureBuilder
-    from armfilter.scene import Scene
-    from armfilter.voxels import VoxelGrid
+    from armfilter.network.features import FeatureBuilder
+    from armfilter.scenes.scene import Scene
+    from armfilter.network.voxels import VoxelGrid
 
     builder = FeatureBuilder(any_robot, VoxelGrid(any_robot, Scene(())))
     q = any_robot.sample(40, 9)
@@ -104,7 +104,7 @@ def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
     """The timed run is plan(mode="exact"): the same exact checks, search and gate; its parts add up."""
     import planners
     from armfilter import Robot
-    from armfilter.exact import ExactChecker
+    from armfilter.exact.checker import ExactChecker
 
     robot = Robot.load("panda")
     family, i, scene, start, goal = next(plan_benchmark.mbm_problems(mbm_dir(), ["table_under_pick"], [1], robot))
@@ -130,12 +130,12 @@ def test_ship_model_takes_the_threshold_from_validation_data(tmp_path):
     import torch
 
     from armfilter.cli import main as cli
-    from armfilter.data import GenerationConfig, generate
-    from armfilter.dataset import Dataset
-    from armfilter.evaluate import FREE_FLAG_LIMIT, SWEEP
-    from armfilter.model import NetConfig
-    from armfilter.prefilter import Prefilter
-    from armfilter.train import TrainConfig, train
+    from armfilter.data.generation import GenerationConfig, generate
+    from armfilter.data.dataset import Dataset
+    from armfilter.training.evaluate import FREE_FLAG_LIMIT, SWEEP
+    from armfilter.network.model import NetConfig
+    from armfilter.network.prefilter import Prefilter
+    from armfilter.training.train import TrainConfig, train
 
     generate(GenerationConfig("panda", envs=5, states=256, seed=1), tmp_path / "train", progress=False)
     generate(GenerationConfig("panda", envs=3, states=256, seed=2), tmp_path / "val", progress=False)

@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from armfilter.checkpoint import save_model
-from armfilter.exact import FREE_DEPTH
-from armfilter.fastpath import PARALLEL_FROM, _matmul_serial, gelu_
-from armfilter.features import FeatureLayout, LayoutMismatchError
-from armfilter.model import CollisionDepthNet, NetConfig
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene
-from armfilter.voxels import VoxelGrid
+from armfilter.network.checkpoint import save_model
+from armfilter.exact.checker import FREE_DEPTH
+from armfilter.network.fastpath import PARALLEL_FROM, _matmul_serial, gelu_
+from armfilter.network.features import FeatureLayout, LayoutMismatchError
+from armfilter.network.model import CollisionDepthNet, NetConfig
+from armfilter.network.prefilter import Prefilter
+from armfilter.scenes.scene import Scene
+from armfilter.scenes.moveit import read_scene
+from armfilter.network.voxels import VoxelGrid
 from conftest import mbm_dir
 
 
@@ -21,7 +22,7 @@ def scenes():
     out = [Scene.random(3), Scene.random(8)]
     root = mbm_dir()
     if root is not None:
-        out.append(Scene.from_moveit(root / "bookshelf_tall" / "scene0001.yaml"))
+        out.append(read_scene(root / "bookshelf_tall" / "scene0001.yaml"))
     return out
 
 

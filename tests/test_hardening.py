@@ -11,19 +11,20 @@ import pytest
 import torch
 import yaml
 
-from armfilter.checkpoint import CheckpointError, read_checkpoint
+from armfilter.network.checkpoint import CheckpointError, read_checkpoint
 from armfilter.cli import main
-from armfilter.data import GenerationConfig, generate, shard_name
+from armfilter.data.generation import GenerationConfig, generate, shard_name
 from armfilter.errors import ArmfilterError
-from armfilter.exact import ExactChecker
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene, SceneFormatError
+from armfilter.exact.checker import ExactChecker
+from armfilter.network.prefilter import Prefilter
+from armfilter.scenes.scene import Scene, SceneFormatError
+from armfilter.scenes.moveit import read_scene
 from conftest import REPO
 from experiments.run_statistics import time_statistics
 from planners import make_setup, plan
 from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 
-SHIPPED = REPO / "armfilter" / "models" / "panda.pt"
+SHIPPED = REPO / "armfilter" / "network" / "models" / "panda.pt"
 
 
 def cli(*args):
@@ -258,7 +259,7 @@ def test_fuzz_malformed_scene_files_get_only_scene_format_errors(tmp_path):
             path = tmp_path / f"s{k}{suffix}"
             path.write_text(text)
             try:
-                scene = Scene.load(path) if suffix == ".json" else Scene.from_moveit(path)
+                scene = Scene.load(path) if suffix == ".json" else read_scene(path)
             except SceneFormatError as e:
                 assert str(path) in str(e) or "obstacle" in str(e)
                 outcomes["refused"] += 1
@@ -272,13 +273,13 @@ def test_fuzz_malformed_scene_files_get_only_scene_format_errors(tmp_path):
             path = tmp_path / f"raw{k}{suffix}"
             path.write_bytes(raw)
             with pytest.raises(SceneFormatError):
-                Scene.load(path) if suffix == ".json" else Scene.from_moveit(path)
+                Scene.load(path) if suffix == ".json" else read_scene(path)
             outcomes["refused"] += 1
     assert sum(outcomes.values()) >= 200 and outcomes["refused"] >= 150
 
 
 def test_fuzz_malformed_states_get_only_invalid_state_errors_or_false(panda):
-    from armfilter.robot import InvalidStateError
+    from armfilter.robots.model import InvalidStateError
 
     checker = ExactChecker(panda, Scene.random(1))
     prefilter = Prefilter.load("panda", robot=panda)
@@ -324,7 +325,7 @@ BAD_ENDS = {"nan": lambda q: [np.nan, *q[1:]], "inf": lambda q: [*q[:3], np.inf,
 
 @pytest.mark.parametrize("bad", sorted(BAD_ENDS))
 def test_every_checker_entry_point_refuses_a_bad_state_before_any_work(panda, bad):
-    from armfilter.robot import InvalidStateError
+    from armfilter.robots.model import InvalidStateError
 
     checker = ExactChecker(panda, Scene(()))  # empty scene: a motion nobody checked would be "valid"
     a, b = panda.sample(2, 0).tolist()
@@ -368,7 +369,7 @@ def test_a_motion_past_the_limits_is_checked_when_asked_for(panda):
 @pytest.mark.parametrize("field, value", [("size", [1e100, 1, 1]), ("size", [1e308, 1e308, 1e308]),
                                           ("size", [100.5, 1, 1]), ("position", [0, 0, 1e100])])
 def test_obstacles_beyond_the_sane_range_are_refused(tmp_path, field, value):
-    from armfilter.scene import MAX_OBSTACLE_DISTANCE, MAX_OBSTACLE_SIZE
+    from armfilter.scenes.scene import MAX_OBSTACLE_DISTANCE, MAX_OBSTACLE_SIZE
 
     box = {"kind": "box", "size": [1, 1, 1], "position": [0, 0, 0], field: value}
     path = tmp_path / "scene.json"
@@ -382,12 +383,12 @@ def test_obstacles_beyond_the_sane_range_are_refused(tmp_path, field, value):
     path = tmp_path / "scene.yaml"
     path.write_text(yaml.safe_dump(moveit))
     with pytest.raises(SceneFormatError, match=f"{path}.*{field} must"):
-        Scene.from_moveit(path)
+        read_scene(path)
 
 
 def test_the_largest_box_allowed_is_checked_correctly(panda):
     """A 100 m box around the robot: every state collides (a 1e100 box was silently ignored)."""
-    from armfilter.scene import MAX_OBSTACLE_SIZE, Obstacle
+    from armfilter.scenes.scene import MAX_OBSTACLE_SIZE, Obstacle
 
     size = (MAX_OBSTACLE_SIZE,) * 3
     with ExactChecker(panda, Scene((Obstacle("box", size, (0.0, 0.0, 0.0)),))) as checker:
@@ -473,7 +474,7 @@ def test_every_command_line_default_is_shown_and_train_defaults_to_the_shipped_h
                 shown = " ".join(map(str, action.default)) if isinstance(action.default, list) else str(action.default)
                 assert f"default: {action.default}" in " ".join(text.split()) or shown in text, (name, action.dest)
     assert commands["train"].parse_args(["--data", "d", "--out", "o"]).arch == "mlp"
-    shipped = {read_checkpoint(p)["net"]["head"] for p in (REPO / "armfilter" / "models").glob("*.pt")}
+    shipped = {read_checkpoint(p)["net"]["head"] for p in (REPO / "armfilter" / "network" / "models").glob("*.pt")}
     assert shipped == {"mlp"}
 
 

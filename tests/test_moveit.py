@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from armfilter import InvalidStateError
-from armfilter.exact import ExactChecker
-from armfilter.moveit import read_request
-from armfilter.scene import Scene, SceneFormatError
+from armfilter.exact.checker import ExactChecker
+from armfilter.scenes.moveit import read_request, read_scene
+from armfilter.scenes.scene import SceneFormatError
 from conftest import mbm_dir
 
 MBM = mbm_dir()
@@ -24,7 +24,7 @@ def test_every_mbm_start_and_goal_is_valid(panda, family):
     ids = [i for f, i in problems() if f == family]
     assert ids
     for i in ids:
-        scene = Scene.from_moveit(MBM / family / f"scene{i}.yaml")
+        scene = read_scene(MBM / family / f"scene{i}.yaml")
         request = read_request(MBM / family / f"request{i}.yaml", panda.joint_names)
         assert request.start_other["panda_finger_joint1"] == pytest.approx(0.065)
         states = np.stack([request.start, request.goal])
@@ -39,7 +39,7 @@ def test_every_mbm_start_and_goal_is_valid(panda, family):
 
 @needs_mbm
 def test_moveit_scene_contents():
-    scene = Scene.from_moveit(MBM / "box" / "scene0001.yaml")
+    scene = read_scene(MBM / "box" / "scene0001.yaml")
     kinds = sorted(o.kind for o in scene.obstacles)
     assert kinds == ["box"] * 6 + ["cylinder"]
     can = next(o for o in scene.obstacles if o.name == "Can1")
@@ -51,7 +51,7 @@ def test_moveit_scene_contents():
 @needs_mbm
 def test_mbm_scene_without_its_acm_is_still_a_scene(panda):
     """A colliding state is found: the start with the arm folded down into the box base."""
-    scene = Scene.from_moveit(MBM / "box" / "scene0001.yaml")
+    scene = read_scene(MBM / "box" / "scene0001.yaml")
     request = read_request(MBM / "box" / "request0001.yaml", panda.joint_names)
     with ExactChecker(panda, scene) as checker:
         q = panda.sample(500, 0)
@@ -87,7 +87,7 @@ def test_malformed_moveit_scene(tmp_path, text, message):
     path = tmp_path / "scene.yaml"
     path.write_text(text)
     with pytest.raises(SceneFormatError, match=message) as err:
-        Scene.from_moveit(path)
+        read_scene(path)
     assert "scene.yaml" in str(err.value)
 
 

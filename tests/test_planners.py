@@ -5,12 +5,12 @@ import time
 import numpy as np
 import pytest
 
-from armfilter.exact import ExactChecker
-from armfilter.features import LayoutMismatchError
-from armfilter.moveit import read_request
-from armfilter.paths import DENSE_STEP, check_path, densify, segment_states
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene
+from armfilter.exact.checker import ExactChecker
+from armfilter.network.features import LayoutMismatchError
+from armfilter.scenes.moveit import read_request, read_scene
+from armfilter.exact.paths import check_path, densify, segment_states
+from armfilter.network.prefilter import Prefilter
+from armfilter.scenes.scene import Scene
 from conftest import mbm_dir
 from planners import PlanningInputError, make_setup, plan
 from planners import ompl_compat as oc
@@ -24,7 +24,7 @@ FAMILIES = sorted(p.name for p in MBM.iterdir() if p.is_dir()) if MBM else []
 
 
 def problem(panda, family, i):
-    scene = Scene.from_moveit(MBM / family / f"scene{i:04d}.yaml")
+    scene = read_scene(MBM / family / f"scene{i:04d}.yaml")
     request = read_request(MBM / family / f"request{i:04d}.yaml", panda.joint_names)
     return scene, request.start, request.goal
 
@@ -202,9 +202,9 @@ import sys
 import planners
 from ompl import base as ob, geometric as og
 from armfilter import Robot
-from armfilter.exact import ExactChecker
-from armfilter.prefilter import Prefilter
-from armfilter.scene import Scene
+from armfilter.exact.checker import ExactChecker
+from armfilter.network.prefilter import Prefilter
+from armfilter.scenes.scene import Scene
 from planners import ExactValidityChecker, PrefilterSampler, StepMotionValidator
 
 robot, scene = Robot.load("panda"), Scene.random(1)
@@ -324,7 +324,7 @@ def blind(prefilter, depth: float):
 
 def thin_plate_problem(panda):
     """A 3 mm plate between two valid states whose straight motion crosses it."""
-    from armfilter.scene import Obstacle
+    from armfilter.scenes.scene import Obstacle
 
     scene = Scene((Obstacle("box", (0.6, 0.6, 0.003), (0.45, 0.0, 0.45), name="plate"),))
     checker = ExactChecker(panda, scene)

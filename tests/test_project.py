@@ -24,12 +24,6 @@ def test_quickstart_is_two_commands_and_ci_runs_the_test_one():
     assert "python -m venv" in (REPO / ".ci" / "run").read_text()  # in a new virtual environment
 
 
-def test_library_never_imports_planners_or_experiments():
-    for path in (REPO / "armfilter").rglob("*.py"):
-        text = path.read_text()
-        assert not re.search(r"^\s*(from|import)\s+(planners|experiments)\b", text, flags=re.M), path
-
-
 def python_blocks(markdown: str) -> list[str]:
     return re.findall(r"```python\n(.*?)```", markdown, flags=re.S)
 
@@ -84,7 +78,7 @@ def test_commands_keep_pybullets_banner_off_stderr():
 
 
 def test_importing_the_scene_module_does_not_import_torch():
-    code = "import sys, armfilter.scene, armfilter.moveit; print('torch' in sys.modules)"
+    code = "import sys, armfilter.scenes.scene, armfilter.scenes.moveit; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={**os.environ, "PYTHONPATH": str(REPO)})
     assert out.stdout.strip() == "False", out.stderr

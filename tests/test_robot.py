@@ -6,9 +6,10 @@ import pytest
 import torch
 
 from armfilter import InvalidStateError, Robot, UnknownRobotError
-from armfilter import builtin_robots
-from armfilter.exact import PybulletWorld
-from armfilter.scene import Scene
+from armfilter.robots import builtin as builtin_robots
+from armfilter.robots import from_urdf
+from armfilter.exact.checker import PybulletWorld
+from armfilter.scenes.scene import Scene
 
 
 def pybullet_poses(robot: Robot, q: np.ndarray):
@@ -127,7 +128,7 @@ def test_from_urdf_reads_a_custom_arm(tmp_path):
     )
     path = tmp_path / "two.urdf"
     path.write_text(urdf)
-    robot = Robot.from_urdf(path, joint_values={"g": 0.02})
+    robot = from_urdf(path, joint_values={"g": 0.02})
     assert robot.joint_names == ("j1", "j2")
     assert robot.body_names == ("a", "b", "tool")
     assert np.allclose(robot.upper, 2.5)
@@ -141,7 +142,7 @@ def test_from_urdf_reads_a_custom_arm(tmp_path):
 
 def test_from_urdf_missing_file():
     with pytest.raises(FileNotFoundError, match="nowhere.urdf"):
-        Robot.from_urdf("nowhere.urdf")
+        from_urdf("nowhere.urdf")
 
 
 # ----------------------------------------------------------------- fingerprints: content, never paths
@@ -162,7 +163,7 @@ def copied_panda(tmp_path, edit_urdf=lambda text: text, edit_link5=False) -> Rob
         x, y, z = map(float, lines[first].split()[1:4])
         lines[first] = f"v {x + 0.002} {y} {z}"
         mesh.write_text("\n".join(lines) + "\n")
-    return Robot.from_urdf(urdf, name="panda", tip_link="panda_link7", joint_values={
+    return from_urdf(urdf, name="panda", tip_link="panda_link7", joint_values={
         "panda_finger_joint1": builtin_robots.PANDA_FINGER_OPENING,
         "panda_finger_joint2": builtin_robots.PANDA_FINGER_OPENING})
 
@@ -184,8 +185,8 @@ def test_a_changed_mesh_or_limit_changes_the_fingerprint_and_is_named(panda, tmp
 
 
 def test_a_model_for_another_geometry_is_refused_naming_the_part(panda, tmp_path):
-    from armfilter.features import LayoutMismatchError
-    from armfilter.prefilter import Prefilter
+    from armfilter.network.features import LayoutMismatchError
+    from armfilter.network.prefilter import Prefilter
 
     with pytest.raises(LayoutMismatchError, match="collision geometry of panda_link5 differs"):
         Prefilter.load("panda", robot=copied_panda(tmp_path, edit_link5=True))
@@ -205,4 +206,4 @@ def test_xarm7_fingerprint_does_not_depend_on_the_install_folder(xarm7, tmp_path
     composed = builtin_robots._compose_xarm7(other_share / "example-robot-data" / "robots" / "xarm_description"
                                              / "urdf" / "xarm7.urdf", other_share)
     assert str(other_share) in composed.read_text() and composed != xarm7.urdf_path
-    assert Robot.from_urdf(composed, name="xarm7", tip_link="link7").fingerprint == xarm7.fingerprint
+    assert from_urdf(composed, name="xarm7", tip_link="link7").fingerprint == xarm7.fingerprint

@@ -7,12 +7,12 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from armfilter.geometry import boxes_overlap
-from armfilter.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Obstacle, Scene, SceneFormatError, obstacle_overlaps_box
+from armfilter.scenes.geometry import boxes_overlap
+from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Obstacle, Scene, SceneFormatError, obstacle_overlaps_box
 
 
 def test_random_scene_is_deterministic_across_processes():
-    code = "import json; from armfilter.scene import Scene; print(json.dumps(Scene.random(7).to_dict()))"
+    code = "import json; from armfilter.scenes.scene import Scene; print(json.dumps(Scene.random(7).to_dict()))"
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(other.stdout) == Scene.random(7).to_dict()
     assert Scene.random(7) == Scene.random(7)

@@ -6,12 +6,12 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from armfilter.data import MANIFEST, GenerationConfig, generate
+from armfilter.data.generation import MANIFEST, GenerationConfig, generate
 from armfilter.errors import ArmfilterError
-from armfilter.exact import ExactChecker
-from armfilter.geometry import boxes_overlap
-from armfilter.scene import BASE_KEEP_OUT, Scene
-from armfilter.scene_families import FAMILIES, family_of_shard, family_scene, parse_mix
+from armfilter.exact.checker import ExactChecker
+from armfilter.scenes.geometry import boxes_overlap
+from armfilter.scenes.scene import BASE_KEEP_OUT, Scene
+from armfilter.scenes.families import FAMILIES, family_of_shard, family_scene, parse_mix
 
 
 @pytest.mark.parametrize("family", [f for f in FAMILIES if f != "paper"])

@@ -4,10 +4,11 @@ import pytest
 import torch
 
 from armfilter.errors import ArmfilterError
-from armfilter.exact import FREE_DEPTH, PybulletWorld
-from armfilter.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
-from armfilter.scene import Obstacle, Scene
-from armfilter.voxels import VoxelGrid, VoxelIndexError
+from armfilter.exact.checker import FREE_DEPTH, PybulletWorld
+from armfilter.network.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
+from armfilter.scenes.scene import Obstacle, Scene
+from armfilter.scenes.moveit import read_scene
+from armfilter.network.voxels import VoxelGrid, VoxelIndexError
 from conftest import mbm_dir
 
 MBM = mbm_dir()
@@ -16,7 +17,7 @@ MBM = mbm_dir()
 def scenes():
     out = [Scene.random(0), Scene.random(1)]
     if MBM is not None:
-        out += [Scene.from_moveit(MBM / fam / "scene0002.yaml") for fam in ("box", "bookshelf_tall", "table_pick")]
+        out += [read_scene(MBM / fam / "scene0002.yaml") for fam in ("box", "bookshelf_tall", "table_pick")]
     return out
 
 

@@ -1,0 +1,260 @@
+"""The compiled loops of the exact checker: one state's suspect pairs, and a whole motion's
+certification (ExactChecker.certify_motion), with pybullet left to the caller.
+
+Per checked state the bounds are applied in order of cost: bounding spheres and boxes
+(armfilter.exact.broadphase), the motion bound (armfilter.exact.motion_bound), convex-hull distances
+(armfilter.exact.hulls). What they cannot decide, a pair closer than `exact_within`, is handed back:
+the caller measures those pairs with pybullet and resumes the walk with the stretch it found.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numba
+import numpy as np
+
+from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps, state_gaps
+from armfilter.exact.hulls import pair_bound, place_shapes, scratch
+from armfilter.exact.motion_bound import certified_stretches, growth_terms, local_rates, stretch
+
+VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
+"""certify_walk's answers: certified; a penetration or graze at info[0]; measure the close pairs
+of the state at info[0] (the hull stretch so far is info[1]) and resume; the queue is full."""
+
+END, START, MIDDLE = 0, 1, 2
+"""Which state of a queued stretch [lo, hi] is checked next: hi, lo or the midpoint."""
+
+NO_RESUME = -2.0
+
+
+class Workspace:
+    """Buffers of one checker's compiled calls (per pair and per body): the current motion's
+    terms (motion_terms), and the last state's box-bound stretches and rates, readable for the
+    exact measurement that follows."""
+
+    def __init__(self, n_pairs: int, n_bodies: int, dof: int):
+        self.delta, self.abs_delta = np.empty(dof), np.empty(dof)
+        self.speed, self.rise = np.empty(n_pairs), np.empty(n_pairs)
+        self.gaps, self.zeros = np.empty(n_pairs), np.zeros(n_pairs)
+        self.rate, self.bound = np.empty(n_pairs), np.empty(n_pairs)
+        self.close = np.empty(n_pairs, dtype=np.int64)
+        self.rates = np.empty((dof + 1, n_bodies))
+        self.pos, self.rot, self.centre = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3))
+        self.queue = np.empty((1024, 3))
+        self.cursor = np.zeros(4, dtype=np.int64)
+        self.info = np.zeros(2)
+
+    @property
+    def terms(self) -> tuple:
+        return self.delta, self.abs_delta, self.speed, self.rise
+
+    @property
+    def arrays(self) -> tuple:
+        return (self.gaps, self.zeros, self.rate, self.bound, self.close, self.rates, self.pos, self.rot, self.centre)
+
+    def grow_queue(self) -> None:
+        """Twice the queue, with the pending stretches moved to its start."""
+        head, tail = self.cursor[0], self.cursor[1]
+        queue = np.empty((2 * len(self.queue), 3))
+        queue[:tail - head] = self.queue[head:tail]
+        self.queue, self.cursor[0], self.cursor[1] = queue, 0, tail - head
+
+
+@numba.njit(cache=True)
+def ends_within(a: np.ndarray, b: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """Whether both (dof,) states lie in [lower, upper] (NaN never does): a motion's ends
+    validated in about a microsecond, on every call of the exact motion checks."""
+    if a.shape[0] != lower.shape[0] or b.shape[0] != lower.shape[0]:
+        return False
+    for i in range(lower.shape[0]):
+        if not (lower[i] <= a[i] <= upper[i] and lower[i] <= b[i] <= upper[i]):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise) -> float:
+    """The terms of the straight motion a -> b that every checked state on it uses: delta = b - a,
+    |delta|, per pair the speed W |delta| (metres per unit of t) and rise B (armfilter.
+    motion_bound). Returns the span, max |delta| (radians)."""
+    axes, radii, joint_of, starts, moving, weights = motion_bound
+    span = 0.0
+    for j in range(a.shape[0]):
+        delta[j] = b[j] - a[j]
+        abs_delta[j] = abs(delta[j])
+        span = max(span, abs_delta[j])
+    growth = growth_terms(radii, joint_of, abs_delta)
+    for p in range(speed.shape[0]):
+        v = 0.0
+        for j in range(a.shape[0]):
+            v += weights[p, j] * abs_delta[j]
+        speed[p] = max(v, 1e-12)
+        rise[p] = growth[starts[p], moving[p]]
+    return span
+
+
+@numba.njit(cache=True)
+def touching(q, boxes, hulls, poses, work) -> int:
+    """The pairs at state q that neither their boxes nor their hulls keep apart, written to
+    work's `close`, smallest hull bound first. Returns how many, or -1 when two hulls are
+    found to intersect (the state collides)."""
+    gaps, zeros, rate, bound, close, rates, pos, rot, centre = work
+    frame, cs, rs = poses
+    state_gaps(q, boxes, zeros, pos, rot, centre, gaps)
+    suspects = np.nonzero(gaps <= 0.0)[0]
+    if len(suspects) == 0:
+        return 0
+    place_shapes(frame, pos, rot, cs, rs)
+    tmp = scratch()
+    n = 0
+    for p in suspects[np.argsort(gaps[suspects])]:  # most overlapping boxes first
+        d = pair_bound(p, 0.0, 0.0, hulls, cs, rs, tmp)
+        if d == -np.inf:  # intersecting hulls: a collision, no measurement needed
+            return -1
+        if d <= 0.0:
+            close[n] = p
+            bound[n] = d
+            n += 1
+    order = np.argsort(bound[:n])
+    close[:n] = close[:n][order]
+    return n
+
+
+@numba.njit(cache=True)
+def first_touching(qs, order, start, boxes, hulls, poses, work):
+    """The first position from `start` in `order` whose state of qs has touching pairs, and how
+    many (they are in work's `close`; -1: the state collides); (len(order), 0) when none has."""
+    for pos in range(start, order.shape[0]):
+        n = touching(qs[order[pos]], boxes, hulls, poses, work)
+        if n != 0:
+            return pos, n
+    return order.shape[0], 0
+
+
+@lru_cache(maxsize=4096)
+def coarse_to_fine(n: int) -> np.ndarray:
+    """An order of 0..n-1: the last index, then the midpoints of ever finer halvings (the order
+    OMPL's DiscreteMotionValidator checks a motion's states in)."""
+    order, seen, queue = [n - 1], {n - 1}, [(0, n - 1)]
+    while queue:
+        lo, hi = queue.pop(0)
+        mid = (lo + hi) // 2
+        if mid not in seen and lo <= mid < hi:
+            order.append(mid)
+            seen.add(mid)
+        if hi - lo > 1:
+            queue += [(lo, mid), (mid + 1, hi)]
+    order += [i for i in range(n) if i not in seen]
+    return np.array(order, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses, work):
+    """How far (in t, at most need) around state q the motion with joint changes abs_delta is
+    certified by the bounds, and how many pairs (in work's `close`) are left to measure.
+
+    A pair at distance >= d is certified for the stretch tau with min(speed tau, A tau +
+    B tau^2 / 2) = d (armfilter.exact.motion_bound). Every pair gets its sphere bound; then, in
+    order of the stretches these give, a pair that may shorten the stretch found so far gets
+    its box bound and, if still short, its hull bound (computed only as far as it matters). A
+    pair whose hull bound is below exact_within does not shorten the stretch here but is
+    listed in `close`, for the caller to measure. work's `bound` keeps each pair's stretch
+    from its sphere or box bound and `rate` its A, for that measurement."""
+    gaps, _, rate, bound, close, rates, pos, rot, centre = work
+    axes, radii, joint_of, starts, moving, _ = motion_bound
+    frame, cs, rs = poses
+    place_bodies(q, boxes, pos, rot, centre)
+    local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, abs_delta, rates)
+    sphere_gaps(boxes, centre, gaps)
+    certified_stretches(gaps, speed, rise, rates, starts, moving, rate, bound)
+    short = np.nonzero(bound < need)[0]
+    if len(short) == 0:
+        return need, 0
+    order = short[np.argsort(bound[short])]
+    place_shapes(frame, pos, rot, cs, rs)
+    rel, absr, t, tmp = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch()
+    reach, n_close = need, 0
+    for p in order:
+        if bound[p] >= reach:  # so does every later pair: all certify `reach`
+            break
+        g = box_gap(p, boxes, rot, centre, rel, absr, t)
+        if g > gaps[p]:
+            gaps[p] = g
+            bound[p] = stretch(max(g, 0.0), speed[p], rate[p], rise[p])
+            if bound[p] >= reach:
+                continue
+        cap = min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach)
+        d = pair_bound(p, cap, exact_within, hulls, cs, rs, tmp)
+        if d == -np.inf:  # intersecting hulls
+            return -1.0, 0
+        if d < exact_within:
+            close[n_close] = p
+            n_close += 1
+        elif d < cap:
+            reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
+    return reach, n_close
+
+
+@numba.njit(cache=True)
+def _checked_state(lo, hi, phase):
+    """Where a queued stretch [lo, hi] is checked, and how far around it certification is
+    needed: its end, its start or its midpoint."""
+    if phase == END:
+        return hi, hi - lo
+    if phase == START:
+        return lo, hi - lo
+    return (lo + hi) / 2, (hi - lo) / 2
+
+
+@numba.njit(cache=True)
+def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound, hulls, poses, terms, work, queue,
+                 cursor, info) -> int:
+    """Walks the stretches of the motion from a (terms: motion_terms' delta, abs_delta, speed,
+    rise; span) that are not yet certified, breadth first: the end, then the start, then
+    midpoints. cursor: queue head, tail, states checked, close pairs handed back. resume: the
+    stretch the caller measured for the state handed back (NO_RESUME: none)."""
+    delta, abs_delta, speed, rise = terms
+    head, tail = cursor[0], cursor[1]
+    q = np.empty(a.shape[0])
+    while True:
+        if resume != NO_RESUME:  # the state handed back, the entry popped before
+            lo, hi, phase = queue[head - 1, 0], queue[head - 1, 1], int(queue[head - 1, 2])
+            t, need = _checked_state(lo, hi, phase)
+            r, resume = resume, NO_RESUME
+        else:
+            if head == tail:
+                cursor[0], cursor[1] = head, tail
+                return VALID
+            if tail + 2 > queue.shape[0]:  # room for the two stretches a check may leave
+                if tail - head + 2 > queue.shape[0]:
+                    cursor[0], cursor[1] = head, tail
+                    return FULL
+                queue[:tail - head] = queue[head:tail].copy()
+                head, tail = 0, tail - head
+            lo, hi, phase = queue[head, 0], queue[head, 1], int(queue[head, 2])
+            head += 1
+            t, need = _checked_state(lo, hi, phase)
+            for j in range(q.shape[0]):
+                q[j] = a[j] + t * delta[j]
+            cursor[2] += 1
+            r, n_close = state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses,
+                                     work)
+            if n_close > 0:
+                cursor[0], cursor[1], cursor[3] = head, tail, n_close
+                info[0], info[1] = t, r
+                return MEASURE
+        # a penetration (r < 0), or in the middle a graze: a stretch too short to resolve
+        if r < 0.0 or (phase == MIDDLE and r < need and r * span < resolution):
+            info[0] = t
+            cursor[0], cursor[1] = head, tail
+            return INVALID
+        if r < need:  # what the check left uncertified
+            if phase == END:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, hi - r, START
+            elif phase == START:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo + r, hi, MIDDLE
+            else:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, t - r, MIDDLE
+                tail += 1
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = t + r, hi, MIDDLE
+            tail += 1

@@ -1,0 +1,397 @@
+"""The exact per-body collision depth of an arm in a scene, computed with pybullet.
+
+Convention (the paper's): every object is inflated by 0.005 m and 0.01 m is subtracted from
+the penetration depth, which equals depth = max(-0.01, -signed_distance). A body free by 1 cm
+or more reads -0.01, a near miss reads in (-0.01, 0), a penetrating body reads > 0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
+from armfilter.exact.bullet import PybulletWorld, pb
+from armfilter.exact.certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk,
+                                       coarse_to_fine, ends_within, first_touching, motion_terms, state_reach,
+                                       touching)
+from armfilter.exact.depth import FREE_DEPTH
+from armfilter.exact.hulls import HullBounds
+from armfilter.exact.motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
+from armfilter.exact.paths import interpolated_states
+from armfilter.errors import ArmfilterError
+from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
+from armfilter.scenes.scene import Scene
+
+
+
+CERTIFY_RESOLUTION = 1e-4
+"""Radians: a checked state that certifies less than this (largest joint change) around itself
+ends the check as colliding (the motion grazes something within a fraction of a millimetre);
+rejecting it is the safe answer."""
+
+
+EXACT_WITHIN = 0.0005
+"""Metres: a pair whose hull bound (armfilter.exact.hulls) is below this is measured by pybullet, so
+contact and penetration are always pybullet's answer."""
+
+
+CERTIFIED_CACHE = 200_000
+"""Certified motions remembered per scene (a planner's final path is made of motions its
+search certified; the gate then finds them here)."""
+
+
+def _motion_key(a, b) -> bytes:
+    ka, kb = np.asarray(a, dtype=np.float64).tobytes(), np.asarray(b, dtype=np.float64).tobytes()
+    return ka + kb if ka <= kb else kb + ka
+
+
+@dataclass(frozen=True)
+class MotionCertificate:
+    valid: bool
+    """True: no state of the whole motion penetrates anything (continuous, not sampled)."""
+    collision_at: float | None
+    """Where on the motion (0 start, 1 end) a penetrating or uncertifiable state was found."""
+    states_checked: int
+
+
+class ExactChecker:
+    """Exact per-body depths and validity of joint states of `robot` in `scene`.
+
+    Each checker owns its pybullet DIRECT client; several can live in one process. Self-collision
+    counts, except for the robot's and the scene's allowed pairs. `depths` is stateless: box
+    bounds (armfilter.exact.broadphase) select candidate pairs, and pybullet's closest-point query
+    measures each of them afresh (pybullet's cached contact manifolds can report stale depths and miss
+    near misses against small shapes, so they are not used there).
+    """
+
+    def __init__(self, robot: Robot, scene: Scene):
+        self.robot = robot
+        self.world = w = PybulletWorld(robot, scene)
+        cid, rid = w.client, w.robot_id
+        self._body_links = [[w.link_index[n] for n in body.links] for body in robot.bodies]
+        self._link_name = {idx: name for name, idx in w.link_index.items()}
+        self._has_geometry = {idx for idx in self._link_name
+                              if pb.getCollisionShapeData(rid, idx, physicsClientId=cid)}
+        self.checks = 0
+        """Number of states checked so far."""
+        self.pair_queries = 0
+        """Number of exact (pybullet) pair distance queries so far."""
+        self._lower, self._upper = robot.lower - LIMIT_TOLERANCE, robot.upper + LIMIT_TOLERANCE
+        finite = np.finfo(np.float64).max
+        self._range = {True: (self._lower, self._upper),  # what a motion's ends may hold
+                       False: (np.full(robot.dof, -finite), np.full(robot.dof, finite))}
+        self._radii = joint_radii(robot)
+        self._joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))], dtype=np.int64)
+        self._axes = robot.kinematic_arrays()[2]
+        self.hulls = HullBounds(robot)
+        self.scene = scene
+
+    @property
+    def scene(self) -> Scene:
+        return self.world.scene
+
+    @scene.setter
+    def scene(self, scene: Scene) -> None:
+        """Check in another scene (cheaper than a new checker: the robot stays loaded)."""
+        if scene is not self.world.scene:
+            self.world.set_scene(scene)
+        self._certified: set[bytes] = set()
+        allowed = self.robot.allowed_pairs | scene.allowed_pairs
+        name_of, has_geometry, body_links = self._link_name, self._has_geometry, self._body_links
+
+        def checked(la, lb):
+            return (la in has_geometry and lb in has_geometry
+                    and frozenset((name_of[la], name_of[lb])) not in allowed)
+
+        n_bodies = len(self.robot.bodies)
+        pairs = {(a, b): [(la, lb) for la in body_links[a] for lb in body_links[b] if checked(la, lb)]
+                 for a in range(n_bodies) for b in range(a + 1, n_bodies)}
+        self._self_pairs = {k: v for k, v in pairs.items() if v}
+        self._self_keys = list(self._self_pairs)
+        base_idx = [self.world.link_index[n] for n in self.robot.base_links]
+        self._base_pairs = [[(la, lb) for la in body_links[b] for lb in base_idx if checked(la, lb)]
+                            for b in range(n_bodies)]
+        obs = scene.obstacles
+        base_bodies = [b for b in range(n_bodies) if self._base_pairs[b]]
+        self.broadphase = Broadphase(self.robot, obs, self._self_keys, base_bodies)
+        obstacle_shapes = self.hulls.set_obstacles(obs)
+        queries, shapes = [], []
+        for kind, first, second in self.broadphase.pairs:
+            if kind in (OBSTACLE, SPHERE):
+                obstacle = self.world.obstacle_ids[second]
+                links = [la for la in body_links[first] if la in has_geometry]
+                queries.append([(la, obstacle, -1) for la in links])
+                shapes.append([(self.hulls.link(name_of[la]), obstacle_shapes[second]) for la in links])
+            else:
+                link_pairs = self._base_pairs[first] if kind == BASE else self._self_pairs[(first, second)]
+                queries.append([(la, self.world.robot_id, lb) for la, lb in link_pairs])
+                shapes.append([(self.hulls.link(name_of[la]), self.hulls.link(name_of[lb])) for la, lb in link_pairs])
+        self._queries = queries
+        self.hulls.set_pairs(shapes)
+        pairs = self.broadphase.pairs
+        self._motion_bound = (self._axes, self._radii, self._joint_of, pair_starts(self.robot, pairs),
+                              pair_moving_body(pairs), pair_weights(self.robot, pairs))
+        self._work = work = Workspace(len(queries), n_bodies, self.robot.dof)
+        # the compiled calls' arguments, built once per scene (not per state or callback)
+        self._bounds = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, work.arrays)
+        self._reach_args = (self.broadphase.geometry, self._motion_bound, self.hulls.geometry, self.hulls.poses)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        self.world.close()
+
+    def depths(self, q, check_limits: bool = True) -> np.ndarray:
+        """(N, n_bodies) float32 depths for joint states q of shape (N, dof) or (dof,).
+
+        States outside the joint limits are an error unless check_limits=False.
+        """
+        qs = self.robot.validate(q, check_limits)
+        out = np.full((len(qs), len(self.robot.bodies)), FREE_DEPTH, dtype=np.float64)
+        for start in range(0, len(qs), 4096):
+            self._depths_chunk(qs[start:start + 4096], out[start:start + 4096])
+        self.checks += len(qs)
+        return out.astype(np.float32)
+
+    def _depths_chunk(self, qs: np.ndarray, out: np.ndarray) -> None:
+        """Depths of the pairs whose box bound does not rule out a distance below the 0.01 m
+        the convention reports; a pair's depth is its closest distance's negative, given to
+        the body (to both bodies of a self pair)."""
+        gaps = self.broadphase.gaps_batch(qs)
+        near = gaps < -FREE_DEPTH
+        pairs = self.broadphase.pairs
+        for k in np.flatnonzero(near.any(axis=1)):
+            candidates = np.flatnonzero(near[k])
+            hull = self.hulls.bounds(qs[k], candidates, np.full(len(candidates), -FREE_DEPTH))
+            candidates = candidates[hull < -FREE_DEPTH]
+            if len(candidates) == 0:
+                continue
+            self.world.set_state(qs[k].tolist())
+            depth = out[k]
+            for p in candidates:
+                kind, first, second = pairs[p]
+                d = -self._distance(p, -FREE_DEPTH)
+                depth[first] = max(depth[first], d)
+                if kind == SELF:
+                    depth[second] = max(depth[second], d)
+
+    # ------------------------------------------------------------------ fast yes/no
+    def _distance(self, pair: int, cap: float) -> float:
+        """The exact distance of a broadphase pair at the world's current state, or `cap` when
+        it is at least that (pybullet's closest points within cap)."""
+        cid, rid, d = self.world.client, self.world.robot_id, cap
+        for la, other, lb in self._queries[pair]:
+            for c in pb.getClosestPoints(rid, other, cap, linkIndexA=la, linkIndexB=lb, physicsClientId=cid):
+                if c[8] < d:
+                    d = c[8]
+        self.pair_queries += 1
+        return d
+
+    def _penetrates(self, q: np.ndarray, n: int) -> bool:
+        """Whether one of the n touching pairs left in the workspace penetrates at state q
+        (pybullet, most overlapping first); n = -1: intersecting hulls were found already."""
+        if n < 0:
+            return True
+        self.world.set_state(q.tolist())
+        return any(self._distance(p, 0.0) < 0.0 for p in self._work.close[:n])
+
+    def _colliding(self, qs: np.ndarray, order: np.ndarray, first_only: bool) -> list[int]:
+        """The states of qs (N, dof) float64 that collide, in `order` (only the first with
+        first_only; the states checked are counted): only pairs whose boxes and then hulls may
+        touch are measured (armfilter.exact.certifier.first_touching)."""
+        found, pos = [], 0
+        while True:
+            pos, n = first_touching(qs, order, pos, *self._bounds)
+            if pos == len(order):
+                self.checks += len(order)
+                return found
+            k = int(order[pos])
+            if self._penetrates(qs[k], n):
+                found.append(k)
+                if first_only:
+                    self.checks += pos + 1
+                    return found
+            pos += 1
+
+    def _collides(self, q: np.ndarray) -> bool:
+        """Exact answer for one state (dof,) float64."""
+        n = touching(q, *self._bounds)
+        return n != 0 and self._penetrates(q, n)
+
+    def first_collision(self, q, check_limits: bool = True) -> int:
+        """Index of a colliding state of the batch q (N, dof), or -1 when none collides.
+
+        No depths are computed: box and hull bounds clear most states without pybullet; the
+        states are taken last first, then coarse to fine (as OMPL checks a motion), and the
+        first penetration ends the call.
+        """
+        qs = np.ascontiguousarray(self.robot.validate(q, check_limits), dtype=np.float64)
+        found = self._colliding(qs, coarse_to_fine(len(qs)), first_only=True)
+        return found[0] if found else -1
+
+    def motion_collides(self, a, b, n: int, check_limits: bool = True) -> bool:
+        """Whether one of the n states a + i / n (b - a), i = 1..n, collides: the states OMPL's
+        DiscreteMotionValidator checks for a motion it splits into n segments, in its order (the
+        end, then coarse to fine). a and b are validated (InvalidStateError)."""
+        a, b = self._ends(a, b, check_limits)
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
+            raise ArmfilterError(f"motion_collides: n (the number of segments) must be a positive integer, got {n!r}")
+        return bool(self._colliding(interpolated_states(a, b, int(n)), coarse_to_fine(int(n)), first_only=True))
+
+    def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
+        """(N,) bool: True where no body penetrates anything (the same answer as depths <= 0)."""
+        qs = np.ascontiguousarray(self.robot.validate(q, check_limits), dtype=np.float64)
+        valid = np.ones(len(qs), dtype=bool)
+        valid[self._colliding(qs, np.arange(len(qs)), first_only=False)] = False
+        return valid
+
+    def state_is_valid(self, values) -> bool:
+        """One state, as a sequence of dof numbers, for planner callbacks.
+
+        False for a non-finite value or a value outside the joint limits; a wrong number of
+        values raises InvalidStateError. Independent of pybullet's process-wide contact
+        thresholds (it uses closest-point queries only).
+        """
+        try:
+            q = np.array(values, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidStateError(f"joint values must be a sequence of {self.robot.dof} numbers, got {values!r}") from None
+        if q.shape != (self.robot.dof,):
+            raise InvalidStateError(f"a state of {self.robot.name} has {self.robot.dof} joint values, got {values!r}")
+        self.checks += 1
+        if not ((q >= self._lower).all() and (q <= self._upper).all()):  # NaN fails both
+            return False
+        return not self._collides(q)
+
+    def _ends(self, a, b, check_limits: bool) -> tuple[np.ndarray, np.ndarray]:
+        """A motion's ends as (dof,) float64 arrays, validated as `Robot.validate` does (one
+        fast test; Robot.validate's InvalidStateError, naming the end, when it fails)."""
+        try:
+            qa, qb = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
+        except (TypeError, ValueError):
+            qa = qb = None
+        if qa is not None and qa.ndim == 1 and qb.ndim == 1 and ends_within(qa, qb, *self._range[check_limits]):
+            return qa, qb
+        for end, q in (("start", a), ("end", b)):
+            try:
+                if np.ndim(q) != 1:
+                    raise InvalidStateError(f"must be a sequence of {self.robot.dof} joint values, got {q!r}")
+                self.robot.validate(q, check_limits)
+            except InvalidStateError as e:
+                raise InvalidStateError(f"motion {end}: {e}") from None
+        raise AssertionError("unreachable: one end failed the fast test")  # pragma: no cover
+
+    # ------------------------------------------------------------------ certified motions
+    def _start_motion(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+        """Motion a -> b's terms (ends validated by `_ends`) into the workspace
+        (armfilter.exact.certifier.motion_terms): a and the span."""
+        return a, motion_terms(a, b, self._motion_bound, *self._work.terms)
+
+    def _reach(self, a: np.ndarray, t: float, need: float) -> float:
+        """How far (in t) around the state a + t * delta of the started motion it is certified,
+        at most `need`; -1 at a penetration (armfilter.exact.certifier.state_reach, then _measured)."""
+        self.checks += 1
+        work = self._work
+        q = a + t * work.delta
+        reach, n_close = state_reach(q, need, work.speed, work.rise, work.abs_delta, EXACT_WITHIN, *self._reach_args,
+                                     work.arrays)
+        return self._measured(q, reach, work.close[:n_close])
+
+    def _measured(self, q: np.ndarray, reach: float, close: np.ndarray) -> float:
+        """`reach` (what the bounds certify around state q of the started motion) shortened by
+        the pybullet distances of the close pairs whose box bound does not certify it already;
+        -1 at a penetration. A pair at distance d is certified for every tau with
+        min(speed tau, A tau + B tau^2 / 2) <= d (armfilter.exact.motion_bound)."""
+        work = self._work
+        bound, rate, speed, rise = work.bound, work.rate, work.speed, work.rise
+        close = close[bound[close] < reach]
+        if len(close) == 0:
+            return reach
+        self.world.set_state(q.tolist())
+        for p in close[np.argsort(bound[close])]:
+            if bound[p] >= reach:  # this and every later pair certify `reach` already
+                break
+            cap = float(min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach))
+            d = self._distance(p, cap)
+            if d < 0.0:
+                return -1.0
+            if d < cap:
+                reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
+        return reach
+
+    def certify_motion(self, a, b, check_limits: bool = True) -> MotionCertificate:
+        """Whether no state on the straight joint-space motion a -> b penetrates anything
+        (continuously, not at sampled states): see armfilter.exact.motion_bound.
+
+        The end is checked first, then the start, then the midpoints of what is not yet
+        certified, breadth first (armfilter.exact.certifier). At each checked state t the pairs'
+        distances d_p (box and hull bounds, measured by pybullet only where they come within
+        EXACT_WITHIN) certify every t' with
+        |t' - t| <= min_p d_p / (W_p . |b - a|). A penetration found at a checked state makes
+        the motion invalid; so does a checked state that certifies less than
+        CERTIFY_RESOLUTION radians around itself (a graze closer than the bound resolves).
+        Motions certified before in the same scene (either direction) are answered from a cache.
+        Both ends are validated first (InvalidStateError; outside the joint limits too, unless
+        check_limits=False).
+        """
+        a, b = self._ends(a, b, check_limits)
+        key = _motion_key(a, b)
+        if key in self._certified:
+            return MotionCertificate(True, None, 0)
+        before = self.checks
+        certificate = self._certify(*self._start_motion(a, b))
+        if certificate.valid:
+            if len(self._certified) >= CERTIFIED_CACHE:
+                self._certified.clear()
+            self._certified.add(key)
+        return MotionCertificate(certificate.valid, certificate.collision_at, self.checks - before)
+
+    def _certify(self, a: np.ndarray, span: float) -> MotionCertificate:
+        """armfilter.exact.certifier.certify_walk on the started motion, with the close pairs it hands
+        back measured here."""
+        work = self._work
+        work.queue[0] = (0.0, 1.0, END)
+        work.cursor[:] = (0, 1, 0, 0)
+        resume = NO_RESUME
+        while True:
+            status = certify_walk(a, span, CERTIFY_RESOLUTION, EXACT_WITHIN, resume, *self._reach_args, work.terms,
+                                  work.arrays, work.queue, work.cursor, work.info)
+            resume = NO_RESUME
+            if status == MEASURE:
+                resume = self._measured(a + work.info[0] * work.delta, float(work.info[1]), work.close[:work.cursor[3]])
+            elif status == FULL:
+                work.grow_queue()
+            else:
+                break
+        states = int(work.cursor[2])
+        self.checks += states
+        if status == INVALID:
+            return MotionCertificate(False, float(work.info[0]), states)
+        return MotionCertificate(status == VALID, None, states)
+
+    def forget(self) -> None:
+        """Drop what earlier checks left behind: the remembered certified motions and the hull
+        searches' warm starts (a benchmark does this between runs, so no run is answered from
+        another's certificates or starts from another's search state)."""
+        self._certified.clear()
+        self.hulls.forget_warm_starts()
+
+    def certified_fraction(self, a, b, check_limits: bool = True) -> float:
+        """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:
+        all of it; 0.0 when the start itself collides), by stepping from the start. Both ends
+        are validated first (InvalidStateError)."""
+        a, span = self._start_motion(*self._ends(a, b, check_limits))
+        t = 0.0
+        while t < 1.0:
+            r = self._reach(a, t, 1.0 - t)
+            if r >= 1.0 - t:  # the rest, however short
+                return 1.0
+            if r * span < CERTIFY_RESOLUTION:
+                return t
+            t += r
+        return 1.0

@@ -1,0 +1,385 @@
+"""Tight lower bounds on the distance between the robot's links and everything they can hit.
+
+Shapes: each link's convex hull (`Body.hulls`, pybullet's geometry for a mesh), each base link's
+hull, and each obstacle primitive (box, sphere, cylinder). The distance of two convex shapes A
+and B is found by GJK (Gilbert, Johnson and Keerthi 1988; van den Bergen, "Collision Detection
+in Interactive 3D Environments", 4.3) on the Minkowski difference A - B, and what is returned is
+never more than the distance, whatever the iteration reached: for any unit direction n,
+
+    dist(A, B) >= min over z in A - B of n . z = -(h_A(-n) + h_B(n)),
+
+with h the exact support functions (a maximum over hull vertices, closed forms for primitives).
+GJK's iterate only chooses good directions n; the bound is the best such plane seen.
+pybullet inflates each convex hull it makes of a URDF mesh by a collision margin
+(`URDF_MESH_MARGIN`) and reports distances between the inflated shapes (its primitives are not
+inflated); the bound takes each hull's margin off, and `HULL_TOLERANCE` more for the rounding
+of both computations. Tested against pybullet's closest points on both robots.
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numba
+import numpy as np
+
+from armfilter.exact.broadphase import body_frames
+
+HULL, BOX, BALL, CYLINDER = 0, 1, 2, 3
+"""Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis z)."""
+
+URDF_MESH_MARGIN = 0.001
+"""Metres: pybullet's collision margin of the convex hull of a URDF mesh (its URDF importer's
+default), by which it inflates the hull; taken off per robot hull, primitives or not."""
+
+HULL_TOLERANCE = 0.0002
+"""Metres taken off every bound on top of the margins."""
+
+MAX_ITERATIONS = 64
+TOLERANCE = 1e-5
+"""GJK stops when its upper bound (the iterate's length) is within this (metres, plus 1e-3 of
+the distance) of its lower bound."""
+
+
+@numba.njit(cache=True, inline="always")
+def _support(s, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, dx, dy, dz, out):
+    """out: the point of shape s (world pose cs[s], rs[s]) farthest along direction d. A hull is
+    searched by hill climbing on its edge graph from warm[s], the last answer (on a convex
+    polytope a vertex no neighbour improves on is the farthest), or scanned when it has none.
+    (Whole arrays and an index, not row views: a view per call costs more than the search.)"""
+    kind, start, end = kinds[s], starts[s], ends[s]
+    lx = rs[s, 0, 0] * dx + rs[s, 1, 0] * dy + rs[s, 2, 0] * dz
+    ly = rs[s, 0, 1] * dx + rs[s, 1, 1] * dy + rs[s, 2, 1] * dz
+    lz = rs[s, 0, 2] * dx + rs[s, 1, 2] * dy + rs[s, 2, 2] * dz
+    if kind == HULL:
+        k = warm[s]
+        best = verts[k, 0] * lx + verts[k, 1] * ly + verts[k, 2] * lz
+        if nbr_start[start] == nbr_start[end]:  # no edge graph: every vertex
+            for i in range(start, end):
+                v = verts[i, 0] * lx + verts[i, 1] * ly + verts[i, 2] * lz
+                if v > best:
+                    best, k = v, i
+        else:
+            moved = True
+            while moved:
+                moved, here = False, k
+                for e in range(nbr_start[here], nbr_start[here + 1]):
+                    i = nbr[e]
+                    v = verts[i, 0] * lx + verts[i, 1] * ly + verts[i, 2] * lz
+                    if v > best:
+                        best, k, moved = v, i, True
+        warm[s] = k
+        x, y, z = verts[k, 0], verts[k, 1], verts[k, 2]
+    elif kind == BOX:
+        x = params[s, 0] if lx >= 0 else -params[s, 0]
+        y = params[s, 1] if ly >= 0 else -params[s, 1]
+        z = params[s, 2] if lz >= 0 else -params[s, 2]
+    elif kind == BALL:
+        norm, radius = math.sqrt(lx * lx + ly * ly + lz * lz), params[s, 0]
+        x, y, z = (radius * lx / norm, radius * ly / norm, radius * lz / norm) if norm > 0 else (0.0, 0.0, 0.0)
+    else:
+        radial, radius = math.sqrt(lx * lx + ly * ly), params[s, 0]
+        x, y = (radius * lx / radial, radius * ly / radial) if radial > 0 else (0.0, 0.0)
+        z = params[s, 1] if lz >= 0 else -params[s, 1]
+    for a in range(3):
+        out[a] = cs[s, a] + rs[s, a, 0] * x + rs[s, a, 1] * y + rs[s, a, 2] * z
+
+
+@numba.njit(cache=True)
+def _solve(g, rhs, m):
+    """Solves the m x m system g x = rhs in place (rhs becomes x); False when singular."""
+    for col in range(m):
+        piv = col
+        for row in range(col + 1, m):
+            if abs(g[row, col]) > abs(g[piv, col]):
+                piv = row
+        if abs(g[piv, col]) < 1e-14:
+            return False
+        if piv != col:
+            for k in range(m):
+                g[col, k], g[piv, k] = g[piv, k], g[col, k]
+            rhs[col], rhs[piv] = rhs[piv], rhs[col]
+        for row in range(col + 1, m):
+            f = g[row, col] / g[col, col]
+            for k in range(col, m):
+                g[row, k] -= f * g[col, k]
+            rhs[row] -= f * rhs[col]
+    for col in range(m - 1, -1, -1):
+        s = rhs[col]
+        for k in range(col + 1, m):
+            s -= g[col, k] * rhs[k]
+        rhs[col] = s / g[col, col]
+    return True
+
+
+@numba.njit(cache=True)
+def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
+    """The point v of the simplex w[:n] (n <= 4) nearest the origin; w is reduced to the
+    smallest face that holds it (Johnson's sub-algorithm). Only the faces that hold the newest
+    point w[n - 1] are tried: the previous simplex's nearest point was nearest among the others,
+    so the new nearest face holds the new point (van den Bergen, 4.3.3). Returns the new n.
+    g (3, 3), rhs (3,), lam (4,) and idx (4,) int are scratch."""
+    best, best_mask = 1e300, 0
+    bx, by, bz = 0.0, 0.0, 0.0
+    for mask in range(1 << (n - 1), 1 << n):
+        m = 0
+        for i in range(n):
+            if mask >> i & 1:
+                idx[m] = i
+                m += 1
+        o = idx[0]
+        ok = True
+        if m == 1:
+            lam[0] = 1.0
+        else:
+            for i in range(m - 1):
+                ei = idx[i + 1]
+                rhs[i] = -((w[ei, 0] - w[o, 0]) * w[o, 0] + (w[ei, 1] - w[o, 1]) * w[o, 1]
+                           + (w[ei, 2] - w[o, 2]) * w[o, 2])
+                for j in range(m - 1):
+                    ej = idx[j + 1]
+                    g[i, j] = ((w[ei, 0] - w[o, 0]) * (w[ej, 0] - w[o, 0]) + (w[ei, 1] - w[o, 1]) * (w[ej, 1] - w[o, 1])
+                               + (w[ei, 2] - w[o, 2]) * (w[ej, 2] - w[o, 2]))
+            if not _solve(g, rhs, m - 1):
+                continue
+            lam[0] = 1.0
+            for i in range(m - 1):
+                lam[i + 1] = rhs[i]
+                lam[0] -= rhs[i]
+            for i in range(m):
+                if lam[i] < 0.0:
+                    ok = False
+        if not ok:
+            continue
+        x = y = z = 0.0
+        for i in range(m):
+            x += lam[i] * w[idx[i], 0]
+            y += lam[i] * w[idx[i], 1]
+            z += lam[i] * w[idx[i], 2]
+        norm = x * x + y * y + z * z
+        if norm < best:
+            best, best_mask, bx, by, bz = norm, mask, x, y, z
+    if best_mask == 0:  # numerically degenerate: keep the newest point
+        best_mask = 1 << (n - 1)
+        bx, by, bz = w[n - 1, 0], w[n - 1, 1], w[n - 1, 2]
+    k = 0
+    for i in range(n):
+        if best_mask >> i & 1:
+            for a in range(3):
+                w[k, a] = w[i, a]
+            k += 1
+    v[0], v[1], v[2] = bx, by, bz
+    return k
+
+
+@numba.njit(cache=True)
+def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, stop_at, floor, direction, w, v,
+                 pa, pb_, g, rhs, lam, idx):
+    """A lower bound on the distance between shapes a and b at poses cs, rs, -inf when GJK proves
+    that they intersect; GJK stops as soon as the bound reaches stop_at, or the distance is
+    known to be below floor (the caller then measures it otherwise). It starts from `direction` (this shape pair's last iterate, zero at
+    first: then the centres' difference) and leaves its last iterate there. w (4, 3), v, pa,
+    pb_ (3,) and the rest are scratch."""
+    for i in range(3):
+        v[i] = direction[i]
+    if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] <= 1e-24:
+        for i in range(3):
+            v[i] = cs[a, i] - cs[b, i] + 1e-9
+    n, bound = 0, -1e300
+    for it in range(MAX_ITERATIONS):
+        vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        if vv <= 1e-24:  # the origin is in A - B: the shapes touch
+            bound = -math.inf
+            break
+        vn = math.sqrt(vv)
+        _support(a, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, -v[0], -v[1], -v[2], pa)
+        _support(b, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, v[0], v[1], v[2], pb_)
+        plane = (v[0] * (pa[0] - pb_[0]) + v[1] * (pa[1] - pb_[1]) + v[2] * (pa[2] - pb_[2])) / vn
+        bound = max(bound, plane)
+        if bound >= stop_at:
+            break
+        # |v| bounds the distance from above once v is a point of A - B (from the second step on)
+        if it > 0 and (vn <= floor or vn - bound <= TOLERANCE + 1e-3 * vn):
+            break
+        for i in range(3):
+            w[n, i] = pa[i] - pb_[i]
+        n = _closest_on_simplex(w, n + 1, v, g, rhs, lam, idx)
+        if n == 4:  # the origin is inside the tetrahedron
+            bound = -math.inf
+            break
+    for i in range(3):
+        direction[i] = v[i]
+    return bound
+
+
+@numba.njit(cache=True)
+def place_shapes(frame, pos, rot, cs, rs):
+    """World poses cs, rs of the shapes that ride on a body (frame >= 0; the others keep theirs),
+    from the body frames pos, rot."""
+    for s in range(frame.shape[0]):
+        f = frame[s]
+        if f >= 0:
+            for a in range(3):
+                cs[s, a] = pos[f, a]
+                for b in range(3):
+                    rs[s, a, b] = rot[f, a, b]
+
+
+@numba.njit(cache=True)
+def scratch():
+    """Work space of pair_bound."""
+    return (np.empty((4, 3)), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(4),
+            np.empty(4, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
+    """A lower bound (pybullet's margins taken off) on pair p's distance, the smallest over its
+    shape pairs; refined only until it reaches stop_at, and only while the distance may be
+    above floor. -inf: two of its hulls intersect, so the pair collides for pybullet too (it
+    inflates hulls by their margin, so its distance is then at most minus that margin). geometry: HullBounds.geometry; cs, rs: the shapes' poses; work: scratch()."""
+    sub_start, subs, sub_margin, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params = geometry
+    w, v, pa, pb_, g, rhs, lam, idx = work
+    best = 1e300
+    for k in range(sub_start[p], sub_start[p + 1]):
+        m = sub_margin[k] + HULL_TOLERANCE
+        d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
+                         stop_at + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
+        best = min(best, d)
+    return best
+
+
+@numba.njit(cache=True)
+def _pair_bounds(q, pairs, stop_at, floor, geometry, kinematics, frame, pos, rot, cs, rs, out):
+    offsets, terms, tool, n_bodies = kinematics
+    body_frames(q, offsets, terms, tool, n_bodies, pos, rot)
+    place_shapes(frame, pos, rot, cs, rs)
+    work = scratch()
+    for i in range(pairs.shape[0]):
+        out[i] = pair_bound(pairs[i], stop_at[i], floor[i], geometry, cs, rs, work)
+
+
+def hull_edges(verts: np.ndarray) -> list[list[int]]:
+    """Per vertex of a convex hull's vertex set, its neighbours along the hull's triangulated
+    facets (edges inside a facet included: a superset of the polytope's edges keeps hill
+    climbing exact); no neighbours at all where qhull finds no hull (flat geometry)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        triangles = ConvexHull(verts).simplices
+    except (QhullError, ValueError):
+        return [[] for _ in verts]
+    neighbours = [set() for _ in verts]
+    for tri in triangles:
+        for i in tri:
+            neighbours[i].update(int(j) for j in tri if j != i)
+    if any(not n for n in neighbours):  # a point qhull left inside: scan instead
+        return [[] for _ in verts]
+    return [sorted(n) for n in neighbours]
+
+
+@lru_cache(maxsize=8)
+def _robot_hulls(robot) -> tuple:
+    """The robot's hull shapes, worked out once per robot (not per checker or scene): per shape
+    its link and body (-1: a base link), each shape's first vertex (one more at the end), all
+    vertices stacked, and the hulls' edge graph in compressed rows over those vertices."""
+    shapes = [(name, b, hull) for b, body in enumerate(robot.bodies) for name, hull in zip(body.links, body.hulls)
+              if len(hull)]
+    shapes += [(name, -1, hull) for name, hull in zip(robot.base_links, robot.base_hulls) if len(hull)]
+    starts = np.cumsum([0] + [len(hull) for _, _, hull in shapes]).astype(np.int64)
+    rows = [[int(j + first) for j in row] for first, (_, _, hull) in zip(starts, shapes) for row in hull_edges(hull)]
+    nbr_start = np.cumsum([0] + [len(row) for row in rows]).astype(np.int64)
+    nbr = np.array([j for row in rows for j in row], dtype=np.int64)
+    verts = np.ascontiguousarray(np.concatenate([hull for _, _, hull in shapes] + [np.zeros((1, 3))]))
+    return [(name, b) for name, b, _ in shapes], starts, verts, nbr_start, nbr
+
+
+class HullBounds:
+    """Lower bounds on the distance of checked pairs, one robot in one scene.
+
+    The robot's hulls are shapes from the start (`link` finds a link's); `set_obstacles` adds a
+    scene's, `set_pairs` says which shape pairs make up each checked pair (its distance is their
+    smallest); `bounds` answers for one state, the compiled callers take `geometry` and `poses`.
+    """
+
+    def __init__(self, robot):
+        self.offsets, self.terms, _, self.tool = robot.kinematic_arrays()
+        self.n_bodies = len(robot.bodies)
+        shapes, starts, self.verts, self.nbr_start, self.nbr = _robot_hulls(robot)
+        self._links = {name: s for s, (name, _) in enumerate(shapes)}
+        self._kinds, self._params = [HULL] * len(shapes), [np.zeros(3)] * len(shapes)
+        self._frame = [b for _, b in shapes]
+        self._starts, self._ends = list(starts[:-1]), list(starts[1:])
+        self._fixed_c, self._fixed_r = [np.zeros(3)] * len(shapes), [np.eye(3)] * len(shapes)
+        self._robot_shapes = len(shapes)
+
+    def link(self, name: str) -> int:
+        """The shape index of a link (a body link or a base link) with geometry."""
+        return self._links[name]
+
+    def set_obstacles(self, obstacles) -> list[int]:
+        """Replace the obstacles; returns their shape indices (as `obstacles`). An obstacle is a
+        primitive: no vertices, so the robot's vertex arrays stay as they are."""
+        for lst in (self._kinds, self._params, self._frame, self._starts, self._ends, self._fixed_c, self._fixed_r):
+            del lst[self._robot_shapes:]
+        kinds = {"box": BOX, "sphere": BALL, "cylinder": CYLINDER}
+        no_vertices = len(self.verts) - 1
+        for o in obstacles:
+            kind = kinds[o.kind]
+            self._kinds.append(kind)
+            self._params.append(o.half_extents() if kind == BOX else np.array([o.size[0], 0.0, 0.0]) if kind == BALL
+                                else np.array([o.size[0], o.size[1] / 2, 0.0]))
+            self._frame.append(-1)
+            self._starts.append(no_vertices)
+            self._ends.append(no_vertices)
+            self._fixed_c.append(np.asarray(o.position, dtype=np.float64))
+            self._fixed_r.append(o.rotation())
+        return list(range(self._robot_shapes, len(self._kinds)))
+
+    def set_pairs(self, pairs: list[list[tuple[int, int]]]) -> None:
+        """pairs[p]: the shape pairs (a, b) of pair p; its distance is their smallest."""
+        self.starts, self.ends = np.array(self._starts, dtype=np.int64), np.array(self._ends, dtype=np.int64)
+        self._warm = self.starts.copy()
+        self.kinds = np.array(self._kinds, dtype=np.int64)
+        self.params = np.array(self._params, dtype=np.float64).reshape(-1, 3)
+        self.frame = np.array(self._frame, dtype=np.int64)
+        self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in pairs])]).astype(np.int64)
+        self.subs = np.array([ab for s in pairs for ab in s], dtype=np.int64).reshape(-1, 2)
+        margin = np.where(self.kinds == HULL, URDF_MESH_MARGIN, 0.0)
+        self.sub_margin = margin[self.subs].sum(axis=1) if len(self.subs) else np.zeros(0)
+        self._pos, self._rot = np.empty((self.n_bodies, 3)), np.empty((self.n_bodies, 3, 3))
+        self._cs = np.array(self._fixed_c, dtype=np.float64).reshape(-1, 3)  # shapes on bodies: set per state
+        self._rs = np.array(self._fixed_r, dtype=np.float64).reshape(-1, 3, 3)
+        self._dirs = np.zeros((len(self.subs), 3))  # each shape pair's last GJK iterate
+
+    def forget_warm_starts(self) -> None:
+        """Start every support search and GJK iteration afresh (in place: the compiled calls'
+        cached argument tuples hold these arrays)."""
+        self._warm[:] = self.starts
+        self._dirs[:] = 0.0
+
+    @property
+    def geometry(self) -> tuple:
+        """The shape pairs and shapes, as the compiled functions take them."""
+        return (self.sub_start, self.subs, self.sub_margin, self._dirs, self.kinds, self.verts, self.starts, self.ends, self.nbr_start,
+                self.nbr, self._warm, self.params)
+
+    @property
+    def poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per shape: the body it rides on (-1: fixed), and its world position and rotation
+        (the fixed ones' are set, the others' are written by place_shapes)."""
+        return self.frame, self._cs, self._rs
+
+    def bounds(self, q: np.ndarray, pairs: np.ndarray, stop_at: np.ndarray, floor: np.ndarray | None = None) -> np.ndarray:
+        """Lower bounds (metres) on the distances of `pairs` (indices) at state q (dof,)
+        float64, as far as they decide whether each pair is at least stop_at away (per pair);
+        a bound is refined below stop_at only while the distance may be above floor (default:
+        stop_at; floor -inf and stop_at inf give the tightest bound)."""
+        pairs = np.asarray(pairs, dtype=np.int64)
+        stop_at = np.asarray(stop_at, dtype=np.float64)
+        out = np.empty(len(pairs))
+        floor = stop_at if floor is None else np.asarray(floor, dtype=np.float64)
+        kinematics = (self.offsets, self.terms, self.tool, self.n_bodies)
+        _pair_bounds(np.asarray(q, dtype=np.float64), pairs, stop_at, floor, self.geometry, kinematics, self.frame,
+                     self._pos, self._rot, self._cs, self._rs, out)
+        return out

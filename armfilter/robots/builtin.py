@@ -1,0 +1,110 @@
+"""The built-in robots: the Franka Panda (pybullet_data) and the xArm7 (example-robot-data)."""
+from __future__ import annotations
+
+import hashlib
+import os
+import xml.etree.ElementTree as ET
+from importlib import metadata
+from pathlib import Path
+
+import pybullet_data
+
+from armfilter.errors import ArmfilterError
+from armfilter.util.io import write_atomic
+from armfilter.robots.model import BUILTIN_ROBOTS, Robot
+from armfilter.robots.urdf import from_urdf
+
+PANDA_FINGER_OPENING = 0.065
+"""Each finger joint's value, as in MotionBenchMaker's Panda problems (past the URDF's 0.04)."""
+
+
+class MissingExtraError(ArmfilterError, ImportError):
+    """A built-in robot whose model ships in an optional extra that is not installed."""
+
+
+def panda() -> Robot:
+    urdf = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+    return from_urdf(
+        urdf,
+        name="panda",
+        tip_link="panda_link7",
+        joint_values={"panda_finger_joint1": PANDA_FINGER_OPENING, "panda_finger_joint2": PANDA_FINGER_OPENING},
+        # The hand, both fingers and panda_link7 are rigidly attached (the fingers are held),
+        # so the pairs among them that touch by design are allowed automatically.
+    )
+
+
+def xarm7() -> Robot:
+    """The xArm7 of example-robot-data with pybullet_data's xArm gripper (open) as its tool."""
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        raise MissingExtraError(
+            "the xarm7 robot needs the package example-robot-data: pip install 'armfilter[xarm7]'"
+        ) from None
+    share = Path(dist.locate_file("cmeel.prefix/share"))
+    arm_urdf = share / "example-robot-data" / "robots" / "xarm_description" / "urdf" / "xarm7.urdf"
+    if not arm_urdf.is_file():
+        raise MissingExtraError(f"example-robot-data is installed but has no xArm7 at {arm_urdf}")
+    return from_urdf(_compose_xarm7(arm_urdf, share), name="xarm7", tip_link="link7")
+
+
+def _compose_xarm7(arm_urdf: Path, share: Path) -> Path:
+    """Write (once) a URDF of the arm plus gripper, with absolute mesh paths, to the cache."""
+    gripper_dir = Path(pybullet_data.getDataPath()) / "xarm"
+    arm = ET.parse(arm_urdf).getroot()
+    gripper_src = ET.parse(gripper_dir / "xarm6_with_gripper.urdf").getroot()
+    for mesh in arm.iter("mesh"):
+        mesh.set("filename", mesh.get("filename").replace("package://", str(share) + "/"))
+
+    gripper_links = _subtree_links(gripper_src, "xarm_gripper_base_link")
+    for element in gripper_src:
+        if element.tag == "link" and element.get("name") in gripper_links:
+            for mesh in element.iter("mesh"):
+                mesh.set("filename", mesh.get("filename").replace("package://", str(gripper_dir) + "/"))
+            arm.append(element)
+        elif element.tag == "joint" and element.find("child").get("link") in gripper_links:
+            if element.get("name") == "gripper_fix":
+                element.find("parent").set("link", "link7")
+            else:
+                # The gripper is held open (all its joints at 0): a rigid tool.
+                element.set("type", "fixed")
+                for tag in ("axis", "limit", "mimic"):
+                    for child in element.findall(tag):
+                        element.remove(child)
+            arm.append(element)
+    for link in arm.iter("link"):  # pybullet warns about links without inertia
+        if link.find("inertial") is None:
+            inertial = ET.SubElement(link, "inertial")
+            ET.SubElement(inertial, "mass", value="0.001")
+            ET.SubElement(inertial, "inertia", ixx="1e-6", ixy="0", ixz="0", iyy="1e-6", iyz="0", izz="1e-6")
+    text = ET.tostring(arm, encoding="unicode")
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    out = cache_dir() / f"xarm7_with_gripper_{digest}.urdf"
+    if not out.is_file():
+        write_atomic(out, text.encode())
+    return out
+
+
+def _subtree_links(root: ET.Element, link: str) -> set[str]:
+    children: dict[str, list[str]] = {}
+    for joint in root.iter("joint"):
+        parent, child = joint.find("parent"), joint.find("child")
+        if parent is not None and child is not None:
+            children.setdefault(parent.get("link"), []).append(child.get("link"))
+    out, queue = set(), [link]
+    while queue:
+        current = queue.pop()
+        out.add(current)
+        queue.extend(children.get(current, []))
+    return out
+
+
+def cache_dir() -> Path:
+    """Where armfilter keeps generated files: $ARMFILTER_CACHE or ~/.cache/armfilter."""
+    path = Path(os.environ.get("ARMFILTER_CACHE", Path.home() / ".cache" / "armfilter"))
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+BUILTIN_ROBOTS.update(panda=panda, xarm7=xarm7)

@@ -1,0 +1,152 @@
+"""Readers for MoveIt planning-scene and motion-plan-request YAML (as MotionBenchMaker writes)."""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from armfilter.scenes.scene import Obstacle, Scene, SceneFormatError
+
+_PRIMITIVES = {"box": "box", "sphere": "sphere", "cylinder": "cylinder"}
+
+
+@dataclass(frozen=True)
+class MotionRequest:
+    """Start and goal joint values of a request, ordered as the robot's arm joints."""
+
+    start: np.ndarray
+    goal: np.ndarray
+    start_other: dict[str, float]
+    """Values the start state gives to joints that are not arm joints (e.g. fingers)."""
+
+
+def _load_yaml(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise SceneFormatError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise SceneFormatError(f"{path}: expected a mapping at the top level")
+    return data
+
+
+def _get(data, keys: list, path: Path, where: str):
+    for k in keys:
+        if not isinstance(data, (dict, list)) or (isinstance(data, dict) and k not in data) or (
+            isinstance(data, list) and not (isinstance(k, int) and k < len(data))
+        ):
+            raise SceneFormatError(f"{path}: missing field {where}")
+        data = data[k]
+    return data
+
+
+def _primitive(kind: str, dims, path: Path, where: str) -> tuple[float, ...]:
+    try:
+        dims = [float(d) for d in dims]
+    except (TypeError, ValueError):
+        raise SceneFormatError(f"{path}: {where}.dimensions must be numbers, got {dims!r}") from None
+    expected = {"box": 3, "sphere": 1, "cylinder": 2}[kind]
+    if len(dims) < expected:
+        raise SceneFormatError(f"{path}: {where}.dimensions needs {expected} values for a {kind}, got {dims}")
+    if kind == "cylinder":  # MoveIt: [height, radius]; ours: (radius, height)
+        return (dims[1], dims[0])
+    return tuple(dims[:expected])
+
+
+def _as_format_errors(what: str):
+    """Turn what a malformed file makes the reader trip over (a list where a mapping belongs, a
+    string where numbers do) into a SceneFormatError naming the file; our own messages pass."""
+    def wrap(read):
+        @functools.wraps(read)
+        def reader(path, *args):
+            try:
+                return read(Path(path), *args)
+            except SceneFormatError:
+                raise
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+                raise SceneFormatError(f"{path}: malformed {what} ({type(e).__name__}: {e})") from None
+        return reader
+    return wrap
+
+
+@_as_format_errors("MoveIt planning scene")
+def read_scene(path: Path) -> Scene:
+    data = _load_yaml(path)
+    objects = _get(data, ["world", "collision_objects"], path, "world.collision_objects")
+    obstacles = []
+    for i, obj in enumerate(objects or []):
+        where = f"world.collision_objects[{i}]"
+        name = str(obj.get("id", f"object{i}")) if isinstance(obj, dict) else f"object{i}"
+        if not isinstance(obj, dict):
+            raise SceneFormatError(f"{path}: {where} must be a mapping")
+        if obj.get("meshes"):
+            raise SceneFormatError(f"{path}: {where} ({name}) has meshes; only primitives are supported")
+        if "pose" in obj:
+            raise SceneFormatError(f"{path}: {where} ({name}) has an object pose; only primitive_poses are supported")
+        prims, poses = obj.get("primitives") or [], obj.get("primitive_poses") or []
+        if len(prims) != len(poses):
+            raise SceneFormatError(f"{path}: {where} ({name}) has {len(prims)} primitives but {len(poses)} poses")
+        for k, (prim, pose) in enumerate(zip(prims, poses)):
+            pw = f"{where}.primitives[{k}]"
+            kind = _PRIMITIVES.get(str(_get(prim, ["type"], path, pw + ".type")).lower())
+            if kind is None:
+                raise SceneFormatError(f"{path}: {pw}.type {prim['type']!r} is not box, sphere or cylinder")
+            size = _primitive(kind, _get(prim, ["dimensions"], path, pw + ".dimensions"), path, pw)
+            position = _get(pose, ["position"], path, f"{where}.primitive_poses[{k}].position")
+            orientation = _get(pose, ["orientation"], path, f"{where}.primitive_poses[{k}].orientation")
+            label = name if len(prims) == 1 else f"{name}/{k}"
+            try:
+                obstacles.append(Obstacle(kind, size, _xyz(position), _xyzw(orientation), label))
+            except SceneFormatError as e:
+                raise SceneFormatError(f"{path}: {where}: {e}") from None
+    pairs = _read_acm(data.get("allowed_collision_matrix"), path)
+    return Scene(tuple(obstacles), allowed_pairs=pairs, name=path.stem)
+
+
+def _xyz(v):
+    return tuple(v[k] for k in ("x", "y", "z")) if isinstance(v, dict) else tuple(v)
+
+
+def _xyzw(v):
+    return tuple(v[k] for k in ("x", "y", "z", "w")) if isinstance(v, dict) else tuple(v)
+
+
+def _read_acm(acm, path: Path) -> frozenset:
+    if not acm:
+        return frozenset()
+    names = _get(acm, ["entry_names"], path, "allowed_collision_matrix.entry_names")
+    values = _get(acm, ["entry_values"], path, "allowed_collision_matrix.entry_values")
+    if len(values) != len(names) or any(len(row) != len(names) for row in values):
+        raise SceneFormatError(f"{path}: allowed_collision_matrix.entry_values must be {len(names)} x {len(names)}")
+    return frozenset(
+        frozenset((names[i], names[j]))
+        for i in range(len(names)) for j in range(i + 1, len(names)) if values[i][j]
+    )
+
+
+@_as_format_errors("MoveIt motion plan request")
+def read_request(path: Path, joint_names: tuple[str, ...]) -> MotionRequest:
+    """Start (start_state.joint_state) and goal (goal_constraints[0].joint_constraints) values."""
+    data = _load_yaml(path)
+    names = _get(data, ["start_state", "joint_state", "name"], path, "start_state.joint_state.name")
+    positions = _get(data, ["start_state", "joint_state", "position"], path, "start_state.joint_state.position")
+    if len(names) != len(positions):
+        raise SceneFormatError(f"{path}: start_state.joint_state has {len(names)} names but {len(positions)} positions")
+    start_map = {str(n): float(p) for n, p in zip(names, positions)}
+    constraints = _get(data, ["goal_constraints", 0, "joint_constraints"], path, "goal_constraints[0].joint_constraints")
+    goal_map = {}
+    for i, c in enumerate(constraints):
+        goal_map[str(_get(c, ["joint_name"], path, f"goal_constraints[0].joint_constraints[{i}].joint_name"))] = float(
+            _get(c, ["position"], path, f"goal_constraints[0].joint_constraints[{i}].position"))
+    for label, values in (("start_state.joint_state", start_map), ("goal_constraints[0].joint_constraints", goal_map)):
+        missing = [j for j in joint_names if j not in values]
+        if missing:
+            raise SceneFormatError(f"{path}: {label} lacks joints {missing}")
+    return MotionRequest(
+        start=np.array([start_map[j] for j in joint_names]),
+        goal=np.array([goal_map[j] for j in joint_names]),
+        start_other={k: v for k, v in start_map.items() if k not in joint_names},
+    )

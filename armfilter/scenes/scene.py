@@ -1,0 +1,238 @@
+"""Scenes of primitive obstacles in the robot base frame: the paper's generator, JSON, MoveIt YAML."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from armfilter.errors import ArmfilterError
+from armfilter.scenes.geometry import boxes_overlap
+from armfilter.util.io import write_json
+
+KINDS = {"box": 3, "sphere": 1, "cylinder": 2}
+"""Obstacle kinds and the length of their `size`: box full extents (x, y, z), sphere (radius,),
+cylinder (radius, height) with its axis along the obstacle's z."""
+
+PAPER_WORKSPACE = ((-1.3, -1.3, 0.0), (1.3, 1.3, 1.5))
+"""Where `Scene.random` places obstacle centres (metres, base frame): a box around the arm's
+reach (the Panda reaches about 0.86 m from its shoulder at z = 0.33)."""
+
+BASE_KEEP_OUT = ((-0.15, -0.15, 0.0), (0.15, 0.15, 0.4))
+"""A box around the base column that random obstacles may not intersect, so that no scene
+buries the first joints (a scene in which every state collides teaches nothing)."""
+
+MAX_OBSTACLE_SIZE = 100.0
+"""Metres: the largest side, radius or height an obstacle may have. Beyond a sane range the
+checker's arithmetic overflows (a box with sides 1e100 was silently ignored: 14% of states
+reported colliding where all were); 100 m covers a floor or a wall of any robot cell."""
+MAX_OBSTACLE_DISTANCE = 100.0
+"""Metres: the farthest any coordinate of an obstacle's centre may lie from the robot's base."""
+
+
+class SceneFormatError(ArmfilterError):
+    """A scene or request file, or scene dictionary, that cannot be read; names file and field."""
+
+
+def _numbers(raw) -> tuple[float, ...] | None:
+    """raw as a tuple of floats, or None when it is not a sequence of real numbers (a string, a
+    boolean or a nested list is not)."""
+    if isinstance(raw, (str, bytes, dict)) or not hasattr(raw, "__iter__"):
+        return None
+    items = list(raw)
+    if not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) for v in items):
+        return None
+    return tuple(float(v) for v in items)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static primitive: `kind` in KINDS, `size` as KINDS documents, pose in the base frame."""
+
+    kind: str
+    size: tuple[float, ...]
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)  # x, y, z, w
+    name: str = ""
+
+    def __post_init__(self):
+        if not isinstance(self.name, str):
+            raise SceneFormatError(f"obstacle name must be a string, got {self.name!r}")
+        if not isinstance(self.kind, str) or self.kind not in KINDS:
+            raise SceneFormatError(f"obstacle {self.name!r}: kind {self.kind!r} is not one of {sorted(KINDS)}")
+        for attr, length in (("size", KINDS[self.kind]), ("position", 3), ("orientation", 4)):
+            raw = getattr(self, attr)
+            value = _numbers(raw)
+            if value is None or len(value) != length or not all(math.isfinite(v) for v in value):
+                raise SceneFormatError(f"obstacle {self.name!r}: {attr} must be {length} finite numbers, got {raw!r}")
+            object.__setattr__(self, attr, value)
+        if min(self.size) <= 0 or max(self.size) > MAX_OBSTACLE_SIZE:
+            raise SceneFormatError(f"obstacle {self.name!r}: size must be positive and at most {MAX_OBSTACLE_SIZE:g} m, "
+                                   f"got {self.size}")
+        if max(abs(v) for v in self.position) > MAX_OBSTACLE_DISTANCE:
+            raise SceneFormatError(f"obstacle {self.name!r}: position must lie within {MAX_OBSTACLE_DISTANCE:g} m of the "
+                                   f"base in x, y and z, got {self.position}")
+        norm = math.sqrt(sum(v * v for v in self.orientation))
+        if abs(norm - 1.0) > 1e-6:
+            raise SceneFormatError(f"obstacle {self.name!r}: orientation is not a unit quaternion (norm {norm:.6g})")
+
+    def rotation(self) -> np.ndarray:
+        """The 3x3 rotation matrix of `orientation`."""
+        return quaternion_to_matrix(np.asarray(self.orientation))
+
+    def half_extents(self) -> np.ndarray:
+        """Half sizes of the obstacle's bounding box in its own frame."""
+        if self.kind == "box":
+            return np.asarray(self.size) / 2
+        if self.kind == "sphere":
+            return np.full(3, self.size[0])
+        return np.array([self.size[0], self.size[0], self.size[1] / 2])
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Obstacles, the workspace box, and link pairs the scene allows to touch (a MoveIt ACM)."""
+
+    obstacles: tuple[Obstacle, ...]
+    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] = PAPER_WORKSPACE
+    allowed_pairs: frozenset[frozenset[str]] = field(default_factory=frozenset)
+    name: str = ""
+
+    # ------------------------------------------------------------------ generation
+    @classmethod
+    def random(cls, seed: int, workspace=PAPER_WORKSPACE, keep_out=BASE_KEEP_OUT) -> Scene:
+        """The paper's generator: 8 boxes, 6 spheres and 3 walls, deterministic in `seed`.
+
+        Boxes: sides uniform in [0.01, 0.5] m, uniformly random orientation. Spheres: radius
+        uniform in [0.01, 0.3] m. Walls: 1.6 x 1.6 m, thickness uniform in [0.01, 0.12] m,
+        random yaw, standing on the floor z = 0. Centres uniform in `workspace`; an obstacle
+        that intersects the `keep_out` box (None: no keep-out) is drawn again.
+        """
+        rng = np.random.default_rng(seed)
+        lo, hi = np.asarray(workspace[0], float), np.asarray(workspace[1], float)
+
+        def draw(make):
+            for _ in range(10_000):
+                ob = make()
+                if keep_out is None or not obstacle_overlaps_box(ob, *keep_out):
+                    return ob
+            raise ArmfilterError(f"could not place an obstacle outside the keep-out box {keep_out}")
+
+        def box():
+            return Obstacle("box", tuple(rng.uniform(0.01, 0.5, 3)), tuple(rng.uniform(lo, hi)),
+                            tuple(random_quaternion(rng)))
+
+        def sphere():
+            return Obstacle("sphere", (rng.uniform(0.01, 0.3),), tuple(rng.uniform(lo, hi)))
+
+        def wall():
+            thickness, yaw = rng.uniform(0.01, 0.12), rng.uniform(0.0, math.pi)
+            xy = rng.uniform(lo[:2], hi[:2])
+            return Obstacle("box", (thickness, 1.6, 1.6), (xy[0], xy[1], 0.8),
+                            (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+
+        obstacles = [draw(box) for _ in range(8)] + [draw(sphere) for _ in range(6)] + [draw(wall) for _ in range(3)]
+        names = [f"box{i}" for i in range(8)] + [f"sphere{i}" for i in range(6)] + [f"wall{i}" for i in range(3)]
+        obstacles = tuple(Obstacle(o.kind, o.size, o.position, o.orientation, n) for o, n in zip(obstacles, names))
+        return cls(obstacles, (tuple(lo.tolist()), tuple(hi.tolist())), name=f"random-{seed}")
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "workspace": [list(self.workspace[0]), list(self.workspace[1])],
+            "allowed_pairs": sorted(sorted(p) for p in self.allowed_pairs),
+            "obstacles": [{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(o).items()}
+                          for o in self.obstacles],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "scene") -> Scene:
+        """A scene from its JSON form (to_dict); SceneFormatError names the field at fault."""
+        if not isinstance(data, dict):
+            raise SceneFormatError(f"{source}: a scene must be a JSON object with 'obstacles', got {type(data).__name__}")
+        unknown = sorted(set(data) - SCENE_FIELDS)
+        if unknown:
+            raise SceneFormatError(f"{source}: unknown field(s) {unknown}; a scene has {sorted(SCENE_FIELDS)}")
+        if "obstacles" not in data:
+            raise SceneFormatError(f"{source}: missing field 'obstacles'")
+        if not isinstance(data["obstacles"], list):
+            raise SceneFormatError(f"{source}: 'obstacles' must be a list of obstacles, got {data.get('obstacles')!r}")
+        obstacles = tuple(_obstacle_from_dict(o, f"{source}: obstacles[{i}]") for i, o in enumerate(data["obstacles"]))
+        ws = data.get("workspace", PAPER_WORKSPACE)
+        corners = [_numbers(c) for c in ws] if isinstance(ws, (list, tuple)) and len(ws) == 2 else None
+        if corners is None or any(c is None or len(c) != 3 for c in corners):
+            raise SceneFormatError(f"{source}: workspace must be two corners of 3 numbers each, got {ws!r}")
+        pairs = data.get("allowed_pairs", [])
+        if not isinstance(pairs, list) or not all(
+                isinstance(p, list) and len(p) == 2 and all(isinstance(n, str) for n in p) and p[0] != p[1]
+                for p in pairs):
+            raise SceneFormatError(f"{source}: allowed_pairs must be a list of pairs of two different link names")
+        if not isinstance(data.get("name", ""), str):
+            raise SceneFormatError(f"{source}: name must be a string, got {data['name']!r}")
+        return cls(obstacles, (corners[0], corners[1]), frozenset(frozenset(p) for p in pairs), data.get("name", ""))
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write as JSON (to a temporary name, then renamed)."""
+        write_json(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Scene:
+        try:
+            data = json.loads(Path(path).read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise SceneFormatError(f"{path}: not valid JSON: {e}") from None
+        return cls.from_dict(data, str(path))
+
+    # ------------------------------------------------------------------ MoveIt
+
+
+SCENE_FIELDS = {"name", "workspace", "allowed_pairs", "obstacles"}
+OBSTACLE_FIELDS = {"kind": True, "size": True, "position": True, "orientation": False, "name": False}
+"""An obstacle's JSON fields, and whether each is required."""
+
+
+def _obstacle_from_dict(entry, where: str) -> Obstacle:
+    if not isinstance(entry, dict):
+        raise SceneFormatError(f"{where}: an obstacle must be an object with kind, size and position, got {entry!r}")
+    missing = [k for k, required in OBSTACLE_FIELDS.items() if required and k not in entry]
+    unknown = sorted(set(entry) - set(OBSTACLE_FIELDS))
+    if missing or unknown:
+        problem = f"missing field(s) {missing}" if missing else f"unknown field(s) {unknown}"
+        raise SceneFormatError(f"{where}: {problem}; an obstacle has {list(OBSTACLE_FIELDS)}")
+    try:
+        return Obstacle(**entry)
+    except SceneFormatError as e:
+        raise SceneFormatError(f"{where}: {e}") from None
+
+
+def random_quaternion(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly distributed unit quaternion (x, y, z, w) with w >= 0 (Shoemake)."""
+    u1, u2, u3 = rng.uniform(0.0, 1.0, 3)
+    a, b = math.sqrt(1 - u1), math.sqrt(u1)
+    q = np.array([a * math.sin(2 * math.pi * u2), a * math.cos(2 * math.pi * u2),
+                  b * math.sin(2 * math.pi * u3), b * math.cos(2 * math.pi * u3)])
+    return -q if q[3] < 0 else q
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def obstacle_overlaps_box(ob: Obstacle, lo, hi) -> bool:
+    """Whether an obstacle intersects the axis-aligned box [lo, hi] (cylinders by their bounding box)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    centre = np.asarray(ob.position)
+    if ob.kind == "sphere":
+        nearest = np.clip(centre, lo, hi)
+        return float(np.linalg.norm(centre - nearest)) < ob.size[0]
+    box_centre, box_half = (lo + hi) / 2, (hi - lo) / 2
+    return bool(boxes_overlap(centre, ob.rotation(), ob.half_extents(), box_centre, np.eye(3), box_half))
