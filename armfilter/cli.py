@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from armfilter.exact.depth import DEFAULT_CLEARANCE
 from armfilter.errors import ArmfilterError
+from armfilter.exact.depth import DEFAULT_CLEARANCE
 
 
 def positive_int(text: str) -> int:
@@ -122,10 +122,10 @@ def cmd_check(args) -> int:
 
 
 def cmd_show_voxels(args) -> int:
-    from armfilter.network.features import FeatureBuilder
     from armfilter.figures import show_voxels
-    from armfilter.robots.model import Robot
+    from armfilter.network.features import FeatureBuilder
     from armfilter.network.voxels import VoxelGrid
+    from armfilter.robots.model import Robot
 
     robot = Robot.load(args.robot)
     if args.body not in robot.body_names:
@@ -192,8 +192,8 @@ def cmd_train(args) -> int:
 def cmd_evaluate(args) -> int:
     import torch
 
-    from armfilter.training.evaluate import report
     from armfilter.network.prefilter import Prefilter
+    from armfilter.training.evaluate import report
 
     prefilter = Prefilter.load(args.model, precision=args.precision)
     bodies = prefilter.robot.body_names

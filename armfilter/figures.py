@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from armfilter.util.io import write_atomic
 from armfilter.scenes.scene import Obstacle, Scene
+from armfilter.util.io import write_atomic
 
 
 def _pyplot():

@@ -18,10 +18,10 @@ import numpy as np
 import torch
 
 from armfilter import Robot
-from armfilter.exact.checker import ExactChecker
-from armfilter.network.features import FeatureBuilder
+from armfilter.exact import ExactChecker
+from armfilter.network import FeatureBuilder
+from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
-from armfilter.scenes.scene import Scene
 from armfilter.util.timing import median_seconds
 
 PAPER_MS = {"exact": 1892.0, "voxels_cold": 319.0, "network": 192.0, "voxels_cold+network": 511.0}
@@ -34,8 +34,7 @@ def timed(fn) -> float:
 
 
 def measure(robot: Robot, batch: int, repeats: int, seed: int, model: str) -> dict:
-    from armfilter.network.prefilter import Prefilter
-    from armfilter.network.voxels import VoxelGrid
+    from armfilter.network import Prefilter, VoxelGrid
 
     network = Prefilter.load(model, robot=robot, threads=torch.get_num_threads()).fast
 

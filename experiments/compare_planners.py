@@ -19,15 +19,16 @@ from pathlib import Path
 import planners
 from armfilter import Robot
 from armfilter.errors import ArmfilterError
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
+from armfilter.network import Prefilter
+from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic
 from armfilter.util.machine import this_machine
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene
 from experiments.ompl_log import logs_to_sqlite
-from experiments.run_statistics import time_statistics
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
+from experiments.run_statistics import time_statistics
 from planners import ompl_compat as oc
+from planners.config import DEFAULT_RANGE, SearchConfig
 
 DEFAULT_PLANNERS = ["RRTConnect", "RRT", "PRM", "LazyPRM", "KPIECE1", "BKPIECE1", "LBKPIECE1", "EST", "SBL"]
 """BIT* is left out: in ompl 1.7.0 a Benchmark that ran BIT* crashes the process at exit (BIT*
@@ -45,8 +46,7 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, 
     prefilter.set_scene(scene)
     prefilter.warm_up()
     for variant in args.variants:
-        setup = planners.make_setup(robot, scene, start, goal, mode=variant, prefilter=prefilter, checker=checker,
-                                    range=args.range)
+        setup = planners.make_setup(robot, scene, start, goal, mode=variant, prefilter=prefilter, checker=checker, search=SearchConfig(range=args.range))
         si = setup.getSpaceInformation()
         bench = ot.Benchmark(setup, f"{family}-{i:04d}-{variant}")
         algorithms = [oc.planner(name, si) for name in args.planners]
@@ -104,7 +104,7 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     parser.add_argument("--runs", type=int, default=3, help="runs per planner and problem")
     parser.add_argument("--time", type=float, default=5.0, help="seconds per run")
-    parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
+    parser.add_argument("--range", type=float, default=DEFAULT_RANGE)
     parser.add_argument("--out", default="compare", help="output folder")
     args = parser.parse_args(argv)
     oc.quiet()

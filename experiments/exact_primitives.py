@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from armfilter import Robot
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
+from armfilter.exact.paths import segment_states
+from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
-from armfilter.exact.paths import segment_states
-from armfilter.scenes.scene import Scene
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 
 

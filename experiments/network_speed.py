@@ -13,8 +13,8 @@ import sys
 
 import torch
 
-from armfilter.util.io import write_atomic, write_json
 from armfilter.network.model import CollisionDepthNet, FastNet, NetConfig
+from armfilter.util.io import write_atomic, write_json
 from armfilter.util.timing import median_seconds
 
 ARCHITECTURES = {

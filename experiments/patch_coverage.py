@@ -17,10 +17,9 @@ import numpy as np
 import torch
 
 from armfilter import Robot
-from armfilter.network.features import FeatureBuilder
+from armfilter.network import FeatureBuilder, VoxelGrid
+from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
-from armfilter.scenes.scene import Scene
-from armfilter.network.voxels import VoxelGrid
 
 
 def distance_beyond_patches(builder: FeatureBuilder, q: np.ndarray) -> list[np.ndarray]:

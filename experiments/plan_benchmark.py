@@ -15,20 +15,22 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 import planners
 from armfilter import Robot
-from armfilter.exact.checker import ExactChecker
+from armfilter.errors import ArmfilterError
+from armfilter.exact import ExactChecker
+from armfilter.exact.paths import max_penetration
+from armfilter.network import Prefilter
+from armfilter.scenes import Scene, read_request, read_scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
-from armfilter.exact.paths import max_penetration
-from armfilter.scenes.moveit import read_request, read_scene
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene
 from experiments.run_statistics import time_statistics
+from planners.config import DEFAULT_RANGE, SamplerConfig, SearchConfig
 
 DEFAULT_PROBLEMS = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
 DEFAULT_MODES = ["exact-default", "exact", "prefilter", "lazy", "lazy+prefilter"]
@@ -148,13 +150,16 @@ def figure(runs: list[dict], modes: list[str], path: str) -> None:
     save_figure(fig, path)
 
 
-def variants(args) -> list[tuple[str, str, dict]]:
-    """(label, mode, plan options) of each run per problem and seed: the modes asked for, and
-    with --exact-step an exact mode whose search checks motions every STEP rad per joint (how
-    much of a lazy mode's gain a coarser exact search gets by itself)."""
-    out = [(m, m, args.sampler_options if m.endswith("prefilter") else {}) for m in args.modes]
+def variants(args) -> list[tuple[str, str, SearchConfig]]:
+    """(label, mode, search config for seed 0) of each run per problem and seed: the modes asked
+    for, and with --exact-step an exact mode whose search checks motions every STEP rad per joint
+    (how much of a lazy mode's gain a coarser exact search gets by itself)."""
+    common = dict(planner=args.planner, range=args.range, guarantee=args.guarantee)
+    out = [(m, m, SearchConfig(**common, sampler=args.sampler_config if planners.MODES[m].sampler else SamplerConfig()))
+           for m in args.modes]
     if args.exact_step:
-        out.append((f"exact-step{args.exact_step:g}", "exact", {"search_check": "step", "max_step": args.exact_step}))
+        out.append((f"exact-step{args.exact_step:g}", "exact",
+                    SearchConfig(**common, search_check="step", max_step=args.exact_step)))
     return out
 
 
@@ -164,11 +169,10 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
     prefilter.set_scene(scene)
     setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
     for seed in range(args.seeds):
-        for label, mode, options in variants(args):
+        for label, mode, search in variants(args):
             checker.forget()  # each run pays for its own gate
-            r = planners.plan(robot, scene, start, goal, mode=mode, planner=args.planner, timeout=args.timeout,
-                              prefilter=prefilter, checker=checker, seed=seed, range=args.range,
-                              guarantee=args.guarantee, **options)
+            r = planners.plan(robot, scene, start, goal, mode=mode, search=replace(search, seed=seed),
+                              timeout=args.timeout, prefilter=prefilter, checker=checker)
             # A path is valid when it is certified (continuous) and, independently of the gate, no
             # state at REPORT_STEP along it penetrates (depths: a finer, separate check).
             depth = max_penetration(checker, r.path, REPORT_STEP) if r.solved else None
@@ -198,7 +202,7 @@ def main(argv=None) -> int:
                         help="also run the exact mode with motions checked every STEP rad per joint in the search")
     parser.add_argument("--planner", default="RRTConnect")
     parser.add_argument("--timeout", type=float, default=30.0)
-    parser.add_argument("--range", type=float, default=planners.setup.DEFAULT_RANGE)
+    parser.add_argument("--range", type=float, default=DEFAULT_RANGE)
     parser.add_argument("--guarantee", choices=["continuous", "discrete"], default="continuous",
                         help="what the safe modes certify (armfilter.exact.paths.GUARANTEES)")
     parser.add_argument("--model", default="panda")
@@ -211,7 +215,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.exact_step is not None and not args.exact_step > 0:
         parser.error(f"--exact-step must be a positive number of radians, got {args.exact_step}")
-    args.sampler_options = {k: float(v) if "." in v else int(v) for k, v in (o.split("=", 1) for o in args.sampler)}
+    try:
+        args.sampler_config = SamplerConfig(**{k: float(v) if "." in v else int(v)
+                                               for k, v in (o.split("=", 1) for o in args.sampler)})
+    except (TypeError, ValueError, ArmfilterError) as e:
+        parser.error(f"--sampler: {e}")
 
     robot = Robot.load("panda")
     prefilter = Prefilter.load(args.model, robot=robot)
@@ -233,12 +241,15 @@ def main(argv=None) -> int:
         print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
     print(file=sys.stderr)
     failures = sum(1 for r in runs if r["dense_valid"] is False and r["mode"] != "exact-default")
-    labels = [label for label, _, _ in variants(args)]
+    configs = {label: {"mode": mode, "search": search.to_dict()} for label, mode, search in variants(args)}
+    labels = list(configs)
     summary = summarize(runs, labels)
     table = markdown(summary, labels)
     print(table)
     if args.out:
-        write_json(args.out + ".json", {"args": vars(args), "machine": machine, "summary": summary, "runs": runs})
+        arguments = {k: v for k, v in vars(args).items() if k != "sampler_config"}
+        write_json(args.out + ".json", {"args": arguments, "configs": configs, "machine": machine, "summary": summary,
+                                        "runs": runs})
         write_atomic(args.out + ".md", table.encode())
         figure(runs, labels, args.out + ".png")
     if failures:

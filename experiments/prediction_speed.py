@@ -16,12 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
+from armfilter.network import Prefilter
+from armfilter.scenes import Scene, read_scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene
-from armfilter.scenes.moveit import read_scene
 from armfilter.util.timing import median_seconds
 from experiments.plan_benchmark import DEFAULT_PROBLEMS
 

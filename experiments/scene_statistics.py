@@ -14,9 +14,9 @@ import numpy as np
 import torch
 
 from armfilter import Robot
-from armfilter.exact.checker import ExactChecker
-from armfilter.util.io import write_json
+from armfilter.exact import ExactChecker
 from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
+from armfilter.util.io import write_json
 from armfilter.util.timing import median_seconds
 
 

@@ -22,11 +22,12 @@ import numpy as np
 
 import planners
 from armfilter import Robot
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
 from armfilter.util.io import write_json
 from armfilter.util.machine import this_machine
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 from planners import ompl_compat as oc
+from planners.config import SearchConfig
 from planners.motion import StepMotionValidator
 from planners.setup import GATE_RESERVE, make_setup, repair
 from planners.validity import ExactValidityChecker
@@ -57,7 +58,7 @@ TimedMotion, TimedValidity = _timed(StepMotionValidator), _timed(ExactValidityCh
 def run(robot, scene, start, goal, checker, seed: int, timeout: float) -> dict:
     """One exact-mode plan, its time split into search checks, gate and the rest."""
     checker.forget()
-    setup = make_setup(robot, scene, start, goal, "exact", checker=checker, seed=seed)
+    setup = make_setup(robot, scene, start, goal, "exact", checker=checker, search=SearchConfig(seed=seed))
     checks = checker.checks  # after the start and goal checks, as plan counts them
     si, clock = setup.getSpaceInformation(), _Clock()
     motion, validity = TimedMotion(si, checker), TimedValidity(si, checker)

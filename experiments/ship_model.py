@@ -17,9 +17,9 @@ import sys
 from pathlib import Path
 
 from armfilter import Robot
+from armfilter.network import FeatureLayout
 from armfilter.network.checkpoint import load_model, read_checkpoint, save_model
 from armfilter.training.evaluate import FREE_FLAG_LIMIT
-from armfilter.network.features import FeatureLayout
 
 PACKAGE_MODELS = Path(__file__).resolve().parents[1] / "armfilter" / "network" / "models"
 
@@ -40,7 +40,7 @@ def sweep_row(report: dict, threshold: float) -> dict:
 
 
 def dataset_seed(folder: str) -> int:
-    from armfilter.data.dataset import Dataset
+    from armfilter.data import Dataset
 
     return Dataset(folder).manifest["config"]["seed"]
 

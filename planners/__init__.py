@@ -1,10 +1,11 @@
 """OMPL glue for armfilter. Importing this package first makes `ompl` safe to import."""
 from . import ompl_compat  # noqa: F401  (applies the ompl 1.7.0 import fix before anything else)
+from .config import MODES, Mode, SamplerConfig, SearchConfig
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler
-from .setup import MODES, PlanningInputError, PlanResult, make_setup, plan
+from .setup import PlanningInputError, PlanResult, make_setup, plan
 from .validity import ExactValidityChecker
 
-__all__ = ["CertifiedMotionValidator", "ExactValidityChecker", "MODES", "NetworkMotionValidator", "PlanResult",
-           "PlanningInputError",
-           "PrefilterSampler", "StepMotionValidator", "make_setup", "plan"]
+__all__ = ["CertifiedMotionValidator", "ExactValidityChecker", "MODES", "Mode", "NetworkMotionValidator", "PlanResult",
+           "PlanningInputError", "PrefilterSampler", "SamplerConfig", "SearchConfig", "StepMotionValidator",
+           "make_setup", "plan"]

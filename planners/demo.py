@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from armfilter.scenes.scene import Obstacle, Scene
+from armfilter.scenes import Obstacle, Scene
 
 DEMO_SCENE = Scene((
     Obstacle("box", (0.8, 1.2, 0.04), (0.65, 0.0, 0.18), name="table"),
@@ -20,7 +20,7 @@ DEMO_START = np.array([-0.2232, 0.491, 0.4401, -1.9672, 0.016, 3.2377, 1.1204])
 DEMO_GOAL = np.array([0.2263, 1.1086, -1.5607, -0.6789, 1.4734, 2.378, 2.2998])
 """The Panda's hand in the upper compartment."""
 DEMO_MODES = ("exact-default", "exact", "prefilter", "lazy", "lazy+prefilter")
-"""Every mode of planners.setup.MODES."""
+"""Every mode of planners.config.MODES."""
 
 
 def register(subparsers) -> None:
@@ -35,11 +35,11 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from armfilter import Robot
-    from armfilter.exact.checker import ExactChecker
+    from armfilter.exact import ExactChecker, densify
     from armfilter.figures import scene_with_paths
-    from armfilter.exact.paths import densify
-    from armfilter.network.prefilter import Prefilter
+    from armfilter.network import Prefilter
 
+    from .config import SearchConfig
     from .setup import plan
 
     robot = Robot.load("panda")
@@ -55,8 +55,7 @@ def run(args) -> int:
 
     def run_once(mode: str, seed: int):
         checker.forget()  # each run pays for its own gate
-        return plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, checker=checker,
-                    timeout=args.timeout, seed=seed)
+        return plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, checker=checker, timeout=args.timeout, search=SearchConfig(seed=seed))
 
     for mode in DEMO_MODES:
         results = [run_once(mode, s) for s in range(args.seeds)]

@@ -14,16 +14,15 @@ import os
 import sys
 from pathlib import Path
 
-import planners  # noqa: F401  (first: makes ompl safe to import, see planners/ompl_compat.py)
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+import planners  # noqa: F401  (first: makes ompl safe to import, see planners/ompl_compat.py)
 from armfilter import Robot
-from armfilter.exact.checker import ExactChecker
-from armfilter.scenes.moveit import read_request, read_scene
-from armfilter.exact.paths import check_path
-from armfilter.network.prefilter import Prefilter
+from armfilter.exact import ExactChecker, check_path
+from armfilter.network import Prefilter
+from armfilter.scenes import read_request, read_scene
 from planners import CertifiedMotionValidator, ExactValidityChecker, PrefilterSampler
 
 MBM = Path(os.environ.get("ARMFILTER_MBM", Path(__file__).resolve().parents[2] / "shared" / "mbm" / "panda"))

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
 from armfilter.exact.paths import interpolated_states, segment_states
-from armfilter.network.prefilter import Prefilter
+from armfilter.network import Prefilter
 
 from .ompl_compat import MotionValidator, read_state, set_last_valid
 

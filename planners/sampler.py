@@ -5,8 +5,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from armfilter.network.prefilter import Prefilter
+from armfilter.network import Prefilter
 
+from .config import SamplerConfig
 from .ompl_compat import StateSampler, read_state, write_state
 
 
@@ -63,7 +64,7 @@ class SamplerStats:
 
 
 class PrefilterSampler(StateSampler):
-    """Per refill: `batch` uniform states, one batched prediction, drop those with any predicted
+    """Options in a SamplerConfig (`config`). Per refill: `batch` uniform states, one batched prediction, drop those with any predicted
     depth above `threshold`; for each survivor predict `segment_points` states on the straight
     joint-space segment towards `goal`, score it by the sum of positive predicted depths, and
     queue the `keep` best. `sampleUniform` pops the queue; a fraction `uniform_fraction` of
@@ -78,20 +79,19 @@ class PrefilterSampler(StateSampler):
     model's (armfilter.training.evaluate.choose_threshold on validation data).
     """
 
-    def __init__(self, space, prefilter: Prefilter, goal, lower, upper, batch: int = 256,
-                 threshold: float | None = None, segment_points: int = 0, keep: int = 64,
-                 uniform_fraction: float = 0.05, local_batch: int = 16, seed: int | tuple = 0, record: bool = False,
-                 switch: Switch | None = None):
+    def __init__(self, space, prefilter: Prefilter, goal, lower, upper, config: SamplerConfig = SamplerConfig(),
+                 seed: int | tuple = 0, switch: Switch | None = None):
         super().__init__(space)
         self.prefilter, self.goal = prefilter, np.asarray(goal, dtype=np.float64)
         self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
-        self.batch, self.segment_points, self.keep = batch, segment_points, keep
-        self.threshold = prefilter.threshold if threshold is None else threshold
-        self.uniform_fraction, self.local_batch = uniform_fraction, local_batch
+        self.config = config
+        self.batch, self.segment_points, self.keep = config.batch, config.segment_points, config.keep
+        self.threshold = prefilter.threshold if config.threshold is None else config.threshold
+        self.uniform_fraction, self.local_batch = config.uniform_fraction, config.local_batch
         self.rng = np.random.default_rng(seed)
         self.queue: list[np.ndarray] = []
         self.stats = SamplerStats()
-        self.record = record
+        self.record = config.record
         self.switch = switch or Switch()
         self.uniform = UniformSampler(space, lower, upper, seed)
         """Serves every sample while the switch is off: the samples are then a UniformSampler's

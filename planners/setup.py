@@ -7,29 +7,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armfilter.errors import ArmfilterError
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
+from armfilter.exact.paths import DENSE_STEP, PathCheck, check_path, path_length
+from armfilter.network import Prefilter
 from armfilter.network.features import require_robot
-from armfilter.exact.paths import DENSE_STEP, GUARANTEES, PathCheck, check_path, path_length
-from armfilter.network.prefilter import Prefilter
 from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
-from armfilter.scenes.scene import Scene
+from armfilter.scenes import Scene
 
 from . import ompl_compat as oc
+from .config import MODES, Mode, SearchConfig
+from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler, Switch, UniformSampler
 from .validity import ExactValidityChecker
 
-MODES = {
-    "exact": "plain OMPL's search (or the search_check asked for), then the exact gate certifies the path and "
-             "what fails is re-planned with certified motions",
-    "exact-default": "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
-    "prefilter": "as exact, with samples from PrefilterSampler once the search has checked NETWORK_AFTER motions",
-    "lazy": "once the search has checked NETWORK_AFTER motions, the network decides motions (the states it flags are "
-            "confirmed exactly); the path is shortened with those checks, then the exact gate verifies it and what "
-            "fails is re-planned exactly",
-    "lazy+prefilter": "lazy, with samples from PrefilterSampler once the search has checked NETWORK_AFTER motions",
-}
-NETWORK_MODES = ("prefilter", "lazy", "lazy+prefilter")
 LAZY_SEARCH_SHARE = 0.5
 """The share of `plan`'s timeout the lazy modes' network-decided search may use before an exact
 search takes over with the rest (so a misleading network costs time, never completeness); a
@@ -44,15 +35,6 @@ of a 10 s timeout."""
 GATE_RESERVE = 0.25
 """The share of `plan`'s timeout the search leaves to the exact gate and its repairs: an anytime
 planner (BIT*, RRT*) searches until its time is up, and would leave them none."""
-NETWORK_AFTER = 250
-"""Motions every network mode's search checks exactly, as the exact mode does (uniform samples),
-before the network joins in: problems an exact search solves at once never pay for predictions
-(or for repairing what the network missed), and the network takes over where the search is
-long. A count of work, not seconds, so a seeded run hands over at the same point on any machine
-(measured: 212-291 motions in the first 50 ms of the exact search, MBM problems 1-25, 2-core
-Xeon, the old clock-based hand-over)."""
-
-SEARCH_CHECKS = ("batch", "ompl", "step", "certified")
 SEARCH_STEP = 0.05
 """Radians per joint between the states a motion is checked at by search_check="step"."""
 LAZY_STEP = 0.1
@@ -63,11 +45,6 @@ REPAIR_MARGINS = (0.4, 1.6, None)
 successive searches (None: the joint limits)."""
 REPAIR_LOCAL_SHARE = 0.1
 """The share of the time left that a repair search in a box around the segment may use."""
-DEFAULT_RANGE = 1.0
-"""RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
-plans about 4x slower on MotionBenchMaker problems."""
-
-
 class PlanningInputError(ArmfilterError):
     """A start or goal that cannot be planned from or to: wrong size, out of bounds, in collision."""
 
@@ -78,8 +55,8 @@ class PlanningContext:
 
     robot: Robot
     scene: Scene
-    mode: str
-    guarantee: str
+    mode: Mode
+    search: SearchConfig
     checker: ExactChecker
     validity: ExactValidityChecker
     motion: StepMotionValidator | None
@@ -106,117 +83,74 @@ def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.nda
     return q
 
 
-SAMPLER_OPTIONS = ("batch", "threshold", "segment_points", "keep", "uniform_fraction", "local_batch", "record")
-"""The PrefilterSampler options make_setup passes on (its keyword arguments but the bound ones)."""
-
-
-def _check_sampler_options(mode: str, options: dict) -> None:
-    """Refuse, when make_setup is called, options the mode would not use or the sampler does
-    not know (rather than from inside OMPL when it first allocates a sampler)."""
-    if not options:
-        return
-    if not mode.endswith("prefilter"):
-        raise ArmfilterError(f"options {sorted(options)} are PrefilterSampler options; mode {mode!r} has no "
-                             f"prefilter sampler (use 'prefilter' or 'lazy+prefilter')")
-    unknown = sorted(set(options) - set(SAMPLER_OPTIONS))
-    if unknown:
-        raise ArmfilterError(f"unknown option(s) {unknown}: make_setup takes {list(SAMPLER_OPTIONS)} for the sampler")
-    for name in ("batch", "keep", "local_batch"):
-        if name in options and not (isinstance(options[name], int) and options[name] > 0):
-            raise ArmfilterError(f"{name} must be a positive integer, got {options[name]!r}")
-    if "segment_points" in options and not (isinstance(options["segment_points"], int) and options["segment_points"] >= 0):
-        raise ArmfilterError(f"segment_points must be a non-negative integer, got {options['segment_points']!r}")
-    if "uniform_fraction" in options and not 0 <= options["uniform_fraction"] <= 1:
-        raise ArmfilterError(f"uniform_fraction must be in [0, 1], got {options['uniform_fraction']!r}")
-
-
 def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    """SearchConfig.bounds (already finite, lower < upper) against the robot's joints and limits."""
     lower, upper = (np.asarray(b, dtype=np.float64) for b in bounds)
-    if lower.shape != (robot.dof,) or upper.shape != (robot.dof,):
-        raise ArmfilterError(f"bounds must be two arrays of {robot.dof} joint values, got shapes {lower.shape}, {upper.shape}")
-    if not (np.isfinite(lower).all() and np.isfinite(upper).all() and (lower < upper).all()):
-        raise ArmfilterError(f"bounds must be finite with lower < upper, got {lower.tolist()}, {upper.tolist()}")
+    if lower.shape != (robot.dof,):
+        raise ArmfilterError(f"bounds must be two arrays of {robot.dof} joint values, got {len(lower)} each")
     if (lower < robot.lower - LIMIT_TOLERANCE).any() or (upper > robot.upper + LIMIT_TOLERANCE).any():
         raise ArmfilterError("bounds must lie inside the joint limits")
     return lower, upper
 
 
-def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
-               prefilter: Prefilter | None = None, seed: int = 0, range: float = DEFAULT_RANGE,
-               guarantee: str = "continuous", search_check: str = "batch", max_step: float | None = None,
-               checker: ExactChecker | None = None, lazy_threshold: float | None = None,
-               bounds: tuple | None = None, **sampler_options):
+def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
+               prefilter: Prefilter | None = None, checker: ExactChecker | None = None):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
-    the checker, validators, sampler and prefilter. Raises PlanningInputError before planning
-    for a bad start or goal.
-
-    mode: one of MODES. guarantee: what `plan`'s exact gate certifies for the returned path,
-    "continuous" or "discrete" (armfilter.exact.paths.GUARANTEES). search_check: how the exact modes
-    check motions during the search: "batch" (the states OMPL's DiscreteMotionValidator checks
-    at the space's default resolution, as plain OMPL does, in one compiled call per motion:
-    OMPL's answers at a fraction of the cost; the gate and repair then make the path safe),
-    "ompl" (OMPL's own validator, one Python callback per state), "step" (states max_step
-    apart per joint) or "certified" (CertifiedMotionValidator: every motion passes the
-    continuous gate by construction). lazy_threshold: in the lazy modes, a state on a motion
-    whose predicted depth is above it is checked exactly (default: the model's threshold,
-    armfilter.training.evaluate.choose_threshold on validation data; what the network misses, the gate
-    catches). bounds: (lower, upper) of the box the search samples, inside the joint limits
-    (default: the limits).
-    sampler_options go to PrefilterSampler (batch, threshold, segment_points, keep,
-    uniform_fraction, local_batch, record). Samples come from a generator seeded with `seed`
-    for each setup, so a run does not depend on what ran before it in the process.
+    the checker, validators, sampler and prefilter. `mode`: a name in planners.config.MODES;
+    `search`: the search's options (planners.config.SearchConfig, which says what each does).
+    Raises PlanningInputError before planning for a bad start or goal, ArmfilterError for
+    options the mode cannot use.
     """
-    if mode not in MODES:
-        raise ArmfilterError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
-    if guarantee not in GUARANTEES:
-        raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {guarantee!r}")
-    if search_check not in SEARCH_CHECKS:
-        raise ArmfilterError(f"search_check must be one of {SEARCH_CHECKS}, got {search_check!r}")
-    if search_check == "ompl" and mode == "prefilter":
-        raise ArmfilterError("mode 'prefilter' hands over to the network after NETWORK_AFTER motions, which armfilter "
-                             "cannot count in OMPL's own motion validator: use search_check 'batch', 'step' or 'certified'")
-    if lazy_threshold is not None and not (isinstance(lazy_threshold, (int, float, np.floating)) and np.isfinite(lazy_threshold)):
-        raise ArmfilterError(f"lazy_threshold must be a finite number of metres, got {lazy_threshold!r}")
+    kind = find_mode(mode)
+    if not isinstance(search, SearchConfig):
+        raise ArmfilterError(f"search must be a planners.SearchConfig, got {search!r}")
+    if search.search_check == "ompl" and kind.sampler and not kind.lazy:
+        raise ArmfilterError(f"mode {mode!r} hands over to the network after network_after motions, which armfilter "
+                             f"cannot count in OMPL's own motion validator: use search_check 'batch', 'step' or "
+                             f"'certified'")
+    if search.sampler != SearchConfig().sampler and not kind.sampler:
+        raise ArmfilterError(f"search.sampler holds PrefilterSampler options; mode {mode!r} has no prefilter sampler "
+                             f"(use one of {sorted(m.name for m in MODES.values() if m.sampler)})")
     if checker is None:
         checker = ExactChecker(robot, scene)
     elif checker.scene is not scene:
         checker.scene = scene
-    _check_sampler_options(mode, sampler_options)
     start = _check_endpoint("start", start, robot, checker)
     goal = _check_endpoint("goal", goal, robot, checker)
-    uses_network = mode in NETWORK_MODES
-    if uses_network:
+    if kind.network:
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
         require_robot(robot, prefilter.robot, "the prefilter")
         prefilter.set_scene(scene)
+    seed = search.seed
     oc.seed(seed + 1)  # OMPL takes 0 as "no seed"; our own samplers are seeded per setup below
-    lower, upper = (robot.lower, robot.upper) if bounds is None else _check_bounds(bounds, robot)
+    lower, upper = (robot.lower, robot.upper) if search.bounds is None else _check_bounds(search.bounds, robot)
     space = oc.make_space(lower, upper)
     setup = oc.og.SimpleSetup(space)
     si = setup.getSpaceInformation()
     validity = ExactValidityChecker(si, checker)
     setup.setStateValidityChecker(validity)
     motion = None
-    if mode.startswith("lazy"):
+    check, max_step = search.search_check, search.max_step
+    if kind.lazy:
         motion = NetworkMotionValidator(si, prefilter, checker, max_step or LAZY_STEP,
-                                        prefilter.threshold if lazy_threshold is None else lazy_threshold)
-    elif mode != "exact-default" and search_check != "ompl":
-        motion = (CertifiedMotionValidator(si, checker) if search_check == "certified"
-                  else StepMotionValidator(si, checker, max_step or SEARCH_STEP) if search_check == "step"
+                                        prefilter.threshold if search.lazy_threshold is None else search.lazy_threshold)
+    elif kind.gate and check != "ompl":
+        motion = (CertifiedMotionValidator(si, checker) if check == "certified"
+                  else StepMotionValidator(si, checker, max_step or SEARCH_STEP) if check == "step"
                   else StepMotionValidator(si, checker))
     if motion is not None:
         si.setMotionValidator(motion)
-    context = PlanningContext(robot, scene, mode, guarantee, checker, validity, motion,
-                              prefilter if uses_network else None, start=start, goal=goal)
-    if mode.endswith("prefilter"):
+    context = PlanningContext(robot, scene, kind, search, checker, validity, motion,
+                              prefilter if kind.network else None, start=start, goal=goal)
+    if kind.sampler:
         context.samplers = oc.install_sampler(space, lambda s, n: PrefilterSampler(
-            s, prefilter, goal, robot.lower, robot.upper, seed=(seed, n), switch=context.switch, **sampler_options))
+            s, prefilter, goal, robot.lower, robot.upper, search.sampler, seed=(seed, n), switch=context.switch))
     else:
         context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, seed=(seed, n)))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
-    algorithm = oc.planner(planner, si)
+    algorithm = oc.planner(search.planner, si)
     if hasattr(algorithm, "setRange"):
-        algorithm.setRange(range)
+        algorithm.setRange(search.range)
     setup.setPlanner(algorithm)
     setup.armfilter = context
     return setup
@@ -264,8 +198,9 @@ def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, dea
         bounds = None
         if margin is not None:
             bounds = (np.maximum(np.minimum(a, b) - margin, robot.lower), np.minimum(np.maximum(a, b) + margin, robot.upper))
-        setup = make_setup(robot, scene, a, b, mode="exact", checker=checker, seed=seed, bounds=bounds,
-                           guarantee=guarantee, search_check=_passing_search_check(guarantee), max_step=DENSE_STEP)
+        search = SearchConfig(seed=seed, bounds=bounds, guarantee=guarantee, search_check=_passing_search_check(guarantee),
+                              max_step=DENSE_STEP)
+        setup = make_setup(robot, scene, a, b, mode="exact", search=search, checker=checker)
         last = n == len(REPAIR_MARGINS) - 1
         if oc.solve(setup, remaining if last else remaining * REPAIR_LOCAL_SHARE):
             return np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
@@ -299,16 +234,16 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     return None, repaired, dense
 
 
-def _network_search(setup, budget: float, network_after: int) -> tuple[bool, bool]:
+def _network_search(setup, budget: float) -> tuple[bool, bool]:
     """The network modes' search: the exact mode's (OMPL's motion checks in one compiled call
-    each, uniform samples) for its first `network_after` motions; then, if no path was found,
+    each, uniform samples) for its first `search.network_after` motions; then, if no path was found,
     the same planner goes on (its trees kept) with the network's part switched on (the
     PrefilterSampler's samples, the lazy modes' network-decided motions), until `budget`
     seconds in all. Returns (solved, whether the network took part)."""
     ctx, si = setup.armfilter, setup.getSpaceInformation()
     deadline = time.perf_counter() + budget
+    network_after, lazy = ctx.search.network_after, ctx.mode.lazy
     if network_after > 0:
-        lazy = ctx.mode.startswith("lazy")
         exact = StepMotionValidator(si, ctx.checker) if lazy else ctx.motion
         if lazy:
             si.setMotionValidator(exact)
@@ -320,60 +255,59 @@ def _network_search(setup, budget: float, network_after: int) -> tuple[bool, boo
             si.setMotionValidator(ctx.motion)
         if solved:
             return True, False
-    if not ctx.mode.startswith("lazy"):
+    if not lazy:
         remaining = deadline - time.perf_counter()
         return remaining > 0 and oc.solve(setup, remaining), True
     stop = ctx.motion.motions + LAZY_SEARCH_MOTIONS
     return oc.solve_until(setup, lambda: ctx.motion.motions >= stop or time.perf_counter() >= deadline), True
 
 
-def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: str = "RRTConnect",
-         timeout: float = 10.0, simplify: bool = False, network_after: int = NETWORK_AFTER,
-         **options) -> PlanResult:
+def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
+         timeout: float = 10.0, simplify: bool = False, prefilter: Prefilter | None = None,
+         checker: ExactChecker | None = None) -> PlanResult:
     """Plan, verify the path with the exact gate and repair what fails; the path comes back as
     a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
-    found) returns only paths that pass armfilter.exact.paths.check_path with the setup's guarantee.
-    The lazy modes fall back to an exact search when the network-decided one fails.
+    found) returns only paths that pass armfilter.exact.paths.check_path with the search's
+    guarantee. The lazy modes fall back to an exact search when the network-decided one fails.
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
     """
     if not (isinstance(timeout, (int, float, np.integer, np.floating)) and not isinstance(timeout, bool)
             and 0 < timeout < float("inf")):
         raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
-    if not (isinstance(network_after, (int, np.integer)) and not isinstance(network_after, bool) and network_after >= 0):
-        raise ArmfilterError(f"network_after must be a number of motions >= 0 (an integer), got {network_after!r}")
     oc.quiet()
-    setup = make_setup(robot, scene, start, goal, mode, planner, **options)
+    setup = make_setup(robot, scene, start, goal, mode, search, prefilter=prefilter, checker=checker)
     ctx = setup.armfilter
+    kind, guarantee, seed = ctx.mode, search.guarantee, search.seed
     checks0 = ctx.checker.checks
     pf = ctx.prefilter
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     t0 = time.perf_counter()
     network_used = False
-    if mode in NETWORK_MODES:
-        budget = timeout * (LAZY_SEARCH_SHARE if mode.startswith("lazy") else 1 - GATE_RESERVE)
-        solved, network_used = _network_search(setup, budget, network_after)
+    if kind.network:
+        budget = timeout * (LAZY_SEARCH_SHARE if kind.lazy else 1 - GATE_RESERVE)
+        solved, network_used = _network_search(setup, budget)
     else:
-        solved = oc.solve(setup, timeout if mode == "exact-default" else timeout * (1 - GATE_RESERVE))
+        solved = oc.solve(setup, timeout * (1 - GATE_RESERVE) if kind.gate else timeout)
     if solved and simplify:
         setup.simplifySolution()
-    elif solved and network_used and mode.startswith("lazy"):  # one cheap shortcut pass, with network motion checks
+    elif solved and network_used and kind.lazy:  # one cheap shortcut pass, with network motion checks
         oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
     path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
     repaired, dense, fell_back = 0, None, False
-    seed = options.get("seed", 0)
-    if solved and mode != "exact-default":
-        path, repaired, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, ctx.guarantee)
+    if solved and kind.gate:
+        path, repaired, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, guarantee)
         solved = path is not None
     remaining = t0 + timeout - time.perf_counter()
-    if mode.startswith("lazy") and not solved and remaining > 0:
+    if kind.lazy and not solved and remaining > 0:
         # The network misled the search (or it found nothing): plan again with exact checks only.
         fell_back = True
-        exact = make_setup(robot, scene, ctx.start, ctx.goal, "exact", planner, checker=ctx.checker, seed=seed,
-                           guarantee=ctx.guarantee, search_check=_passing_search_check(ctx.guarantee))
+        fallback = SearchConfig(planner=search.planner, range=search.range, guarantee=guarantee, seed=seed,
+                                search_check=_passing_search_check(guarantee))
+        exact = make_setup(robot, scene, ctx.start, ctx.goal, "exact", fallback, checker=ctx.checker)
         if oc.solve(exact, remaining):
             path = np.array(oc.path_states(exact.getSolutionPath(), robot.dof))
-            path, more, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, ctx.guarantee)
+            path, more, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, guarantee)
             repaired += more
             solved = path is not None
     seconds = time.perf_counter() - t0
@@ -387,4 +321,4 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", planner: 
         network_seconds=(pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
         pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
         path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
-        fell_back=fell_back, mode=mode, planner=planner)
+        fell_back=fell_back, mode=mode, planner=search.planner)

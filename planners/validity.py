@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
 
 from .ompl_compat import StateValidityChecker, read_state
 

@@ -2,10 +2,8 @@
 it back, the subpackages form layers (robots and scenes, then exact, network, data, training),
 and the library never imports the OMPL glue or the experiments."""
 import ast
-import itertools
 
 import pytest
-
 from conftest import REPO
 
 PACKAGE = REPO / "armfilter"

@@ -1,15 +1,14 @@
 """The fast exact primitives against independent references: box bounds vs pybullet's closest
 points, the motion bound vs brute-force point displacements, yes/no answers vs depths."""
 import numpy as np
-import torch
 import pybullet as pb
 import pytest
-
-from armfilter.exact.checker import ExactChecker
-from armfilter.exact.motion_bound import body_joint, joint_radii
-from armfilter.scenes.scene import Scene
-from armfilter.scenes.moveit import read_scene
+import torch
 from conftest import mbm_dir
+
+from armfilter.exact import ExactChecker
+from armfilter.exact.motion_bound import body_joint, joint_radii
+from armfilter.scenes import Scene, read_scene
 
 
 def scenes(robot):

@@ -32,7 +32,7 @@ def test_check_reports_and_writes_json(tmp_path):
 
 
 def test_check_on_a_scene_file(tmp_path):
-    from armfilter.scenes.scene import Scene
+    from armfilter.scenes import Scene
 
     scene_path = tmp_path / "s.json"
     Scene(()).save(scene_path)

@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 import torch
 
+from armfilter.data import Dataset, export_raw, read_raw
 from armfilter.data.generation import MANIFEST, DatasetError, GenerationConfig, generate, shard_name
-from armfilter.data.dataset import Dataset, export_raw, read_raw
-from armfilter.errors import ArmfilterError
-from armfilter.network.features import FeatureBuilder, LayoutMismatchError
 from armfilter.data.shards import ShardError, read_shard, sha256
-from armfilter.network.voxels import VoxelGrid
+from armfilter.errors import ArmfilterError
+from armfilter.network import FeatureBuilder, LayoutMismatchError, VoxelGrid
 
 CONFIG = GenerationConfig("panda", envs=6, states=48, seed=3)
 
@@ -98,7 +97,7 @@ def test_reader_equals_feature_builder_from_scratch(reference, panda):
 
 
 def test_labels_equal_the_exact_checker(reference, panda):
-    from armfilter.exact.checker import ExactChecker
+    from armfilter.exact import ExactChecker
 
     shard = read_shard(reference / shard_name(0))
     with ExactChecker(panda, shard.scene) as checker:

@@ -5,10 +5,11 @@ import pytest
 # to ~0.1 mm (seen with the xArm7's detailed hulls); the reference measures both orders.
 DEPTH_TOLERANCE = 2e-4
 
+from conftest import closest_point_depths
+
 from armfilter import InvalidStateError
 from armfilter.exact.checker import FREE_DEPTH, ExactChecker
-from armfilter.scenes.scene import Obstacle, Scene
-from conftest import closest_point_depths
+from armfilter.scenes import Obstacle, Scene
 
 
 def states_near_obstacles(robot, scene, n, seed):

@@ -3,10 +3,19 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import mbm_dir
-from experiments import (checker_speed, exact_primitives, network_speed, patch_coverage, plan_benchmark, prediction_speed,
-                         search_share, ship_model)
+
+from experiments import (
+    checker_speed,
+    exact_primitives,
+    network_speed,
+    patch_coverage,
+    plan_benchmark,
+    prediction_speed,
+    search_share,
+    ship_model,
+)
+from planners.config import SearchConfig
 
 
 def test_checker_speed_tiny(tmp_path):
@@ -34,9 +43,8 @@ def test_exact_primitives_tiny(tmp_path):
 def test_patch_coverage_against_the_feature_vectors_origins(any_robot, tmp_path):
     """Distances beyond each patch, recomputed from the patch origins the network is given and
     the bodies' poses as quaternions; the reference point itself is always deep inside."""
-    from armfilter.network.features import FeatureBuilder
-    from armfilter.scenes.scene import Scene
-    from armfilter.network.voxels import VoxelGrid
+    from armfilter.network import FeatureBuilder, VoxelGrid
+    from armfilter.scenes import Scene
 
     builder = FeatureBuilder(any_robot, VoxelGrid(any_robot, Scene(())))
     q = any_robot.sample(40, 9)
@@ -104,14 +112,14 @@ def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
     """The timed run is plan(mode="exact"): the same exact checks, search and gate; its parts add up."""
     import planners
     from armfilter import Robot
-    from armfilter.exact.checker import ExactChecker
+    from armfilter.exact import ExactChecker
 
     robot = Robot.load("panda")
     family, i, scene, start, goal = next(plan_benchmark.mbm_problems(mbm_dir(), ["table_under_pick"], [1], robot))
     with ExactChecker(robot, scene) as checker:
         timed = search_share.run(robot, scene, start, goal, checker, seed=2, timeout=20)
         checker.forget()
-        result = planners.plan(robot, scene, start, goal, mode="exact", seed=2, timeout=20, checker=checker)
+        result = planners.plan(robot, scene, start, goal, mode="exact", timeout=20, checker=checker, search=SearchConfig(seed=2))
     assert timed["solved"] and result.solved and timed["exact_checks"] == result.exact_checks
     assert timed["search_checks"] > 0 and 0 < timed["search_checks_s"] < timed["seconds"]
     assert timed["gate_s"] + timed["search_checks_s"] + timed["rest_s"] == pytest.approx(timed["seconds"])
@@ -130,12 +138,10 @@ def test_ship_model_takes_the_threshold_from_validation_data(tmp_path):
     import torch
 
     from armfilter.cli import main as cli
-    from armfilter.data.generation import GenerationConfig, generate
-    from armfilter.data.dataset import Dataset
+    from armfilter.data import Dataset, GenerationConfig, generate
+    from armfilter.network import NetConfig, Prefilter
+    from armfilter.training import TrainConfig, train
     from armfilter.training.evaluate import FREE_FLAG_LIMIT, SWEEP
-    from armfilter.network.model import NetConfig
-    from armfilter.network.prefilter import Prefilter
-    from armfilter.training.train import TrainConfig, train
 
     generate(GenerationConfig("panda", envs=5, states=256, seed=1), tmp_path / "train", progress=False)
     generate(GenerationConfig("panda", envs=3, states=256, seed=2), tmp_path / "val", progress=False)

@@ -5,17 +5,13 @@ import math
 import numpy as np
 import pytest
 import torch
-
-from armfilter.network.checkpoint import save_model
-from armfilter.exact.checker import FREE_DEPTH
-from armfilter.network.fastpath import PARALLEL_FROM, _matmul_serial, gelu_
-from armfilter.network.features import FeatureLayout, LayoutMismatchError
-from armfilter.network.model import CollisionDepthNet, NetConfig
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene
-from armfilter.scenes.moveit import read_scene
-from armfilter.network.voxels import VoxelGrid
 from conftest import mbm_dir
+
+from armfilter.exact.checker import FREE_DEPTH
+from armfilter.network import CollisionDepthNet, FeatureLayout, LayoutMismatchError, NetConfig, Prefilter, VoxelGrid
+from armfilter.network.checkpoint import save_model
+from armfilter.network.fastpath import PARALLEL_FROM, _matmul_serial, gelu_
+from armfilter.scenes import Scene, read_scene
 
 
 def scenes():

@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from conftest import REPO
 
-from armfilter.network.checkpoint import CheckpointError, read_checkpoint
 from armfilter.cli import main
 from armfilter.data.generation import GenerationConfig, generate, shard_name
 from armfilter.errors import ArmfilterError
-from armfilter.exact.checker import ExactChecker
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene, SceneFormatError
-from armfilter.scenes.moveit import read_scene
-from conftest import REPO
+from armfilter.exact import ExactChecker
+from armfilter.network import Prefilter
+from armfilter.network.checkpoint import CheckpointError, read_checkpoint
+from armfilter.scenes import Scene, SceneFormatError, read_scene
 from experiments.run_statistics import time_statistics
 from planners import make_setup, plan
+from planners.config import SamplerConfig, SearchConfig
 from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 
 SHIPPED = REPO / "armfilter" / "network" / "models" / "panda.pt"
@@ -126,13 +126,13 @@ def test_plan_refuses_a_timeout_that_is_not_positive(panda, timeout):
 @pytest.mark.parametrize("after", [-1, float("nan"), float("inf"), 0.05, "10"])
 def test_plan_refuses_a_network_after_that_is_not_a_number_of_motions(panda, after):
     with pytest.raises(ArmfilterError, match="network_after must be a number of motions"):
-        plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", network_after=after)
+        plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", search=SearchConfig(network_after=after))
 
 
 @pytest.mark.parametrize("threshold", [float("nan"), "0.01"])
 def test_make_setup_refuses_a_lazy_threshold_that_is_not_a_number(panda, threshold):
     with pytest.raises(ArmfilterError, match="lazy_threshold must be a finite number"):
-        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", lazy_threshold=threshold)
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", search=SearchConfig(lazy_threshold=threshold))
 
 
 @pytest.mark.parametrize("args, message", [
@@ -183,23 +183,43 @@ def test_the_command_line_shows_a_traceback_for_a_bug(monkeypatch):
 
 
 # 13 -------------------------------------------------------------- options checked when given
-def test_make_setup_checks_sampler_options_at_once(panda):
+def test_options_are_checked_when_their_config_is_built(panda):
+    """A misspelt option fails where it is written, naming it; a bad value names the option;
+    options a mode cannot use are refused by make_setup before any work."""
+    with pytest.raises(TypeError, match="unexpected keyword argument 'bacth'"):
+        SamplerConfig(bacth=64)
+    with pytest.raises(ArmfilterError, match="sampler batch must be a positive integer"):
+        SamplerConfig(batch=0)
+    for bad, message in [(dict(guarantee="strict"), "guarantee must be one of"), (dict(range=0), "range must be"),
+                         (dict(search_check="fast"), "search_check must be one of"), (dict(seed=-1), "seed must be"),
+                         (dict(bounds=([0.0] * 7, [0.0] * 7)), "lower < upper"), (dict(max_step=0), "max_step")]:
+        with pytest.raises(ArmfilterError, match=message):
+            SearchConfig(**bad)
     checker = ExactChecker(panda, DEMO_SCENE)
-    with pytest.raises(ArmfilterError, match=r"unknown option\(s\) \['bacth'\]"):
-        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter", checker=checker, bacth=64)
     with pytest.raises(ArmfilterError, match="mode 'exact' has no prefilter sampler"):
-        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker, batch=64)
-    with pytest.raises(ArmfilterError, match="batch must be a positive integer"):
-        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter", checker=checker, batch=0)
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker,
+                   search=SearchConfig(sampler=SamplerConfig(batch=64)))
+    with pytest.raises(ArmfilterError, match="mode must be one of"):
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="fast", checker=checker)
+    with pytest.raises(ArmfilterError, match="search must be a planners.SearchConfig"):
+        make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, checker=checker, search={"seed": 1})
+
+
+def test_configs_are_printable_and_stored_as_plain_data():
+    search = SearchConfig(seed=3, sampler=SamplerConfig(batch=128))
+    assert "seed=3" in repr(search) and "batch=128" in repr(search)
+    stored = json.loads(json.dumps(search.to_dict()))
+    assert SearchConfig(**{**stored, "sampler": SamplerConfig(**stored["sampler"])}) == search
 
 
 # 14 -------------------------------------------------------------- one place for each rule
 def test_the_robot_fingerprint_is_compared_in_one_place():
     sources = [p for p in list((REPO / "armfilter").rglob("*.py")) + list((REPO / "planners").rglob("*.py"))]
-    comparing = sorted(p.name for p in sources if re.search(r"fingerprint\S* *[!=]=|[!=]= *\S*fingerprint", p.read_text()))
-    assert comparing == ["robot.py"]  # Robot.differences
-    raising = sorted(p.name for p in sources if ".differences(" in p.read_text())
-    assert raising == ["features.py"]  # require_robot
+    name = lambda p: p.relative_to(REPO).as_posix()  # noqa: E731
+    comparing = sorted(name(p) for p in sources if re.search(r"fingerprint\S* *[!=]=|[!=]= *\S*fingerprint", p.read_text()))
+    assert comparing == ["armfilter/robots/model.py"]  # Robot.differences
+    raising = sorted(name(p) for p in sources if ".differences(" in p.read_text())
+    assert raising == ["armfilter/network/features.py"]  # require_robot
 
 
 # 15 -------------------------------------------------------------- one median
@@ -279,7 +299,7 @@ def test_fuzz_malformed_scene_files_get_only_scene_format_errors(tmp_path):
 
 
 def test_fuzz_malformed_states_get_only_invalid_state_errors_or_false(panda):
-    from armfilter.robots.model import InvalidStateError
+    from armfilter.robots import InvalidStateError
 
     checker = ExactChecker(panda, Scene.random(1))
     prefilter = Prefilter.load("panda", robot=panda)
@@ -325,7 +345,7 @@ BAD_ENDS = {"nan": lambda q: [np.nan, *q[1:]], "inf": lambda q: [*q[:3], np.inf,
 
 @pytest.mark.parametrize("bad", sorted(BAD_ENDS))
 def test_every_checker_entry_point_refuses_a_bad_state_before_any_work(panda, bad):
-    from armfilter.robots.model import InvalidStateError
+    from armfilter.robots import InvalidStateError
 
     checker = ExactChecker(panda, Scene(()))  # empty scene: a motion nobody checked would be "valid"
     a, b = panda.sample(2, 0).tolist()
@@ -490,8 +510,7 @@ def test_a_seeded_run_repeats_its_path_and_counts(panda, mode):
     """The hand-over to the network is by work done (motions), not by the clock: the same seed
     gives the same path, exact checks and predictions (a fresh checker each time)."""
     prefilter = Prefilter.load("panda", robot=panda)
-    runs = [plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, seed=0, timeout=20,
-                 checker=ExactChecker(panda, DEMO_SCENE)) for _ in range(2)]
+    runs = [plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, timeout=20, checker=ExactChecker(panda, DEMO_SCENE), search=SearchConfig(seed=0)) for _ in range(2)]
     assert runs[0].solved and runs[1].solved
     assert np.array_equal(runs[0].path, runs[1].path)
     assert runs[0].exact_checks == runs[1].exact_checks and runs[0].network_states == runs[1].network_states

@@ -3,16 +3,14 @@ import numpy as np
 import pytest
 import torch
 
+from armfilter.data import GenerationConfig, generate
+from armfilter.exact import ExactChecker
+from armfilter.network import FeatureBuilder, FeatureLayout, LayoutMismatchError, Prefilter, VoxelGrid
 from armfilter.network.checkpoint import CheckpointError, load_model, read_checkpoint, save_model
-from armfilter.data.generation import GenerationConfig, generate
-from armfilter.exact.checker import ExactChecker
-from armfilter.training.evaluate import by_depth, choose_threshold, confusion, metrics, sweep
-from armfilter.network.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.network.model import CollisionDepthNet, FastNet, KANLinear, NetConfig
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene
-from armfilter.training.train import TrainConfig, train
-from armfilter.network.voxels import VoxelGrid
+from armfilter.scenes import Scene
+from armfilter.training import TrainConfig, train
+from armfilter.training.evaluate import by_depth, choose_threshold, confusion, metrics, sweep
 
 
 @pytest.fixture(scope="module")
@@ -168,8 +166,7 @@ def test_sparse_training_inputs_give_the_dense_networks_outputs_and_gradients(pa
     """Dataset.batches(sparse=True) through SparseForward: the same inputs as the dense batches
     (FeatureBuilder), so the same outputs and weight gradients, on a generated dataset (with
     the default voxel clearance and a wider one)."""
-    from armfilter.data.generation import GenerationConfig, generate
-    from armfilter.data.dataset import Dataset
+    from armfilter.data import Dataset, GenerationConfig, generate
     from armfilter.training.train import SparseForward
 
     generate(GenerationConfig("panda", envs=3, states=40, seed=5, clearance=clearance), tmp_path, progress=False)

@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
+from conftest import mbm_dir
 
 from armfilter import InvalidStateError
-from armfilter.exact.checker import ExactChecker
-from armfilter.scenes.moveit import read_request, read_scene
-from armfilter.scenes.scene import SceneFormatError
-from conftest import mbm_dir
+from armfilter.exact import ExactChecker
+from armfilter.scenes import SceneFormatError, read_request, read_scene
 
 MBM = mbm_dir()
 needs_mbm = pytest.mark.skipif(MBM is None, reason="MotionBenchMaker problems not found (set ARMFILTER_MBM)")

@@ -4,16 +4,15 @@ import time
 
 import numpy as np
 import pytest
-
-from armfilter.exact.checker import ExactChecker
-from armfilter.network.features import LayoutMismatchError
-from armfilter.scenes.moveit import read_request, read_scene
-from armfilter.exact.paths import check_path, densify, segment_states
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene
 from conftest import mbm_dir
+
+from armfilter.exact import ExactChecker
+from armfilter.exact.paths import check_path, densify, segment_states
+from armfilter.network import LayoutMismatchError, Prefilter
+from armfilter.scenes import Scene, read_request, read_scene
 from planners import PlanningInputError, make_setup, plan
 from planners import ompl_compat as oc
+from planners.config import SamplerConfig, SearchConfig
 from planners.motion import StepMotionValidator
 from planners.sampler import PrefilterSampler
 from planners.setup import repair
@@ -47,9 +46,9 @@ class LinearPredictor:
         return np.repeat((np.asarray(q)[:, :1] - 0.5), 8, axis=1).astype(np.float32)
 
 
-def sampler_for(panda, predictor, goal, **options):
+def sampler_for(panda, predictor, goal, seed=0, **options):
     space = oc.make_space(panda.lower, panda.upper)
-    return PrefilterSampler(space, predictor, goal, panda.lower, panda.upper, **options), space
+    return PrefilterSampler(space, predictor, goal, panda.lower, panda.upper, SamplerConfig(**options), seed), space
 
 
 def test_refill_prunes_scores_and_orders(panda):
@@ -86,8 +85,7 @@ def test_uniform_fraction_is_honoured(panda):
 @needs_mbm
 def test_rrtconnect_draws_from_the_prefilter_sampler(panda, prefilter):
     scene, start, goal = problem(panda, "box", 1)
-    result = plan(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, timeout=20, record=True,
-                  network_after=0)  # the sampler from the start
+    result = plan(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, timeout=20, search=SearchConfig(network_after=0, sampler=SamplerConfig(record=True)))  # the sampler from the start
     assert result.solved and result.dense_check.valid
     assert result.pruned > 0 and result.network_states > 0
 
@@ -95,7 +93,7 @@ def test_rrtconnect_draws_from_the_prefilter_sampler(panda, prefilter):
 @needs_mbm
 def test_served_states_were_predicted_free(panda, prefilter):
     scene, start, goal = problem(panda, "table_pick", 2)
-    setup = make_setup(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, record=True)
+    setup = make_setup(panda, scene, start, goal, mode="prefilter", prefilter=prefilter, search=SearchConfig(sampler=SamplerConfig(record=True)))
     setup.solve(20.0)
     sampler = setup.armfilter.samplers[0]
     served = sampler.stats.served_states
@@ -157,7 +155,7 @@ def test_certified_motions_never_collide_on_a_very_dense_check(panda, scene_name
 def test_drop_in_checker_with_other_planners(panda, planner):
     scene, start, goal = problem(panda, "table_under_pick", 1)
     timeout = 3.0 if planner == "BITstar" else 30.0
-    result = plan(panda, scene, start, goal, mode="exact", planner=planner, timeout=timeout)
+    result = plan(panda, scene, start, goal, mode="exact", timeout=timeout, search=SearchConfig(planner=planner))
     assert result.solved, planner
     assert result.dense_check.valid and result.exact_checks > 0
 
@@ -168,8 +166,7 @@ def test_every_returned_path_is_densely_valid(panda, prefilter, family):
     checker = ExactChecker(panda, Scene(()))
     for i, mode in [(1, "exact"), (2, "prefilter"), (3, "lazy"), (4, "lazy+prefilter")]:
         scene, start, goal = problem(panda, family, i)
-        result = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker,
-                      timeout=20, seed=i, network_after=0)  # lazy modes: the network decides from the start
+        result = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=20, search=SearchConfig(seed=i, network_after=0))  # lazy modes: the network decides from the start
         if result.solved:
             assert result.dense_check.valid, (family, i, mode, result.dense_check)
             assert np.allclose(result.path[0], start) and np.allclose(result.path[-1], goal)
@@ -202,9 +199,9 @@ import sys
 import planners
 from ompl import base as ob, geometric as og
 from armfilter import Robot
-from armfilter.exact.checker import ExactChecker
-from armfilter.network.prefilter import Prefilter
-from armfilter.scenes.scene import Scene
+from armfilter.exact import ExactChecker
+from armfilter.network import Prefilter
+from armfilter.scenes import Scene
 from planners import ExactValidityChecker, PrefilterSampler, StepMotionValidator
 
 robot, scene = Robot.load("panda"), Scene.random(1)
@@ -261,14 +258,14 @@ def test_runs_are_paired_and_independent_of_what_ran_before(panda):
     grow the same tree, and the safe mode's extra checks are its gate's and repair's only."""
     scene, start, goal = problem(panda, "box", 2)
     checker = ExactChecker(panda, scene)
-    first = plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=3)
-    plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=4)  # moves OMPL's generator
-    again = plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=3)
-    other = plan(panda, scene, start, goal, mode="exact-default", checker=checker, seed=4)
+    first = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=3))
+    plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=4))  # moves OMPL's generator
+    again = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=3))
+    other = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=4))
     assert np.array_equal(first.path, again.path) and first.exact_checks == again.exact_checks
     assert not np.array_equal(first.path, other.path)
     # A new checker: certificates the report-only check of `first` left in the cache would hide the gate's cost.
-    safe = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), seed=3)
+    safe = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), search=SearchConfig(seed=3))
     assert safe.repaired_segments == 0 and safe.dense_check.states_checked > 0
     assert np.array_equal(safe.path, first.path)
     gate = safe.dense_check.states_checked + len(safe.path) - 2  # the gate, and the waypoints once
@@ -286,12 +283,14 @@ def test_search_bounds_are_validated_and_honoured(panda):
     lo, hi = np.minimum(a, b) - 0.2, np.maximum(a, b) + 0.2
     lo, hi = np.maximum(lo, panda.lower), np.minimum(hi, panda.upper)
     with pytest.raises(ValueError, match="bounds must be two arrays of 7"):
-        make_setup(panda, scene, a, b, checker=checker, bounds=(lo[:6], hi))
+        make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(lo[:6], hi[:6])))
+    with pytest.raises(ValueError, match="bounds must be two sequences of the same length"):
+        SearchConfig(bounds=(lo[:6], hi))
     with pytest.raises(ValueError, match="lower < upper"):
-        make_setup(panda, scene, a, b, checker=checker, bounds=(hi, lo))
+        make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(hi, lo)))
     with pytest.raises(ValueError, match="inside the joint limits"):
-        make_setup(panda, scene, a, b, checker=checker, bounds=(panda.lower - 1, panda.upper))
-    setup = make_setup(panda, scene, a, b, checker=checker, bounds=(lo, hi))
+        make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(panda.lower - 1, panda.upper)))
+    setup = make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(lo, hi)))
     assert setup.solve(10.0)
     states = np.array(oc.path_states(setup.getSolutionPath(), 7))
     assert ((states >= lo - 1e-12) & (states <= hi + 1e-12)).all()
@@ -324,7 +323,7 @@ def blind(prefilter, depth: float):
 
 def thin_plate_problem(panda):
     """A 3 mm plate between two valid states whose straight motion crosses it."""
-    from armfilter.scenes.scene import Obstacle
+    from armfilter.scenes import Obstacle
 
     scene = Scene((Obstacle("box", (0.6, 0.6, 0.003), (0.45, 0.0, 0.45), name="plate"),))
     checker = ExactChecker(panda, scene)
@@ -344,8 +343,7 @@ def test_lazy_mode_is_safe_with_a_network_that_is_always_wrong(panda, depth):
     scene, checker, start, goal = thin_plate_problem(panda)
     prefilter = blind(Prefilter.load("panda", robot=panda), depth)
     for seed in range(3):
-        result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
-                      timeout=20, network_after=0)  # the network decides from the start
+        result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, timeout=20, search=SearchConfig(seed=seed, network_after=0))  # the network decides from the start
         assert result.solved
         assert result.dense_check.valid and check_path(ExactChecker(panda, scene), result.path).valid
         assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0
@@ -357,7 +355,7 @@ def test_lazy_mode_is_safe_with_a_network_that_is_always_wrong(panda, depth):
     assert accepted == (depth < 0)
     assert (motion.confirmations > 0) == (depth > 0)
     assert motion.threshold == prefilter.threshold  # the model's, chosen on validation data
-    above = make_setup(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, lazy_threshold=0.1)
+    above = make_setup(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, search=SearchConfig(lazy_threshold=0.1))
     motion = above.armfilter.motion  # a threshold above every prediction: nothing flagged, nothing confirmed
     assert motion.checkMotion(oc.new_state(space, start), oc.new_state(space, goal)) and motion.confirmations == 0
 
@@ -366,8 +364,7 @@ def test_lazy_mode_with_the_shipped_model_on_a_thin_plate(panda):
     scene, checker, start, goal = thin_plate_problem(panda)
     prefilter = Prefilter.load("panda", robot=panda)
     for seed in range(3):
-        result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, seed=seed,
-                      timeout=20, network_after=0)  # the network decides from the start
+        result = plan(panda, scene, start, goal, mode="lazy", prefilter=prefilter, checker=checker, timeout=20, search=SearchConfig(seed=seed, network_after=0))  # the network decides from the start
         assert result.solved and result.dense_check.valid
         assert checker.depths(densify(result.path, 0.002), check_limits=False).max() <= 0
 
@@ -379,12 +376,10 @@ def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_sl
     samples, the same motion checks, so the same tree) and makes no prediction; with
     network_after=0 the network takes part from the start."""
     scene, start, goal = problem(panda, "table_pick", 1)
-    exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), seed=0)
+    exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), search=SearchConfig(seed=0))
     assert exact.solved and exact.planning_seconds < 1.0
-    long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, seed=0, network_after=100_000,
-                            checker=ExactChecker(panda, scene))
+    long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=100_000))
     assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
     assert long_exact_phase.exact_checks == exact.exact_checks
-    network = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, seed=0, network_after=0,
-                   checker=ExactChecker(panda, scene))
+    network = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=0))
     assert network.solved and network.dense_check.valid and network.network_states > 0

@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from armfilter import InvalidStateError, Robot, UnknownRobotError
+from armfilter.exact import PybulletWorld
 from armfilter.robots import builtin as builtin_robots
 from armfilter.robots import from_urdf
-from armfilter.exact.checker import PybulletWorld
-from armfilter.scenes.scene import Scene
+from armfilter.scenes import Scene
 
 
 def pybullet_poses(robot: Robot, q: np.ndarray):
@@ -185,8 +185,7 @@ def test_a_changed_mesh_or_limit_changes_the_fingerprint_and_is_named(panda, tmp
 
 
 def test_a_model_for_another_geometry_is_refused_naming_the_part(panda, tmp_path):
-    from armfilter.network.features import LayoutMismatchError
-    from armfilter.network.prefilter import Prefilter
+    from armfilter.network import LayoutMismatchError, Prefilter
 
     with pytest.raises(LayoutMismatchError, match="collision geometry of panda_link5 differs"):
         Prefilter.load("panda", robot=copied_panda(tmp_path, edit_link5=True))
@@ -196,7 +195,6 @@ def test_xarm7_fingerprint_does_not_depend_on_the_install_folder(xarm7, tmp_path
     """The reported bug: the composed xArm7 URDF holds absolute mesh paths of the installing
     machine; a copy of example-robot-data's xArm files in another folder is the same robot."""
     import shutil
-
     from importlib import metadata
 
     share = Path(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))

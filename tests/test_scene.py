@@ -8,7 +8,14 @@ import pybullet as pb
 import pytest
 
 from armfilter.scenes.geometry import boxes_overlap
-from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Obstacle, Scene, SceneFormatError, obstacle_overlaps_box
+from armfilter.scenes.scene import (
+    BASE_KEEP_OUT,
+    PAPER_WORKSPACE,
+    Obstacle,
+    Scene,
+    SceneFormatError,
+    obstacle_overlaps_box,
+)
 
 
 def test_random_scene_is_deterministic_across_processes():

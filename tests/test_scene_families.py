@@ -8,10 +8,10 @@ import pytest
 
 from armfilter.data.generation import MANIFEST, GenerationConfig, generate
 from armfilter.errors import ArmfilterError
-from armfilter.exact.checker import ExactChecker
+from armfilter.exact import ExactChecker
+from armfilter.scenes.families import FAMILIES, family_of_shard, family_scene, parse_mix
 from armfilter.scenes.geometry import boxes_overlap
 from armfilter.scenes.scene import BASE_KEEP_OUT, Scene
-from armfilter.scenes.families import FAMILIES, family_of_shard, family_scene, parse_mix
 
 
 @pytest.mark.parametrize("family", [f for f in FAMILIES if f != "paper"])

@@ -2,14 +2,13 @@ import numpy as np
 import pybullet as pb
 import pytest
 import torch
+from conftest import mbm_dir
 
 from armfilter.errors import ArmfilterError
 from armfilter.exact.checker import FREE_DEPTH, PybulletWorld
-from armfilter.network.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
-from armfilter.scenes.scene import Obstacle, Scene
-from armfilter.scenes.moveit import read_scene
+from armfilter.network import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.network.voxels import VoxelGrid, VoxelIndexError
-from conftest import mbm_dir
+from armfilter.scenes import Obstacle, Scene, read_scene
 
 MBM = mbm_dir()
 

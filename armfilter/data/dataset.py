@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 import math
-from concurrent.futures import ThreadPoolExecutor
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterator
 
@@ -13,11 +13,11 @@ import numpy as np
 import torch
 
 from armfilter.data.generation import MANIFEST, DatasetError, shard_name
+from armfilter.data.shards import ShardError, read_shard, sha256
 from armfilter.errors import ArmfilterError
 from armfilter.network.fastpath import SparseInputs, sparse_inputs
 from armfilter.network.features import FeatureBuilder, FeatureLayout, require_robot
 from armfilter.robots.model import Robot
-from armfilter.data.shards import ShardError, read_shard, sha256
 
 
 class Dataset:

@@ -21,13 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from armfilter.exact.depth import DEFAULT_CLEARANCE, checked_clearance
+from armfilter.data.shards import SHARD_FORMAT, Shard, ShardError, read_shard, sha256, shard_bytes
 from armfilter.errors import ArmfilterError
+from armfilter.exact.depth import DEFAULT_CLEARANCE, checked_clearance
+from armfilter.scenes.families import FAMILIES, family_of_shard, family_scene
+from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
 from armfilter.util.io import check_output, write_atomic, write_json
 from armfilter.util.progress import Progress
-from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
-from armfilter.scenes.families import FAMILIES, family_of_shard, family_scene
-from armfilter.data.shards import SHARD_FORMAT, Shard, ShardError, read_shard, sha256, shard_bytes
 
 PRESETS = {"small": {"envs": 16, "states": 256}, "paper": {"envs": 4096, "states": 2048}}
 """`small` for demos and tests; `paper` is the paper's 4096 environments x 2048 states."""
@@ -111,8 +111,8 @@ def _worker_context(config: GenerationConfig):
     if _context.get("config") != config:
         from armfilter.exact.checker import ExactChecker
         from armfilter.network.features import FeatureBuilder
-        from armfilter.robots.model import Robot
         from armfilter.network.voxels import VoxelGrid
+        from armfilter.robots.model import Robot
 
         robot = Robot.load(config.robot)
         empty = Scene(())

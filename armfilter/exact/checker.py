@@ -10,20 +10,31 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armfilter.errors import ArmfilterError
 from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from armfilter.exact.bullet import PybulletWorld, pb
-from armfilter.exact.certifier import (END, FULL, INVALID, MEASURE, NO_RESUME, VALID, Workspace, certify_walk,
-                                       coarse_to_fine, ends_within, first_touching, motion_terms, state_reach,
-                                       touching)
+from armfilter.exact.certifier import (
+    END,
+    FULL,
+    INVALID,
+    MEASURE,
+    NO_RESUME,
+    VALID,
+    Workspace,
+    certify_walk,
+    coarse_to_fine,
+    ends_within,
+    first_touching,
+    motion_terms,
+    state_reach,
+    touching,
+)
 from armfilter.exact.depth import FREE_DEPTH
 from armfilter.exact.hulls import HullBounds
 from armfilter.exact.motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from armfilter.exact.paths import interpolated_states
-from armfilter.errors import ArmfilterError
 from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
 from armfilter.scenes.scene import Scene
-
-
 
 CERTIFY_RESOLUTION = 1e-4
 """Radians: a checked state that certifies less than this (largest joint change) around itself

@@ -21,9 +21,9 @@ import torch
 
 from armfilter.errors import ArmfilterError
 from armfilter.network.features import FeatureLayout, require_robot
-from armfilter.util.io import write_atomic
 from armfilter.network.model import CollisionDepthNet, NetConfig
 from armfilter.robots.model import Robot
+from armfilter.util.io import write_atomic
 
 CHECKPOINT_FORMAT = 2
 """2: with the sha256 content digest (1 had none)."""

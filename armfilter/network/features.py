@@ -14,11 +14,11 @@ import numba
 import numpy as np
 import torch
 
-from armfilter.exact.depth import DEFAULT_CLEARANCE
 from armfilter.errors import ArmfilterError
+from armfilter.exact.depth import DEFAULT_CLEARANCE
+from armfilter.network.voxels import VoxelGrid, probe_radius_for
 from armfilter.robots.model import Robot
 from armfilter.scenes.scene import Scene
-from armfilter.network.voxels import VoxelGrid, probe_radius_for
 
 LAYOUT_VERSION = 1
 PATCH_SIZES = (3, 5, 7)

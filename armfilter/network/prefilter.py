@@ -11,14 +11,14 @@ import numba
 import numpy as np
 import torch
 
-from armfilter.network.checkpoint import CheckpointError, load_model, read_checkpoint
 from armfilter.errors import ArmfilterError
+from armfilter.network.checkpoint import CheckpointError, load_model, read_checkpoint
 from armfilter.network.fastpath import PARALLEL_FROM, SparsePredictor
-from armfilter.util.machine import this_machine
 from armfilter.network.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.network.model import FastNet
 from armfilter.robots.model import Robot
 from armfilter.scenes.scene import Scene
+from armfilter.util.machine import this_machine
 
 PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 

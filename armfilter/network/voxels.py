@@ -20,12 +20,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from armfilter.exact.bullet import pb
 from armfilter.errors import ArmfilterError
-from armfilter.exact.depth import DEFAULT_CLEARANCE, checked_clearance
+from armfilter.exact.bullet import pb
 from armfilter.exact.checker import PybulletWorld
-from armfilter.scenes.geometry import signed_distance
+from armfilter.exact.depth import DEFAULT_CLEARANCE, checked_clearance
 from armfilter.robots.model import Robot
+from armfilter.scenes.geometry import signed_distance
 from armfilter.scenes.scene import Scene
 
 METHODS = ("analytic", "pybullet")

@@ -10,9 +10,9 @@ from pathlib import Path
 import pybullet_data
 
 from armfilter.errors import ArmfilterError
-from armfilter.util.io import write_atomic
 from armfilter.robots.model import BUILTIN_ROBOTS, Robot
 from armfilter.robots.urdf import from_urdf
+from armfilter.util.io import write_atomic
 
 PANDA_FINGER_OPENING = 0.065
 """Each finger joint's value, as in MotionBenchMaker's Panda problems (past the URDF's 0.04)."""

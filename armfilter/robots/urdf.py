@@ -10,7 +10,7 @@ import numpy as np
 import yourdfpy
 
 from armfilter.errors import ArmfilterError
-from armfilter.robots.model import Body, Robot, JointStep
+from armfilter.robots.model import Body, JointStep, Robot
 from armfilter.robots.transforms import axis_rotation_terms
 
 ARM_JOINT_TYPES = ("revolute", "continuous")

@@ -13,12 +13,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from armfilter.network.checkpoint import read_checkpoint, save_model
 from armfilter.data.dataset import Dataset
 from armfilter.errors import ArmfilterError
+from armfilter.network.checkpoint import read_checkpoint, save_model
 from armfilter.network.fastpath import SparseInputs, layout_columns
-from armfilter.util.io import check_output, write_atomic, write_json
 from armfilter.network.model import CollisionDepthNet, NetConfig
+from armfilter.util.io import check_output, write_atomic, write_json
 from armfilter.util.progress import Progress
 
 

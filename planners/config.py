@@ -1,0 +1,170 @@
+"""What a planning run is made of, each part one validated, printable config: the mode (a small
+registry), the search's options (SearchConfig) and the PrefilterSampler's (SamplerConfig).
+Validated when built, so a wrong option fails before any work, with its name; `to_dict` is what
+benchmarks store beside their results."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from armfilter.errors import ArmfilterError
+from armfilter.exact import GUARANTEES
+
+SEARCH_CHECKS = ("batch", "ompl", "step", "certified")
+"""How the exact search checks a motion; see SearchConfig.search_check."""
+DEFAULT_RANGE = 1.0
+"""RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
+plans about 4x slower on MotionBenchMaker problems."""
+NETWORK_AFTER = 250
+"""Motions every network mode's search checks exactly, as the exact mode does (uniform samples),
+before the network joins in: problems an exact search solves at once never pay for predictions
+(or for repairing what the network missed), and the network takes over where the search is
+long. A count of work, not seconds, so a seeded run hands over at the same point on any machine
+(measured: 212-291 motions in the first 50 ms of the exact search, MBM problems 1-25, 2-core
+Xeon, the old clock-based hand-over)."""
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+@dataclass(frozen=True)
+class Mode:
+    """A planner mode: which parts of the plugin it uses."""
+
+    name: str
+    description: str
+    sampler: bool = False
+    """Samples from PrefilterSampler (once the hand-over has come)."""
+    lazy: bool = False
+    """The network decides the search's motions (NetworkMotionValidator)."""
+    gate: bool = True
+    """The exact gate certifies the path and what fails is re-planned (False: plain OMPL)."""
+
+    @property
+    def network(self) -> bool:
+        return self.sampler or self.lazy
+
+
+MODES = {m.name: m for m in (
+    Mode("exact", "plain OMPL's search (or the search_check asked for), then the exact gate certifies the path and "
+                  "what fails is re-planned with certified motions"),
+    Mode("exact-default", "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
+         gate=False),
+    Mode("prefilter", "as exact, with samples from PrefilterSampler once the search has checked network_after motions",
+         sampler=True),
+    Mode("lazy", "once the search has checked network_after motions, the network decides motions (the states it "
+                 "flags are confirmed exactly); the path is shortened with those checks, then the exact gate verifies "
+                 "it and what fails is re-planned exactly", lazy=True),
+    Mode("lazy+prefilter", "lazy, with samples from PrefilterSampler once the search has checked network_after motions",
+         sampler=True, lazy=True),
+)}
+
+
+def mode(name: str) -> Mode:
+    """The registered Mode called `name`; ArmfilterError listing the modes otherwise."""
+    if name not in MODES:
+        raise ArmfilterError(f"mode must be one of {sorted(MODES)}, got {name!r}")
+    return MODES[name]
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """PrefilterSampler's options (see its docstring for what each does and how the defaults were
+    measured)."""
+
+    batch: int = 256
+    threshold: float | None = None
+    """Metres; None: the model's own threshold."""
+    segment_points: int = 0
+    keep: int = 64
+    uniform_fraction: float = 0.05
+    local_batch: int = 16
+    record: bool = False
+
+    def __post_init__(self):
+        for name in ("batch", "keep", "local_batch"):
+            value = getattr(self, name)
+            if not (_is_int(value) and value > 0):
+                raise ArmfilterError(f"sampler {name} must be a positive integer, got {value!r}")
+        if not (_is_int(self.segment_points) and self.segment_points >= 0):
+            raise ArmfilterError(f"sampler segment_points must be a non-negative integer, got {self.segment_points!r}")
+        if not (_is_number(self.uniform_fraction) and 0 <= self.uniform_fraction <= 1):
+            raise ArmfilterError(f"sampler uniform_fraction must be in [0, 1], got {self.uniform_fraction!r}")
+        if self.threshold is not None and not _is_number(self.threshold):
+            raise ArmfilterError(f"sampler threshold must be a finite number of metres, got {self.threshold!r}")
+        if not isinstance(self.record, bool):
+            raise ArmfilterError(f"sampler record must be True or False, got {self.record!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """make_setup's and plan's search options.
+
+    planner: an OMPL geometric planner's class name. range: its range, where it has one.
+    guarantee: what plan's exact gate certifies for the returned path, "continuous" or "discrete"
+    (armfilter.exact.paths.GUARANTEES). search_check: how the exact modes check motions during
+    the search: "batch" (the states OMPL's DiscreteMotionValidator checks at the space's default
+    resolution, as plain OMPL does, in one compiled call per motion), "ompl" (OMPL's own
+    validator, one Python callback per state), "step" (states max_step apart per joint) or
+    "certified" (every motion passes the continuous gate by construction). lazy_threshold: in the
+    lazy modes, a state whose predicted depth is above it is checked exactly (default: the
+    model's threshold). bounds: (lower, upper) of the box the search samples, inside the joint
+    limits (default: the limits). seed: seeds the search's samples for each setup, so a run does
+    not depend on what ran before it in the process. network_after: motions the network modes
+    check exactly before the network joins in (0: from the start). sampler: the
+    PrefilterSampler's options (modes with a sampler only).
+    """
+
+    planner: str = "RRTConnect"
+    range: float = DEFAULT_RANGE
+    guarantee: str = "continuous"
+    search_check: str = "batch"
+    max_step: float | None = None
+    lazy_threshold: float | None = None
+    bounds: tuple | None = None
+    seed: int = 0
+    network_after: int = NETWORK_AFTER
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+
+    def __post_init__(self):
+        if not (isinstance(self.planner, str) and self.planner):
+            raise ArmfilterError(f"planner must be an OMPL planner's class name, got {self.planner!r}")
+        if not (_is_number(self.range) and self.range > 0):
+            raise ArmfilterError(f"range must be a positive number of radians, got {self.range!r}")
+        if self.guarantee not in GUARANTEES:
+            raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {self.guarantee!r}")
+        if self.search_check not in SEARCH_CHECKS:
+            raise ArmfilterError(f"search_check must be one of {SEARCH_CHECKS}, got {self.search_check!r}")
+        if self.max_step is not None and not (_is_number(self.max_step) and self.max_step > 0):
+            raise ArmfilterError(f"max_step must be a positive number of radians, got {self.max_step!r}")
+        if self.lazy_threshold is not None and not _is_number(self.lazy_threshold):
+            raise ArmfilterError(f"lazy_threshold must be a finite number of metres, got {self.lazy_threshold!r}")
+        if self.bounds is not None:
+            try:
+                lower, upper = (tuple(float(v) for v in b) for b in self.bounds)
+            except (TypeError, ValueError):
+                raise ArmfilterError(f"bounds must be two sequences of joint values (lower, upper), "
+                                     f"got {self.bounds!r}") from None
+            if len(lower) != len(upper):
+                raise ArmfilterError(f"bounds must be two sequences of the same length, got {len(lower)} and {len(upper)}")
+            if not all(math.isfinite(v) for v in lower + upper) or not all(lo < hi for lo, hi in zip(lower, upper)):
+                raise ArmfilterError(f"bounds must be finite with lower < upper, got {list(lower)}, {list(upper)}")
+            object.__setattr__(self, "bounds", (lower, upper))
+        if not _is_int(self.seed) or self.seed < 0:
+            raise ArmfilterError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not (_is_int(self.network_after) and self.network_after >= 0):
+            raise ArmfilterError(f"network_after must be a number of motions >= 0 (an integer), "
+                                 f"got {self.network_after!r}")
+        if not isinstance(self.sampler, SamplerConfig):
+            raise ArmfilterError(f"sampler must be a SamplerConfig, got {self.sampler!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
