@@ -205,6 +205,19 @@ def test_options_are_checked_when_their_config_is_built(panda):
         make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, checker=checker, search={"seed": 1})
 
 
+def test_generation_and_training_configs_are_checked_when_built():
+    from armfilter.training import TrainConfig
+
+    for bad, message in [(dict(envs=0), "envs must be a positive integer"), (dict(states=2.5), "states must be"),
+                         (dict(seed=-1), "seed must be"), (dict(resolution=0), "resolution must be")]:
+        with pytest.raises(ArmfilterError, match=message):
+            GenerationConfig(**{"robot": "panda", "envs": 1, "states": 4, **bad})
+    for bad, message in [(dict(epochs=0), "epochs must be"), (dict(lr=float("nan")), "lr must be"),
+                         (dict(test_fraction=1.0), "test_fraction"), (dict(device="tpu"), "device must be one of")]:
+        with pytest.raises(ArmfilterError, match=message):
+            TrainConfig(**bad)
+
+
 def test_configs_are_printable_and_stored_as_plain_data():
     search = SearchConfig(seed=3, sampler=SamplerConfig(batch=128))
     assert "seed=3" in repr(search) and "batch=128" in repr(search)

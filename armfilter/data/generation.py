@@ -49,6 +49,8 @@ PAPER_SCENES = (("paper", 1.0),)
 
 @dataclass(frozen=True)
 class GenerationConfig:
+    """What a dataset is made of, validated when built; described in its manifest (`describe`)."""
+
     robot: str
     envs: int
     states: int
@@ -60,8 +62,16 @@ class GenerationConfig:
     """The voxel values' floor (VoxelGrid): probes free by this much or more read -clearance."""
 
     def __post_init__(self):
-        if self.envs <= 0 or self.states <= 0:
-            raise ArmfilterError(f"envs and states must be positive, got {self.envs}, {self.states}")
+        if not isinstance(self.robot, str):
+            raise ArmfilterError(f"robot must be a robot's name, got {self.robot!r}")
+        for name in ("envs", "states"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
+                raise ArmfilterError(f"{name} must be a positive integer, got {value!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ArmfilterError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not (isinstance(self.resolution, (int, float)) and 0 < self.resolution < float("inf")):
+            raise ArmfilterError(f"resolution must be a positive number of metres, got {self.resolution!r}")
         checked_clearance(self.clearance)
         if not self.scenes or any(name not in FAMILIES or not share > 0 for name, share in self.scenes):
             raise ArmfilterError(f"scenes must be (family, share) pairs with families from {FAMILIES} and "
@@ -77,7 +87,9 @@ class GenerationConfig:
         if self.clearance == DEFAULT_CLEARANCE:
             del out["clearance"]
         if self.scenes != PAPER_SCENES:
-            out.update(generator="armfilter.scenes.families", scenes=[list(p) for p in self.scenes])
+            # the module's name when datasets first recorded it (armfilter.scenes.families now): kept, so
+            # their config digests still match
+            out.update(generator="armfilter.scene_families", scenes=[list(p) for p in self.scenes])
         return out
 
     @property

@@ -22,8 +22,13 @@ from armfilter.util.io import check_output, write_atomic, write_json
 from armfilter.util.progress import Progress
 
 
+DEVICES = ("auto", "cpu", "cuda")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
+    """The training loop's settings, validated when built; stored in every checkpoint."""
+
     epochs: int = 20
     batch_size: int = 1024
     lr: float = 0.002
@@ -33,6 +38,20 @@ class TrainConfig:
     test_fraction: float = 0.2
     split_seed: int = 0
     device: str = "auto"
+
+    def __post_init__(self):
+        for name in ("epochs", "batch_size", "lr_step"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
+                raise ArmfilterError(f"train {name} must be a positive integer, got {value!r}")
+        for name in ("lr", "lr_gamma"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value < float("inf")):
+                raise ArmfilterError(f"train {name} must be a positive number, got {value!r}")
+        if not 0 < self.test_fraction < 1:
+            raise ArmfilterError(f"train test_fraction must be in (0, 1), got {self.test_fraction!r}")
+        if self.device not in DEVICES:
+            raise ArmfilterError(f"train device must be one of {DEVICES}, got {self.device!r}")
 
 
 def pick_device(name: str) -> torch.device:
