@@ -34,25 +34,33 @@ def run_python(script, tmp_path) -> subprocess.CompletedProcess:
                           env={**os.environ, "PYTHONPATH": str(REPO)})
 
 
-README_BLOCKS = python_blocks((REPO / "README.md").read_text())
+DOCUMENTS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+BLOCKS = [(doc.relative_to(REPO).as_posix(), k, block) for doc in DOCUMENTS
+          for k, block in enumerate(python_blocks(doc.read_text()))]
+README_BLOCKS = [block for doc, _, block in BLOCKS if doc == "README.md"]
 
 
-@pytest.mark.parametrize("index", range(len(README_BLOCKS)))
-def test_each_python_block_of_the_readme_runs_as_written_on_its_own(tmp_path, index):
-    """A reader copies one block into a file in an empty folder: every name it uses is defined
-    in it, every call works, and nothing but its own output is printed."""
-    out = run_python(README_BLOCKS[index], tmp_path)
+def test_the_readme_is_the_front_door():
+    assert len((REPO / "README.md").read_text().splitlines()) < 300
+    assert len(BLOCKS) >= 6 and {doc for doc, _, _ in BLOCKS} >= {"README.md", "docs/reference.md", "docs/design.md"}
+
+
+@pytest.mark.parametrize("doc, index, block", BLOCKS, ids=[f"{d}-{k}" for d, k, _ in BLOCKS])
+def test_each_python_block_of_the_docs_runs_as_written_on_its_own(tmp_path, doc, index, block):
+    """A reader copies one block of the README or docs/ into a file in an empty folder: every
+    name it uses is defined in it, every call works, and nothing but its own output is printed."""
+    out = run_python(block, tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     other = [line for line in out.stderr.splitlines() if line.strip() and "ETA" not in line]  # progress bars
     assert other == [], out.stderr[-3000:]
     assert "Info:" not in out.stdout  # OMPL's log lines are off in the example
 
 
-def test_the_readme_blocks_run_one_after_another_without_ompl_errors(tmp_path):
+def test_the_plain_ompl_example_then_plan_print_no_ompl_errors(tmp_path):
     """In one process: the plain OMPL example draws OMPL random numbers before plan() seeds
     OMPL, which OMPL answers with an error line on stderr unless armfilter keeps it quiet."""
-    assert len(README_BLOCKS) >= 5
-    out = run_python("\n".join(README_BLOCKS), tmp_path)
+    ompl_example = next(block for doc, _, block in BLOCKS if "og.SimpleSetup(space)" in block)
+    out = run_python(ompl_example + "\n" + README_BLOCKS[0], tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "Random number generation already started" not in out.stderr and "Error" not in out.stderr, out.stderr
 
