@@ -105,6 +105,9 @@ def test_plan_benchmark_tiny(tmp_path):
     entry = data["summary"]["all"]["prefilter"]
     assert {"success_rate", "median_s", "mean_s", "p95_s", "speedup_mean", "speedup_median_ci95"} <= set(entry)
     assert (tmp_path / "bench.png").stat().st_size > 5000
+    configs = data["configs"]  # what each row ran, as plain data
+    assert configs["exact-step0.1"]["search"]["search_check"] == "step"
+    assert configs["exact-step0.1"]["search"]["max_step"] == 0.1 and configs["prefilter"]["mode"] == "prefilter"
 
 
 @pytest.mark.skipif(mbm_dir() is None, reason="MotionBenchMaker problems not found")
