@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -116,6 +116,51 @@ def summarize(runs: list[dict], modes: list[str]) -> dict:
     return out
 
 
+def search_summary(runs: list[dict], modes: list[str]) -> dict:
+    """Per family and mode, the search of the solved runs: motions, samples, states and tree size
+    (mean and median), where the time went (mean seconds), and the motions against the baseline
+    mode's on the same runs (`exact`: uniform samples, the same exact checks)."""
+    out = {}
+    for family in sorted({r["family"] for r in runs}) + ["all"]:
+        rows = [r for r in runs if family in ("all", r["family"]) and r["solved"]]
+        by = {(r["family"], r["problem"], r["seed"], r["mode"]): r for r in rows}
+        table = {}
+        for mode in modes:
+            mine = [r for r in rows if r["mode"] == mode]
+            if not mine:
+                continue
+            entry = {"solved_runs": len(mine)}
+            for key in ("motions", "samples", "states", "tree_vertices", "predictions"):
+                values = [r["search"][key] for r in mine]
+                entry[key] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
+            entry["seconds"] = {k: statistics.fmean(r["search"]["seconds"][k] for r in mine)
+                                for k in mine[0]["search"]["seconds"]}
+            pairs = [(by[k[:3] + (BASELINE,)]["search"]["motions"], r["search"]["motions"])
+                     for r in mine for k in [(r["family"], r["problem"], r["seed"], mode)] if k[:3] + (BASELINE,) in by]
+            if pairs and mode != BASELINE:
+                entry["motions_vs_baseline_mean"] = statistics.fmean(m for _, m in pairs) / statistics.fmean(b for b, _ in pairs)
+            table[mode] = entry
+        out[family] = table
+    return out
+
+
+def search_markdown(summary: dict, modes: list[str]) -> str:
+    lines = [f"| family | mode | solved runs | motions checked (mean / median) | vs {BASELINE} | samples | tree | "
+             "search s: motions / states / samples / OMPL / gate (of which predictions) |", "|" + "---|" * 8]
+    for family, table in summary.items():
+        for mode in modes:
+            e = table.get(mode)
+            if not e:
+                continue
+            t = e["seconds"]
+            ratio = f"{e['motions_vs_baseline_mean']:.2f}x" if "motions_vs_baseline_mean" in e else ""
+            lines.append(f"| {family} | {mode} | {e['solved_runs']} | {e['motions']['mean']:.0f} / "
+                         f"{e['motions']['median']:.0f} | {ratio} | {e['samples']['mean']:.0f} | "
+                         f"{e['tree_vertices']['mean']:.0f} | {t['motions']:.3f} / {t['states']:.3f} / {t['samples']:.3f} / "
+                         f"{t['ompl']:.3f} / {t['gate']:.3f} ({t['predictions']:.3f}) |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(summary: dict, modes: list[str]) -> str:
     lines = ["| family | mode | solved | invalid | median s | mean s | p95 s | exact checks | network s | "
              "speed-up (mean, 95% CI) | speed-up (median, 95% CI) |", "|" + "---|" * 11]
@@ -184,7 +229,8 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
                          "repaired_segments": r.repaired_segments, "scene_setup_s": setup_seconds,
                          "gate_states": r.dense_check.states_checked if r.solved else None,
                          "certified": bool(r.dense_check.valid) if r.solved else None,
-                         "max_depth_mm": depth * 1000 if r.solved else None})
+                         "max_depth_mm": depth * 1000 if r.solved else None,
+                         "search": asdict(r.search)})
             if valid is False:
                 print(f"\nINVALID PATH: {family} {i} seed {seed} mode {label}: continuous check "
                       f"{'passed' if r.dense_check.valid else 'failed'}, deepest state at {REPORT_STEP} rad "
@@ -244,12 +290,13 @@ def main(argv=None) -> int:
     configs = {label: {"mode": mode, "search": search.to_dict()} for label, mode, search in variants(args)}
     labels = list(configs)
     summary = summarize(runs, labels)
-    table = markdown(summary, labels)
+    search = search_summary(runs, labels)
+    table = markdown(summary, labels) + "\n" + search_markdown(search, labels)
     print(table)
     if args.out:
         arguments = {k: v for k, v in vars(args).items() if k != "sampler_config"}
         write_json(args.out + ".json", {"args": arguments, "configs": configs, "machine": machine, "summary": summary,
-                                        "runs": runs})
+                                        "search": search, "runs": runs})
         write_atomic(args.out + ".md", table.encode())
         figure(runs, labels, args.out + ".png")
     if failures:

@@ -7,6 +7,7 @@ from armfilter.exact import ExactChecker
 from armfilter.exact.paths import interpolated_states, segment_states
 from armfilter.network import Prefilter
 
+from .clock import SearchClock, timed
 from .ompl_compat import MotionValidator, read_state, set_last_valid
 
 
@@ -21,9 +22,10 @@ class StepMotionValidator(MotionValidator):
     and the search, are OMPL's own. The start is taken as valid, as OMPL does.
     """
 
-    def __init__(self, si, checker: ExactChecker, max_step: float | None = None):
+    def __init__(self, si, checker: ExactChecker, max_step: float | None = None, clock: SearchClock | None = None):
         super().__init__(si)
         self.checker, self.max_step, self._dof = checker, max_step, checker.robot.dof
+        self.clock = clock or SearchClock()
         self._space = si.getStateSpace()
         self.motions = 0
 
@@ -41,6 +43,7 @@ class StepMotionValidator(MotionValidator):
             return segment_states(a, b, self.max_step)
         return interpolated_states(a, b, self._segments(s1, s2))
 
+    @timed("motions")
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
         if last_valid is None and self.max_step is None:  # OMPL's states, made and checked in one call
             return not self.checker.motion_collides(*self._ends(s1, s2), self._segments(s1, s2))
@@ -61,11 +64,13 @@ class CertifiedMotionValidator(MotionValidator):
     only sampled ones, penetrates anything. The (state, fraction) form reports the end of the
     longest certified stretch from the start."""
 
-    def __init__(self, si, checker: ExactChecker):
+    def __init__(self, si, checker: ExactChecker, clock: SearchClock | None = None):
         super().__init__(si)
         self.checker, self._dof = checker, checker.robot.dof
+        self.clock = clock or SearchClock()
         self.motions = 0
 
+    @timed("motions")
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
         self.motions += 1
         a, b = read_state(s1, self._dof), read_state(s2, self._dof)
@@ -87,9 +92,11 @@ class NetworkMotionValidator(MotionValidator):
     one exact check, never a blocked motion; a missed collision is left to `plan`'s exact gate
     (not exact: `plan` verifies and repairs what it returns)."""
 
-    def __init__(self, si, prefilter: Prefilter, checker: ExactChecker, max_step: float, threshold: float):
+    def __init__(self, si, prefilter: Prefilter, checker: ExactChecker, max_step: float, threshold: float,
+                 clock: SearchClock | None = None):
         super().__init__(si)
         self.prefilter, self.checker, self.max_step, self.threshold = prefilter, checker, max_step, threshold
+        self.clock = clock or SearchClock()
         self._dof = prefilter.robot.dof
         self.motions = 0
         self.confirmations = 0
@@ -97,6 +104,7 @@ class NetworkMotionValidator(MotionValidator):
         self.false_alarms = 0
         """Flagged states the exact check found free."""
 
+    @timed("motions")
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
         self.motions += 1
         a = read_state(s1, self._dof)

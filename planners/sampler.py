@@ -7,6 +7,7 @@ import numpy as np
 
 from armfilter.network import Prefilter
 
+from .clock import SearchClock, timed
 from .config import SamplerConfig
 from .ompl_compat import StateSampler, read_state, write_state
 
@@ -19,21 +20,25 @@ class UniformSampler(StateSampler):
 
     BLOCK = 128
 
-    def __init__(self, space, lower, upper, seed: int | tuple = 0):
+    def __init__(self, space, lower, upper, seed: int | tuple = 0, clock: SearchClock | None = None):
         super().__init__(space)
+        self.clock = clock or SearchClock()
         self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
         self.rng = np.random.default_rng(seed)  # an int or a tuple of ints (numpy's SeedSequence)
         self._block: list[list[float]] = []
 
+    @timed("samples")
     def sampleUniform(self, state) -> None:
         if not self._block:
             self._block = self.rng.uniform(self.lower, self.upper, size=(self.BLOCK, len(self.lower))).tolist()[::-1]
         write_state(state, self._block.pop())
 
+    @timed("samples")
     def sampleUniformNear(self, state, near, distance) -> None:
         centre = np.array(read_state(near, len(self.lower)))
         write_state(state, np.clip(centre + self.rng.uniform(-distance, distance, len(centre)), self.lower, self.upper))
 
+    @timed("samples")
     def sampleGaussian(self, state, mean, std_dev) -> None:
         centre = np.array(read_state(mean, len(self.lower)))
         write_state(state, np.clip(centre + self.rng.normal(0.0, std_dev, len(centre)), self.lower, self.upper))
@@ -80,8 +85,9 @@ class PrefilterSampler(StateSampler):
     """
 
     def __init__(self, space, prefilter: Prefilter, goal, lower, upper, config: SamplerConfig = SamplerConfig(),
-                 seed: int | tuple = 0, switch: Switch | None = None):
+                 seed: int | tuple = 0, switch: Switch | None = None, clock: SearchClock | None = None):
         super().__init__(space)
+        self.clock = clock or SearchClock()
         self.prefilter, self.goal = prefilter, np.asarray(goal, dtype=np.float64)
         self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
         self.config = config
@@ -132,6 +138,7 @@ class PrefilterSampler(StateSampler):
         return candidates[free[0]] if len(free) else candidates[int(np.argmin(depth))]
 
     # ---------------------------------------------------------------- OMPL's interface
+    @timed("samples")
     def sampleUniform(self, state) -> None:
         if not self.switch.on:
             self.uniform.sampleUniform(state)
@@ -146,6 +153,7 @@ class PrefilterSampler(StateSampler):
         else:  # the network saw no free state in a whole batch: fall back to uniform
             self._serve(state, self.rng.uniform(self.lower, self.upper), "uniform")
 
+    @timed("samples")
     def sampleUniformNear(self, state, near, distance) -> None:
         if not self.switch.on:
             self.uniform.sampleUniformNear(state, near, distance)
@@ -155,6 +163,7 @@ class PrefilterSampler(StateSampler):
                              self.lower, self.upper)
         self._serve(state, self._first_free(candidates), "local")
 
+    @timed("samples")
     def sampleGaussian(self, state, mean, std_dev) -> None:
         if not self.switch.on:
             self.uniform.sampleGaussian(state, mean, std_dev)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -15,6 +15,7 @@ from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
 from armfilter.scenes import Scene
 
 from . import ompl_compat as oc
+from .clock import KINDS, SearchClock
 from .config import MODES, Mode, SearchConfig
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
@@ -64,6 +65,8 @@ class PlanningContext:
     samplers: list = field(default_factory=list)
     switch: Switch = field(default_factory=Switch)
     """Whether the PrefilterSamplers use the network (plan switches it off for its first phase)."""
+    clock: SearchClock = field(default_factory=SearchClock)
+    """Seconds and calls in the validators and samplers (planners.clock)."""
     start: np.ndarray | None = None
     goal: np.ndarray | None = None
 
@@ -127,26 +130,29 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     space = oc.make_space(lower, upper)
     setup = oc.og.SimpleSetup(space)
     si = setup.getSpaceInformation()
-    validity = ExactValidityChecker(si, checker)
+    clock = SearchClock()
+    validity = ExactValidityChecker(si, checker, clock)
     setup.setStateValidityChecker(validity)
     motion = None
     check, max_step = search.search_check, search.max_step
     if kind.lazy:
         motion = NetworkMotionValidator(si, prefilter, checker, max_step or LAZY_STEP,
-                                        prefilter.threshold if search.lazy_threshold is None else search.lazy_threshold)
+                                        prefilter.threshold if search.lazy_threshold is None else search.lazy_threshold,
+                                        clock)
     elif kind.gate and check != "ompl":
-        motion = (CertifiedMotionValidator(si, checker) if check == "certified"
-                  else StepMotionValidator(si, checker, max_step or SEARCH_STEP) if check == "step"
-                  else StepMotionValidator(si, checker))
+        motion = (CertifiedMotionValidator(si, checker, clock) if check == "certified"
+                  else StepMotionValidator(si, checker, max_step or SEARCH_STEP, clock) if check == "step"
+                  else StepMotionValidator(si, checker, clock=clock))
     if motion is not None:
         si.setMotionValidator(motion)
     context = PlanningContext(robot, scene, kind, search, checker, validity, motion,
-                              prefilter if kind.network else None, start=start, goal=goal)
+                              prefilter if kind.network else None, start=start, goal=goal, clock=clock)
     if kind.sampler:
         context.samplers = oc.install_sampler(space, lambda s, n: PrefilterSampler(
-            s, prefilter, goal, robot.lower, robot.upper, search.sampler, seed=(seed, n), switch=context.switch))
+            s, prefilter, goal, robot.lower, robot.upper, search.sampler, seed=(seed, n), switch=context.switch,
+            clock=clock))
     else:
-        context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, seed=(seed, n)))
+        context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, (seed, n), clock))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
     algorithm = oc.planner(search.planner, si)
     if hasattr(algorithm, "setRange"):
@@ -176,6 +182,32 @@ class PlanResult:
     """Lazy modes: the network-decided search failed and an exact search took over."""
     mode: str
     planner: str
+    search: SearchStats | None = None
+    """What the (first) search did and where its time went."""
+
+
+@dataclass(frozen=True)
+class SearchStats:
+    """The search of one plan() call (the lazy modes' exact fallback search not included):
+    calls and seconds in armfilter's callbacks (planners.clock), the tree, and the time split.
+    Predictions happen inside motion checks (lazy) and samples (prefilter): their seconds are
+    part of those and also reported apart."""
+
+    samples: int
+    """Samples OMPL drew from armfilter's samplers."""
+    pruned: int
+    """Candidates the PrefilterSampler dropped as predicted in collision."""
+    states: int
+    """State validity checks OMPL asked for."""
+    motions: int
+    """Motion checks OMPL asked for (0 in exact-default: OMPL's own validator is not counted)."""
+    tree_vertices: int
+    """Vertices of the planner's trees or roadmap at the end of the search."""
+    predictions: int
+    seconds: dict
+    """search (OMPL's solve, all of it), motions, states, samples (the callbacks), predictions
+    (network and features, within those), ompl (search minus callbacks: the planner and the
+    glue), gate (exact gate and repairs)."""
 
 
 def _passing_search_check(guarantee: str) -> str:
@@ -244,7 +276,7 @@ def _network_search(setup, budget: float) -> tuple[bool, bool]:
     deadline = time.perf_counter() + budget
     network_after, lazy = ctx.search.network_after, ctx.mode.lazy
     if network_after > 0:
-        exact = StepMotionValidator(si, ctx.checker) if lazy else ctx.motion
+        exact = StepMotionValidator(si, ctx.checker, clock=ctx.clock) if lazy else ctx.motion
         if lazy:
             si.setMotionValidator(exact)
         ctx.switch.on = False
@@ -284,6 +316,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     t0 = time.perf_counter()
     network_used = False
+    clock0 = ctx.clock.snapshot()
     if kind.network:
         budget = timeout * (LAZY_SEARCH_SHARE if kind.lazy else 1 - GATE_RESERVE)
         solved, network_used = _network_search(setup, budget)
@@ -293,6 +326,8 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         setup.simplifySolution()
     elif solved and network_used and kind.lazy:  # one cheap shortcut pass, with network motion checks
         oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
+    searched = time.perf_counter()
+    search_stats = _search_stats(setup, clock0, searched - t0, net0)
     path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
     repaired, dense, fell_back = 0, None, False
     if solved and kind.gate:
@@ -321,4 +356,24 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         network_seconds=(pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
         pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
         path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
-        fell_back=fell_back, mode=mode, planner=search.planner)
+        fell_back=fell_back, mode=mode, planner=search.planner,
+        search=replace(search_stats, seconds={**search_stats.seconds, "gate": seconds - (searched - t0)}))
+
+
+def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0: tuple[int, float]) -> SearchStats:
+    """SearchStats of the solve that just ended (clock counts since `before`; gate time 0 until
+    plan adds it)."""
+    ctx = setup.armfilter
+    seconds0, calls0 = before
+    spent = {k: ctx.clock.seconds[k] - seconds0[k] for k in KINDS}
+    calls = {k: ctx.clock.calls[k] - calls0[k] for k in KINDS}
+    pf = ctx.prefilter
+    data = oc.ob.PlannerData(setup.getSpaceInformation())
+    setup.getPlannerData(data)
+    return SearchStats(
+        samples=calls["samples"], pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
+        states=calls["states"], motions=calls["motions"], tree_vertices=int(data.numVertices()),
+        predictions=(pf.predicted - net0[0]) if pf else 0,
+        seconds={"search": search_seconds, **spent,
+                 "predictions": (pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
+                 "ompl": search_seconds - sum(spent.values()), "gate": 0.0})

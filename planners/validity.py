@@ -5,6 +5,7 @@ import numpy as np
 
 from armfilter.exact import ExactChecker
 
+from .clock import SearchClock, timed
 from .ompl_compat import StateValidityChecker, read_state
 
 
@@ -15,11 +16,13 @@ class ExactValidityChecker(StateValidityChecker):
     Works with any OMPL geometric planner through SimpleSetup.setStateValidityChecker.
     """
 
-    def __init__(self, si, checker: ExactChecker):
+    def __init__(self, si, checker: ExactChecker, clock: SearchClock | None = None):
         super().__init__(si)
         self.checker = checker
         self._dof = checker.robot.dof
+        self.clock = clock or SearchClock()
 
+    @timed("states")
     def isValid(self, state) -> bool:
         return self.checker.state_is_valid(read_state(state, self._dof))
 

@@ -105,6 +105,14 @@ def test_plan_benchmark_tiny(tmp_path):
     entry = data["summary"]["all"]["prefilter"]
     assert {"success_rate", "median_s", "mean_s", "p95_s", "speedup_mean", "speedup_median_ci95"} <= set(entry)
     assert (tmp_path / "bench.png").stat().st_size > 5000
+    search = data["search"]["all"]  # what each search did, per mode
+    for mode in ("exact", "prefilter"):
+        run = next(r["search"] for r in data["runs"] if r["mode"] == mode)
+        assert run["motions"] > 0 and run["samples"] > 0 and run["tree_vertices"] >= 2
+        parts = run["seconds"]
+        assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
+        assert search[mode]["motions"]["mean"] == run["motions"]  # one solved run per mode here
+    assert search["prefilter"]["motions_vs_baseline_mean"] > 0
     configs = data["configs"]  # what each row ran, as plain data
     assert configs["exact-step0.1"]["search"]["search_check"] == "step"
     assert configs["exact-step0.1"]["search"]["max_step"] == 0.1 and configs["prefilter"]["mode"] == "prefilter"

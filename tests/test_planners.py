@@ -13,6 +13,7 @@ from armfilter.scenes import Scene, read_request, read_scene
 from planners import PlanningInputError, make_setup, plan
 from planners import ompl_compat as oc
 from planners.config import SamplerConfig, SearchConfig
+from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 from planners.motion import StepMotionValidator
 from planners.sampler import PrefilterSampler
 from planners.setup import repair
@@ -383,3 +384,18 @@ def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_sl
     assert long_exact_phase.exact_checks == exact.exact_checks
     network = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=0))
     assert network.solved and network.dense_check.valid and network.network_states > 0
+
+
+def test_search_stats_count_the_same_tree_the_same_way(panda):
+    """A prefilter run that never hands over to the network grows exact's tree: the same samples,
+    motion and state checks and tree; the time split adds up to the search's time."""
+    checker = ExactChecker(panda, DEMO_SCENE)
+    exact = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker, search=SearchConfig(seed=1))
+    late = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter", checker=ExactChecker(panda, DEMO_SCENE),
+                search=SearchConfig(seed=1, network_after=10**9))
+    a, b = exact.search, late.search
+    assert (a.samples, a.motions, a.states, a.tree_vertices) == (b.samples, b.motions, b.states, b.tree_vertices)
+    assert a.motions > 0 and a.tree_vertices >= 2 and a.predictions == 0 and b.predictions == 0
+    parts = a.seconds
+    assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
+    assert 0 < parts["search"] + parts["gate"] <= exact.planning_seconds + 1e-9
