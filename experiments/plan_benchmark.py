@@ -238,6 +238,16 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
     return runs
 
 
+def option_value(text: str):
+    """A KEY=VALUE option's value: an int, a float, or the text itself (a strategy's name)."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_problem_arguments(parser, ids="1-5")
@@ -262,8 +272,7 @@ def main(argv=None) -> int:
     if args.exact_step is not None and not args.exact_step > 0:
         parser.error(f"--exact-step must be a positive number of radians, got {args.exact_step}")
     try:
-        args.sampler_config = SamplerConfig(**{k: float(v) if "." in v else int(v)
-                                               for k, v in (o.split("=", 1) for o in args.sampler)})
+        args.sampler_config = SamplerConfig(**{k: option_value(v) for k, v in (o.split("=", 1) for o in args.sampler)})
     except (TypeError, ValueError, ArmfilterError) as e:
         parser.error(f"--sampler: {e}")
 

@@ -72,11 +72,20 @@ def mode(name: str) -> Mode:
     return MODES[name]
 
 
+STRATEGIES = ("prune", "bridge", "gaussian")
+"""How PrefilterSampler fills its queue: prune uniform candidates predicted in collision (the
+paper's), or look for narrow passages with the bridge test or Gaussian pairs on predicted
+depths (PrefilterSampler._passage_samples)."""
+
+
 @dataclass(frozen=True)
 class SamplerConfig:
     """PrefilterSampler's options (see its docstring for what each does and how the defaults were
     measured)."""
 
+    strategy: str = "prune"
+    spread: float = 0.3
+    """Radians: the standard deviation, per joint, of a bridge or Gaussian pair's second state."""
     batch: int = 256
     threshold: float | None = None
     """Metres; None: the model's own threshold."""
@@ -87,6 +96,10 @@ class SamplerConfig:
     record: bool = False
 
     def __post_init__(self):
+        if self.strategy not in STRATEGIES:
+            raise ArmfilterError(f"sampler strategy must be one of {STRATEGIES}, got {self.strategy!r}")
+        if not (_is_number(self.spread) and self.spread > 0):
+            raise ArmfilterError(f"sampler spread must be a positive number of radians, got {self.spread!r}")
         for name in ("batch", "keep", "local_batch"):
             value = getattr(self, name)
             if not (_is_int(value) and value > 0):

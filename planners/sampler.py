@@ -63,6 +63,8 @@ class SamplerStats:
     """Samples handed out from the plain uniform fraction."""
     predicted: int = 0
     """States the network predicted (candidates, segment points, near and Gaussian draws)."""
+    passage: int = 0
+    """Narrow-passage samples found (the bridge and gaussian strategies)."""
     served_states: list = field(default_factory=list)
     """With record=True: every (state, source) handed to OMPL; source is "queue" (a refill),
     "uniform" (the plain uniform fraction or a fallback) or "local" (near and Gaussian draws)."""
@@ -109,21 +111,54 @@ class PrefilterSampler(StateSampler):
         return self.prefilter.predict(states).max(axis=1)
 
     def refill(self) -> None:
-        """Queue the `keep` best predicted-free candidates of a fresh batch, best first."""
+        """Queue up to `keep` candidates of a fresh batch, best first: with the "prune" strategy
+        the predicted-free ones (ranked by their segment towards the goal when segment_points > 0);
+        with "bridge" and "gaussian" first the narrow-passage samples their pairs find, then
+        predicted-free ones. One batched prediction decides a refill (two with segment scoring)."""
         s = self.stats
         s.refills += 1
-        candidates = self.rng.uniform(self.lower, self.upper, size=(self.batch, len(self.lower)))
-        s.drawn += len(candidates)
-        free = candidates[self._predict_max(candidates) <= self.threshold]
-        s.pruned += self.batch - len(free)
-        if len(free) == 0:
+        if self.config.strategy == "prune":
+            candidates = self.rng.uniform(self.lower, self.upper, size=(self.batch, len(self.lower)))
+            s.drawn += len(candidates)
+            free = candidates[self._predict_max(candidates) <= self.threshold]
+            s.pruned += self.batch - len(free)
+            self.queue = list(self._ranked(free)[::-1])  # pop() takes the best first
             return
+        found, free = self._passage_samples()
+        self.queue = list(np.concatenate([found, free])[: self.keep][::-1])
+
+    def _ranked(self, free: np.ndarray) -> np.ndarray:
+        """The `keep` best of the predicted-free states: by the summed positive predicted depth of
+        `segment_points` states on their straight segment to the goal (drawn order without)."""
+        if len(free) == 0 or self.segment_points == 0:
+            return free[: self.keep]
         steps = np.arange(1, self.segment_points + 1)[:, None, None] / (self.segment_points + 1)
         points = free[None] + (self.goal - free)[None] * steps  # (M, S, dof)
         depth = self._predict_max(points.reshape(-1, len(self.lower))).reshape(self.segment_points, len(free))
         score = np.clip(depth, 0.0, None).sum(axis=0)
-        best = np.argsort(score, kind="stable")[: self.keep]
-        self.queue = list(free[best][::-1])  # pop() takes the best first
+        return free[np.argsort(score, kind="stable")[: self.keep]]
+
+    def _passage_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """(narrow-passage samples, other predicted-free states) from batch / 3 pairs (x, y), y a
+        Gaussian step of `spread` rad per joint from x, and their midpoints, predicted in one call.
+        bridge: the midpoint when x and y are predicted colliding and it is predicted free;
+        gaussian: the free one of a pair where exactly one is predicted colliding."""
+        s, dof = self.stats, len(self.lower)
+        n = max(self.batch // 3, 1)
+        x = self.rng.uniform(self.lower, self.upper, size=(n, dof))
+        y = np.clip(x + self.rng.normal(0.0, self.config.spread, size=(n, dof)), self.lower, self.upper)
+        mid = (x + y) / 2
+        s.drawn += 3 * n
+        depth = self._predict_max(np.concatenate([x, y, mid])).reshape(3, n)
+        hit = depth > self.threshold
+        if self.config.strategy == "bridge":
+            found = mid[hit[0] & hit[1] & ~hit[2]]
+        else:
+            found = np.concatenate([x[~hit[0] & hit[1]], y[hit[0] & ~hit[1]]])
+        free = np.concatenate([x[~hit[0]], y[~hit[1]]])
+        s.pruned += int(hit[0].sum() + hit[1].sum())
+        s.passage += len(found)
+        return found, free
 
     def _serve(self, state, values: np.ndarray, source: str) -> None:
         write_state(state, values)

@@ -74,6 +74,43 @@ def test_refill_prunes_scores_and_orders(panda):
     assert all(source == "queue" and q[0] <= 0.5 for q, source in sampler.stats.served_states)
 
 
+class SlabPredictor:
+    """A free slab |q0| <= 1 between two colliding regions: depth |q0| - 1 for every body."""
+
+    threshold = 0.0
+
+    def __init__(self):
+        self.calls = []
+
+    def predict(self, q):
+        self.calls.append(len(q))
+        return np.repeat(np.abs(np.asarray(q)[:, :1]) - 1.0, 8, axis=1).astype(np.float32)
+
+
+@pytest.mark.parametrize("strategy, spread", [("bridge", 2.0), ("gaussian", 0.1)])
+def test_narrow_passage_strategies_find_free_samples_by_the_rule_in_one_call(panda, strategy, spread):
+    """bridge: midpoints of two predicted-colliding states, themselves predicted free; gaussian:
+    the free state of a pair that straddles the boundary; either way one batched prediction per
+    refill, and every queued sample predicted free."""
+    predictor = SlabPredictor()
+    sampler, _ = sampler_for(panda, predictor, np.zeros(7), batch=300, keep=1000, strategy=strategy, spread=spread)
+    sampler.refill()
+    assert predictor.calls == [300]  # 100 pairs and their midpoints
+    queue = np.array(sampler.queue)
+    assert len(queue) > 0 and (np.abs(queue[:, 0]) <= 1.0).all()
+    found = queue[::-1][: sampler.stats.passage]  # pop order: the passage samples first
+    assert sampler.stats.passage > 0
+    if strategy == "gaussian":  # within a few spreads of the boundary |q0| = 1
+        assert (np.abs(found[:, 0]) > 1.0 - 4 * spread).all()
+
+
+def test_sampler_config_refuses_unknown_strategies_and_spreads():
+    with pytest.raises(ValueError, match="strategy must be one of"):
+        SamplerConfig(strategy="obstacle")
+    with pytest.raises(ValueError, match="spread must be a positive number"):
+        SamplerConfig(spread=0.0)
+
+
 def test_uniform_fraction_is_honoured(panda):
     sampler, space = sampler_for(panda, LinearPredictor(), np.zeros(7), batch=64, keep=8,
                                  uniform_fraction=0.3, seed=1)
