@@ -2,8 +2,8 @@
 
     python -m experiments.search_share --ids 1-10 --seeds 3 --out share
 
-Each run is `plan(mode="exact")` taken apart: the search (OMPL's RRT-Connect with the exact
-state and motion checks, each call timed), then the exact gate with its repairs. A network
+Each run is `plan(mode="exact")` taken apart by its SearchStats: the search (OMPL's RRT-Connect
+with the exact state and motion checks, each call timed), then the exact gate with its repairs. A network
 that answered every search check for free, and always right, would leave the same tree, the
 same path and the same gate, so a run's time could fall at most to its time minus its search
 checks; the ratio of the two is the bound printed per family (median, mean and p95 taken over
@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,54 +25,20 @@ from armfilter.exact import ExactChecker
 from armfilter.util.io import write_json
 from armfilter.util.machine import this_machine
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
-from planners import ompl_compat as oc
+from planners import plan
 from planners.config import SearchConfig
-from planners.motion import StepMotionValidator
-from planners.setup import GATE_RESERVE, make_setup, repair
-from planners.validity import ExactValidityChecker
-
-
-class _Clock:
-    seconds = 0.0
-    calls = 0
-
-
-def _timed(base):
-    """A subclass of validator class `base` whose checks add their time to self.clock."""
-    method = "checkMotion" if issubclass(base, StepMotionValidator) else "isValid"
-
-    def check(self, *args):
-        start = time.perf_counter()
-        answer = getattr(base, method)(self, *args)
-        self.clock.seconds += time.perf_counter() - start
-        self.clock.calls += 1
-        return answer
-
-    return type(f"Timed{base.__name__}", (base,), {method: check})
-
-
-TimedMotion, TimedValidity = _timed(StepMotionValidator), _timed(ExactValidityChecker)
 
 
 def run(robot, scene, start, goal, checker, seed: int, timeout: float) -> dict:
-    """One exact-mode plan, its time split into search checks, gate and the rest."""
+    """One exact-mode plan, its time split into search checks (state and motion checks, from
+    PlanResult.search), gate and the rest."""
     checker.forget()
-    setup = make_setup(robot, scene, start, goal, "exact", checker=checker, search=SearchConfig(seed=seed))
-    checks = checker.checks  # after the start and goal checks, as plan counts them
-    si, clock = setup.getSpaceInformation(), _Clock()
-    motion, validity = TimedMotion(si, checker), TimedValidity(si, checker)
-    motion.clock = validity.clock = clock
-    si.setMotionValidator(motion)
-    setup.setStateValidityChecker(validity)
-    t0 = time.perf_counter()
-    solved = oc.solve(setup, timeout * (1 - GATE_RESERVE))
-    searched = time.perf_counter()
-    if solved:
-        path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
-        solved = repair(path, robot, scene, checker, t0 + timeout, seed)[0] is not None
-    end = time.perf_counter()
-    return {"solved": solved, "seconds": end - t0, "gate_s": end - searched, "search_checks_s": clock.seconds,
-            "search_checks": clock.calls, "rest_s": searched - t0 - clock.seconds, "exact_checks": checker.checks - checks}
+    r = plan(robot, scene, start, goal, mode="exact", search=SearchConfig(seed=seed), timeout=timeout, checker=checker)
+    t = r.search.seconds
+    checks_s = t["motions"] + t["states"]
+    return {"solved": r.solved, "seconds": r.planning_seconds, "gate_s": t["gate"], "search_checks_s": checks_s,
+            "search_checks": r.search.motions + r.search.states, "rest_s": t["search"] - checks_s,
+            "exact_checks": r.exact_checks}
 
 
 def summarize(runs: list[dict]) -> dict:

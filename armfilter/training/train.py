@@ -21,7 +21,6 @@ from armfilter.network.model import CollisionDepthNet, NetConfig
 from armfilter.util.io import check_output, write_atomic, write_json
 from armfilter.util.progress import Progress
 
-
 DEVICES = ("auto", "cpu", "cuda")
 
 
