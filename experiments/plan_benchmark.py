@@ -131,8 +131,8 @@ def search_summary(runs: list[dict], modes: list[str]) -> dict:
                 continue
             entry = {"solved_runs": len(mine)}
             for key in ("motions", "samples", "states", "tree_vertices", "predictions"):
-                values = [r["search"][key] for r in mine]
-                entry[key] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
+                values = [r["search"][key] for r in mine if r["search"][key] is not None]  # no tree size for BIT*
+                entry[key] = {"mean": statistics.fmean(values), "median": statistics.median(values)} if values else None
             entry["seconds"] = {k: statistics.fmean(r["search"]["seconds"][k] for r in mine)
                                 for k in mine[0]["search"]["seconds"]}
             pairs = [(by[k[:3] + (BASELINE,)]["search"]["motions"], r["search"]["motions"])
@@ -156,7 +156,7 @@ def search_markdown(summary: dict, modes: list[str]) -> str:
             ratio = f"{e['motions_vs_baseline_mean']:.2f}x" if "motions_vs_baseline_mean" in e else ""
             lines.append(f"| {family} | {mode} | {e['solved_runs']} | {e['motions']['mean']:.0f} / "
                          f"{e['motions']['median']:.0f} | {ratio} | {e['samples']['mean']:.0f} | "
-                         f"{e['tree_vertices']['mean']:.0f} | {t['motions']:.3f} / {t['states']:.3f} / {t['samples']:.3f} / "
+                         f"{e['tree_vertices']['mean'] if e['tree_vertices'] else float('nan'):.0f} | {t['motions']:.3f} / {t['states']:.3f} / {t['samples']:.3f} / "
                          f"{t['ompl']:.3f} / {t['gate']:.3f} ({t['predictions']:.3f}) |")
     return "\n".join(lines) + "\n"
 

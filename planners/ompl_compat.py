@@ -79,6 +79,20 @@ def solve_until(setup, stop) -> bool:
     return bool(setup.solve(condition)) and setup.haveExactSolutionPath()
 
 
+NO_PLANNER_DATA = ("BITstar", "ABITstar", "AITstar")
+"""Planners whose getPlannerData makes the process crash when it exits (SIGSEGV) in ompl 1.7.0's
+wheel: measured for these three of the 32 geometric planners tried; the others exit cleanly."""
+
+
+def tree_vertices(setup, planner: str) -> int | None:
+    """Vertices of the planner's trees or roadmap (None for NO_PLANNER_DATA planners)."""
+    if planner in NO_PLANNER_DATA:
+        return None
+    data = ob.PlannerData(setup.getSpaceInformation())
+    setup.getPlannerData(data)
+    return int(data.numVertices())
+
+
 def make_space(lower, upper) -> "ob.RealVectorStateSpace":
     space = ob.RealVectorStateSpace(len(lower))
     bounds = ob.RealVectorBounds(len(lower))

@@ -201,8 +201,9 @@ class SearchStats:
     """State validity checks OMPL asked for."""
     motions: int
     """Motion checks OMPL asked for (0 in exact-default: OMPL's own validator is not counted)."""
-    tree_vertices: int
-    """Vertices of the planner's trees or roadmap at the end of the search."""
+    tree_vertices: int | None
+    """Vertices of the planner's trees or roadmap at the end of the search (None where ompl 1.7.0
+    cannot report them safely: planners.ompl_compat.NO_PLANNER_DATA)."""
     predictions: int
     seconds: dict
     """search (OMPL's solve, all of it), motions, states, samples (the callbacks), predictions
@@ -368,11 +369,9 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
     spent = {k: ctx.clock.seconds[k] - seconds0[k] for k in KINDS}
     calls = {k: ctx.clock.calls[k] - calls0[k] for k in KINDS}
     pf = ctx.prefilter
-    data = oc.ob.PlannerData(setup.getSpaceInformation())
-    setup.getPlannerData(data)
     return SearchStats(
         samples=calls["samples"], pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
-        states=calls["states"], motions=calls["motions"], tree_vertices=int(data.numVertices()),
+        states=calls["states"], motions=calls["motions"], tree_vertices=oc.tree_vertices(setup, ctx.search.planner),
         predictions=(pf.predicted - net0[0]) if pf else 0,
         seconds={"search": search_seconds, **spent,
                  "predictions": (pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,

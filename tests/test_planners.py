@@ -436,3 +436,22 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     parts = a.seconds
     assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
     assert 0 < parts["search"] + parts["gate"] <= exact.planning_seconds + 1e-9
+
+
+def test_planners_whose_planner_data_crashes_ompl_are_not_asked_for_it(tmp_path):
+    """BIT* and its kin make ompl 1.7.0's process crash at exit after getPlannerData: plan()
+    leaves their tree size out, and the process exits with its own status."""
+    script = tmp_path / "bit.py"
+    script.write_text("""
+import sys
+import planners
+from armfilter import Robot
+from planners import SearchConfig, plan
+from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
+r = plan(Robot.load("panda"), DEMO_SCENE, DEMO_START, DEMO_GOAL, timeout=3.0, search=SearchConfig(planner="BITstar"))
+print(r.search.tree_vertices)
+sys.exit(3)
+""")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 3, out.stderr[-2000:]
+    assert out.stdout.strip() == "None"
