@@ -6,13 +6,16 @@ modes, side by side on the same problems and seeds, every returned path re-valid
 Before a problem's runs the pre-filter's voxel grid for its scene is filled once
 (Prefilter.warm_up); that time is reported as scene_setup_s, not as planning time: it is paid
 once per scene, however many queries follow. Problems: MoveIt scene/request YAML pairs under --problems (default ../shared/mbm/panda when
-present), else --random N problems in random paper scenes. Writes OUT.json, OUT.md and OUT.png.
+present), else --random N problems in random paper scenes. Writes OUT.json, OUT.md and OUT.png;
+each problem's runs go to OUT.runs.jsonl as they finish, and --resume carries on from there.
+--split N reports problems 1-N (where constants were chosen) and those above N apart.
 An invalid path from any armfilter mode is reported and makes the exit status 1; the plain-OMPL
 baseline at OMPL's default resolution ("exact-default") is reported with its invalid-path rate.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 from dataclasses import asdict, replace
@@ -238,6 +241,41 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
     return runs
 
 
+class Journal:
+    """OUT.runs.jsonl: a header line with the arguments the runs were made with, then one line
+    per finished problem; --resume reads it back and skips those problems (a line cut off by a
+    stop is dropped and its problem run again). A journal made with other arguments is refused,
+    naming them."""
+
+    def __init__(self, path: Path, arguments: dict, resume: bool):
+        self.path, self.done = path, {}
+        if resume and path.is_file():
+            lines = path.read_text().splitlines()
+            header = json.loads(lines[0]) if lines else {}
+            differ = sorted(k for k in set(header) | set(arguments) if header.get(k) != arguments.get(k))
+            if differ:
+                said = ", ".join(f"{k}: {header.get(k)!r} there, {arguments.get(k)!r} here" for k in differ)
+                raise SystemExit(f"{path}: made with other arguments ({said}); drop --resume to start afresh")
+            for line in lines[1:]:
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                self.done[(entry["family"], entry["problem"])] = entry["runs"]
+            path.write_text("".join(json.dumps(v) + "\n" for v in [header] + [
+                {"family": f, "problem": i, "runs": runs} for (f, i), runs in self.done.items()]))
+        else:
+            path.write_text(json.dumps(arguments) + "\n")
+
+    def add(self, family: str, problem: int, runs: list[dict]) -> None:
+        with self.path.open("a") as f:
+            f.write(json.dumps({"family": family, "problem": problem, "runs": runs}) + "\n")
+
+
+def replace_seeds(args, seeds: int) -> argparse.Namespace:
+    return argparse.Namespace(**{**vars(args), "seeds": seeds})
+
+
 def option_value(text: str):
     """A KEY=VALUE option's value: an int, a float, or the text itself (a strategy's name)."""
     for kind in (int, float):
@@ -267,8 +305,15 @@ def main(argv=None) -> int:
                              "(default: the model's threshold)")
     parser.add_argument("--sampler", nargs="*", default=[], metavar="KEY=VALUE",
                         help="PrefilterSampler options, e.g. batch=256 keep=16 segment_points=4")
+    parser.add_argument("--split", type=int, metavar="N",
+                        help="also report problems 1-N and those above N apart (constants chosen on 1-N)")
     parser.add_argument("--out", help="output path without extension")
+    parser.add_argument("--resume", action="store_true", help="skip the problems OUT.runs.jsonl already holds")
     args = parser.parse_args(argv)
+    if args.resume and not args.out:
+        parser.error("--resume needs --out (the runs are kept in OUT.runs.jsonl)")
+    if args.split is not None and args.split < 1:
+        parser.error(f"--split must be a problem number >= 1, got {args.split}")
     if args.exact_step is not None and not args.exact_step > 0:
         parser.error(f"--exact-step must be a positive number of radians, got {args.exact_step}")
     try:
@@ -287,25 +332,50 @@ def main(argv=None) -> int:
     problems = list(mbm_problems(root, args.families, id_list(args.ids), robot) if root.is_dir()
                     else random_problems(robot, args.random, 0))
     checker = ExactChecker(robot, Scene(()))
+    arguments = {k: v for k, v in vars(args).items() if k not in ("sampler_config", "resume", "split")}
+    journal = Journal(Path(args.out + ".runs.jsonl"), arguments, args.resume) if args.out else None
+    todo = [p for p in problems if not (journal and p[:2] in journal.done)]
+    if todo:  # one untimed round first: the compiled checks and predictions load on their first calls
+        family, i, scene, start, goal = todo[0]
+        try:
+            run_problem(family, i, scene, start, goal, replace_seeds(args, 1), robot, prefilter, checker)
+        except planners.PlanningInputError:
+            pass
     runs = []
     for n, (family, i, scene, start, goal) in enumerate(problems):
+        if journal and (family, i) in journal.done:
+            runs += journal.done[family, i]
+            continue
         try:
-            runs += run_problem(family, i, scene, start, goal, args, robot, prefilter, checker)
+            mine = run_problem(family, i, scene, start, goal, args, robot, prefilter, checker)
         except planners.PlanningInputError as e:
             print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
+            mine = []
+        runs += mine
+        if journal:
+            journal.add(family, i, mine)
         print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
     print(file=sys.stderr)
     failures = sum(1 for r in runs if r["dense_valid"] is False and r["mode"] != "exact-default")
     configs = {label: {"mode": mode, "search": search.to_dict()} for label, mode, search in variants(args)}
     labels = list(configs)
-    summary = summarize(runs, labels)
-    search = search_summary(runs, labels)
-    table = markdown(summary, labels) + "\n" + search_markdown(search, labels)
+    if not runs:
+        print("no problem could be planned", file=sys.stderr)
+        return 1
+    parts = {"all problems": runs}
+    if args.split is not None:
+        parts[f"problems 1-{args.split}"] = [r for r in runs if r["problem"] <= args.split]
+        parts[f"problems above {args.split}"] = [r for r in runs if r["problem"] > args.split]
+    summaries = {name: (summarize(part, labels), search_summary(part, labels)) for name, part in parts.items() if part}
+    table = "\n".join(f"### {name}\n\n{markdown(summary, labels)}\n{search_markdown(search, labels)}"
+                      for name, (summary, search) in summaries.items())
     print(table)
     if args.out:
-        arguments = {k: v for k, v in vars(args).items() if k != "sampler_config"}
-        write_json(args.out + ".json", {"args": arguments, "configs": configs, "machine": machine, "summary": summary,
-                                        "search": search, "runs": runs})
+        summary, search = summaries["all problems"]
+        write_json(args.out + ".json", {"args": {**arguments, "split": args.split}, "configs": configs,
+                                        "machine": machine, "summary": summary, "search": search,
+                                        "parts": {k: {"summary": a, "search": b} for k, (a, b) in summaries.items()},
+                                        "runs": runs})
         write_atomic(args.out + ".md", table.encode())
         figure(runs, labels, args.out + ".png")
     if failures:

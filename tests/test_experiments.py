@@ -119,6 +119,34 @@ def test_plan_benchmark_tiny(tmp_path):
 
 
 @pytest.mark.skipif(mbm_dir() is None, reason="MotionBenchMaker problems not found")
+def test_plan_benchmark_resumes_and_splits(tmp_path, capsys):
+    """A stopped benchmark carries on from its journal (finished problems are not run again, a
+    line cut off is run again); --split reports the chosen problems and the held-out ones apart;
+    a journal of other arguments is refused, naming the argument."""
+    out = tmp_path / "bench"
+    args = ["--problems", str(mbm_dir()), "--families", "table_under_pick", "--ids", "1-2", "--seeds", "1",
+            "--modes", "exact", "--timeout", "20", "--out", str(out)]
+    assert plan_benchmark.main(args) == 0
+    journal = tmp_path / "bench.runs.jsonl"
+    lines = journal.read_text().splitlines()
+    assert len(lines) == 3  # the arguments, then one line per problem
+    first = json.loads((tmp_path / "bench.json").read_text())["runs"]
+    journal.write_text("\n".join(lines[:2]) + "\n" + lines[2][:40])  # as if stopped while writing problem 2
+    assert plan_benchmark.main(args + ["--resume", "--split", "1"]) == 0
+    data = json.loads((tmp_path / "bench.json").read_text())
+    assert data["runs"][0] == first[0]  # problem 1 read back, not planned again
+    assert [r["problem"] for r in data["runs"]] == [1, 2]
+    assert len(journal.read_text().splitlines()) == 3
+    parts = data["parts"]
+    assert set(parts) == {"all problems", "problems 1-1", "problems above 1"}
+    assert parts["problems 1-1"]["search"]["all"]["exact"]["solved_runs"] == 1
+    other = list(args)
+    other[other.index("--seeds") + 1] = "2"
+    with pytest.raises(SystemExit, match="seeds: 1 there, 2 here"):
+        plan_benchmark.main(other + ["--resume"])
+
+
+@pytest.mark.skipif(mbm_dir() is None, reason="MotionBenchMaker problems not found")
 def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
     """The timed run is plan(mode="exact"): the same exact checks, search and gate; its parts add up."""
     import planners
