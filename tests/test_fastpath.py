@@ -114,3 +114,18 @@ def test_not_free_bits_summarise_the_values(panda, clearance):
     check()
     grid.clear()
     check()
+
+
+def test_warm_up_fills_what_planning_predictions_read(panda):
+    """After warm_up, predictions of other uniform states compute no voxel (every patch lies in
+    the box it filled), and they equal those of a cold grid that computes voxels as asked."""
+    scene = scenes()[-1]
+    warm, cold = (Prefilter.load("panda", robot=panda) for _ in range(2))
+    for prefilter in (warm, cold):
+        prefilter.set_scene(scene)
+    assert warm.warm_up(states=4096, seed=0) > 0
+    probes = warm.grid.probes
+    q = panda.sample(2000, 11)
+    predicted = warm.predict(q)
+    assert warm.grid.probes == probes
+    assert np.array_equal(predicted, cold.predict(q)) and cold.grid.probes > 0

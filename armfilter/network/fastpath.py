@@ -248,6 +248,48 @@ _matmul_serial = numba.njit(cache=True, error_model="numpy", fastmath={"contract
 _matmul_parallel = numba.njit(cache=True, parallel=True, error_model="numpy", fastmath={"contract"})(_matmul_add)
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _patch_corners(qs, offsets, terms, tool, ref, sizes, max_index, resolution, side, corners):
+    """Every state's patch corners (as _place, into corners (N, n_bodies, 3)); returns the worst
+    status (0, or 2 if a patch leaves the grid)."""
+    n_bodies = ref.shape[0]
+    pos, rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
+    pose = np.empty(10 * n_bodies)
+    worst = 0
+    for k in range(qs.shape[0]):
+        worst = max(worst, _place(qs[k], offsets, terms, tool, ref, sizes, max_index, resolution, side, pos, rot,
+                                  corners[k], pose))
+    return worst
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _forward_mlp(qs, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
+                 w_voxel, free_sum, w_pose, gamma, beta, eps, weights, biases, pose, corners):
+    """The whole forward pass of an MLP-headed net on one thread, in one compiled call (at
+    planner sizes, 8-16 states, the calls between the steps cost as much as the steps). Returns
+    (status as _gather_rows, depths (N, n_bodies) float32 when status is 0)."""
+    n = qs.shape[0]
+    z = np.empty((n, free_sum.shape[0]), dtype=np.float32)
+    for k in range(n):
+        z[k] = free_sum
+    status = _gather_serial(qs, offsets, terms, tool, ref, sizes, starts, values, not_free, max_index, resolution, free,
+                            w_voxel, pose, corners, z)
+    if status != 0:
+        return status, z[:, :0]
+    _matmul_serial(pose.astype(np.float32), w_pose, z)
+    layer_norm_(z, gamma, beta, eps)
+    gelu_(z)
+    for i in range(len(weights)):
+        h = np.empty((n, weights[i].shape[1]), dtype=np.float32)
+        for k in range(n):
+            h[k] = biases[i]
+        _matmul_serial(z, weights[i], h)
+        if i < len(weights) - 1:
+            gelu_(h)
+        z = h
+    return 0, z
+
+
 class SparsePredictor:
     """`predictor(qs)` -> (N, n_bodies) float32 depths, equal to FeatureBuilder + FastNet
     (float32) within 1e-5. qs: validated (N, dof) float64 states.
@@ -277,6 +319,9 @@ class SparsePredictor:
             self.mlp = ([(layer.weight.detach().float().numpy().T.copy(), layer.bias.detach().float().numpy().copy())
                          for layer in net.head] if net.config.head == "mlp" else None)
         self.kan_head = None if self.mlp else FastNet(net).head
+        if self.mlp:  # numba's typed lists, for the one-call serial pass
+            self._weights = numba.typed.List([w for w, _ in self.mlp])
+            self._biases = numba.typed.List([b for _, b in self.mlp])
 
     def first_layer(self, qs: np.ndarray, parallel: bool = False) -> np.ndarray:
         """(N, projection) float32: GELU(LayerNorm(W x)) for the states' inputs x; parallel:
@@ -296,13 +341,12 @@ class SparsePredictor:
                 layer_norm_(z, *self.norm, self.eps)
                 gelu_(z)
                 return z
-            if status == 2:
-                self.features.prepare(qs)  # raises VoxelIndexError, naming the voxel outside the grid
-            for size in np.unique(self.sizes):  # compute the missing voxels of every patch
-                grid.prepare_blocks(corners[:, self.sizes == size].reshape(-1, 3) - grid.max_index, int(size))
+            self._prepare(qs, corners, status)
         raise RuntimeError("voxels still missing after VoxelGrid.prepare_blocks")  # a bug, not bad input
 
     def __call__(self, qs: np.ndarray, parallel: bool = False) -> np.ndarray:
+        if self.mlp is not None and not parallel:
+            return self._serial_mlp(qs)
         h = self.first_layer(qs, parallel)
         if self.mlp is None:
             return self.kan_head(torch.from_numpy(h)).numpy()
@@ -313,6 +357,44 @@ class SparsePredictor:
             if i < len(self.mlp) - 1:
                 gelu_(h)
         return h
+
+    def _serial_mlp(self, qs: np.ndarray) -> np.ndarray:
+        """The MLP-headed pass as one compiled call (_forward_mlp); missing voxels as first_layer."""
+        qs = np.ascontiguousarray(qs, dtype=np.float64)
+        grid = self.features.grid
+        pose = np.empty((len(qs), len(self.w_pose)), dtype=np.float64)
+        corners = np.empty((len(qs), len(self.sizes), 3), dtype=np.int64)
+        for attempt in range(2):
+            status, out = _forward_mlp(qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, self.starts,
+                                       grid.array, grid.not_free_bits, grid.max_index, grid.resolution, self.free,
+                                       self.w_voxel, self.free_sum, self.w_pose, *self.norm, self.eps, self._weights,
+                                       self._biases, pose, corners)
+            if status == 0:
+                return out
+            self._prepare(qs, corners, status)
+        raise RuntimeError("voxels still missing after VoxelGrid.prepare_blocks")  # a bug, not bad input
+
+    def patch_box(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) lattice index of any voxel in the states' patches: the box a
+        voxel cache must hold for them. VoxelIndexError (via FeatureBuilder.prepare) if a patch
+        leaves the grid."""
+        qs = np.ascontiguousarray(qs, dtype=np.float64)
+        grid = self.features.grid
+        corners = np.empty((len(qs), len(self.sizes), 3), dtype=np.int64)
+        if _patch_corners(qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, grid.max_index,
+                          grid.resolution, grid.side, corners):
+            self.features.prepare(qs)
+        far = corners + self.sizes[None, :, None] - 1
+        return corners.min(axis=(0, 1)) - grid.max_index, far.max(axis=(0, 1)) - grid.max_index
+
+    def _prepare(self, qs: np.ndarray, corners: np.ndarray, status: int) -> None:
+        """After a pass that found voxels missing (status 1) or a patch outside the grid (2):
+        compute the missing voxels of every patch, or raise VoxelIndexError naming the voxel."""
+        grid = self.features.grid
+        if status == 2:
+            self.features.prepare(qs)
+        for size in np.unique(self.sizes):
+            grid.prepare_blocks(corners[:, self.sizes == size].reshape(-1, 3) - grid.max_index, int(size))
 
 
 @dataclass(frozen=True)

@@ -98,10 +98,16 @@ class Prefilter:
                                  "(Scene(()) for an empty one)")
 
     def warm_up(self, states: int = 8192, seed: int = 0) -> float:
-        """Fill the scene's voxel grid over the arm's reach (by predicting `states` uniform
-        states) so later calls find it cached; returns the seconds it took."""
+        """Compute the scene's voxel grid over the arm's reach, so that predictions during
+        planning find every voxel cached; returns the seconds it took. The reach: the box of
+        every patch of `states` uniform states (the arm's FK only), filled in one batch (cheaper
+        than filling it patch by patch as predictions ask, and later predictions outside it
+        still fill what they need)."""
         start = time.perf_counter()
-        self.predict(self.robot.sample(states, seed))
+        self._require_scene()
+        lo, hi = self.sparse.patch_box(self.robot.sample(states, seed))
+        axes = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
+        self.grid.values(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3))
         return time.perf_counter() - start
 
     PREDICT_PRECISION = "float32"
