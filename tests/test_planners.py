@@ -120,6 +120,26 @@ def test_uniform_fraction_is_honoured(panda):
     assert 0.25 < sampler.stats.served_uniform / 2000 < 0.35
 
 
+@pytest.mark.parametrize("strategy", ["prune", "bridge", "gaussian"])
+def test_every_sampler_reaches_every_region_of_the_joint_box(panda, strategy):
+    """Probabilistic completeness: whatever the network predicts, every strategy's samples reach
+    every quarter of every joint's range, the quarters the network calls colliding too (here
+    joint1 > 0.5 rad; reached through the uniform fraction, about as often as it promises)."""
+    sampler, space = sampler_for(panda, LinearPredictor(), np.zeros(7), strategy=strategy, seed=3)
+    state = oc.ob.State(space)
+    served = []
+    for _ in range(4000):
+        sampler.sampleUniform(state)
+        served.append(oc.read_state(state, 7))
+    served = np.array(served)
+    quarters = np.floor((served - panda.lower) / (panda.upper - panda.lower) * 4).clip(0, 3)
+    for joint in range(7):
+        assert set(quarters[:, joint].tolist()) == {0, 1, 2, 3}, (strategy, joint)
+    flagged = np.mean(served[:, 0] > 0.5)  # predicted colliding: only the uniform fraction goes there
+    share = (panda.upper[0] - 0.5) / (panda.upper[0] - panda.lower[0])
+    assert 0.5 * 0.05 * share < flagged < 2 * 0.05 * share
+
+
 @needs_mbm
 def test_rrtconnect_draws_from_the_prefilter_sampler(panda, prefilter):
     scene, start, goal = problem(panda, "box", 1)
