@@ -50,6 +50,9 @@ def run(args) -> int:
     print(this_machine().describe(threads=prefilter.threads, precision=prefilter.PREDICT_PRECISION))
     print(f"Panda, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): hand from the lower to the "
           f"upper shelf compartment; RRT-Connect, {args.seeds} seeds per mode, medians")
+    prefilter.set_scene(DEMO_SCENE)
+    print(f"network warm-up (the scene's voxel grid, once per scene, not in the times below): "
+          f"{prefilter.warm_up():.3f} s")
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")
     drawn = {}
 

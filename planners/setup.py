@@ -46,6 +46,14 @@ REPAIR_MARGINS = (0.4, 1.6, None)
 successive searches (None: the joint limits)."""
 REPAIR_LOCAL_SHARE = 0.1
 """The share of the time left that a repair search in a box around the segment may use."""
+REPAIR_CLEARANCE = 0.001
+"""Metres: a failing segment's interior end closer than this to contact is not re-planned from;
+the repair bridges over it to the next waypoint. RRT-Connect's extensions stop at the last valid
+state, on an obstacle's surface, and from a state at contact no motion certifies (MotionBenchMaker
+box problem 38, seed 1: a waypoint 0.45 um from contact made every mode's repair fail for the
+whole 30 s timeout)."""
+
+
 class PlanningInputError(ArmfilterError):
     """A start or goal that cannot be planned from or to: wrong size, out of bounds, in collision."""
 
@@ -258,12 +266,22 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
         dense = check_path(checker, path, guarantee)
         if dense.valid:
             return path, repaired, dense
+        near = checker.depths(path, check_limits=False).max(axis=1) > -REPAIR_CLEARANCE
+        near[0] = near[-1] = False
+        done = len(path)  # segments from here on were re-planned in this pass
         for i in reversed(dense.invalid_segments):
-            detour = _replan_segment(path[i], path[i + 1], robot, scene, checker, deadline, seed, guarantee)
+            if i >= done:
+                continue
+            lo, hi = i, i + 1  # a failing segment's ends at contact are bridged over (REPAIR_CLEARANCE)
+            while near[lo]:
+                lo -= 1
+            while near[hi]:
+                hi += 1
+            detour = _replan_segment(path[lo], path[hi], robot, scene, checker, deadline, seed, guarantee)
             if detour is None:
                 return None, repaired, dense
-            path = np.concatenate([path[:i], detour, path[i + 2:]])
-            repaired += 1
+            path = np.concatenate([path[:lo], detour, path[hi + 1:]])
+            repaired, done = repaired + 1, lo
     return None, repaired, dense
 
 

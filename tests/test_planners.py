@@ -372,6 +372,27 @@ def test_repair_replaces_colliding_segments_with_certified_detours(panda):
         assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
 
 
+def test_repair_bridges_a_waypoint_at_contact(panda):
+    """RRT-Connect's extensions stop on obstacles' surfaces: a waypoint a hair from contact,
+    from which no motion certifies, is bridged over (re-planned from the waypoint before it), so
+    the repair returns a certified path instead of failing until its deadline."""
+    checker = ExactChecker(panda, DEMO_SCENE)
+    start, goal = DEMO_START, DEMO_GOAL
+    lo, hi = 0.0, checker.certified_fraction(start, goal) + 0.05  # bisect to the first contact on the way
+    assert checker.first_collision((start + hi * (goal - start))[None]) >= 0
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if checker.first_collision((start + mid * (goal - start))[None]) < 0 else (lo, mid)
+    touching = start + lo * (goal - start)
+    assert -1e-5 < checker.depths(touching[None]).max() <= 0  # valid, at contact
+    assert checker.certified_fraction(touching, goal) == 0.0  # nothing certifies from there
+    path, repaired, check = repair(np.stack([start, touching, goal]), panda, DEMO_SCENE, checker,
+                                   time.perf_counter() + 20, seed=0)
+    assert path is not None and check.valid and repaired >= 1
+    assert not any(np.array_equal(w, touching) for w in path)
+    assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
+
+
 def blind(prefilter, depth: float):
     """The prefilter with its network replaced by a constant prediction (a network that sees
     nothing, depth -0.01, or that flags everything, depth > 0)."""
