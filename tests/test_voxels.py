@@ -14,7 +14,12 @@ MBM = mbm_dir()
 
 
 def scenes():
-    out = [Scene.random(0), Scene.random(1)]
+    axis = np.array([0.2, -0.3, 0.4, 0.843])  # a rotation about a skew axis (x, y, z, w)
+    tilted = tuple(axis / np.linalg.norm(axis))
+    kinds = Scene((Obstacle("box", (0.3, 0.1, 0.2), (0.5, 0.1, 0.4), tilted, name="box"),
+                   Obstacle("sphere", (0.12,), (0.3, -0.4, 0.6), name="sphere"),
+                   Obstacle("cylinder", (0.08, 0.4), (-0.4, 0.3, 0.5), tilted, name="cylinder")), name="kinds")
+    out = [kinds, Scene.random(0), Scene.random(1)]
     if MBM is not None:
         out += [read_scene(MBM / fam / "scene0002.yaml") for fam in ("box", "bookshelf_tall", "table_pick")]
     return out
@@ -84,7 +89,7 @@ def test_a_clearance_keeps_the_distances_the_default_floors(panda):
 def test_analytic_grid_agrees_with_pybullet_probes(panda, scene):
     rng = np.random.default_rng(1)
     # Probe centres on and around obstacle surfaces and the base, where the two could disagree.
-    centres = np.concatenate([rng.normal(o.position, 0.1 + max(o.size) / 2, size=(150, 3)) for o in scene.obstacles]
+    centres = np.concatenate([rng.normal(o.position, 0.1 + max(o.size) / 2, size=(500, 3)) for o in scene.obstacles]
                              + [rng.normal([0, 0, 0.1], 0.15, size=(150, 3))])
     fast = VoxelGrid(panda, scene).probe_depths(centres)
     slow = VoxelGrid(panda, scene, method="pybullet").probe_depths(centres)

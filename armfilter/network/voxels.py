@@ -17,6 +17,9 @@ against).
 """
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
@@ -25,10 +28,40 @@ from armfilter.exact.bullet import pb
 from armfilter.exact.checker import PybulletWorld
 from armfilter.exact.depth import DEFAULT_CLEARANCE, checked_clearance
 from armfilter.robots.model import Robot
-from armfilter.scenes.geometry import signed_distance
 from armfilter.scenes.scene import Scene
 
 METHODS = ("analytic", "pybullet")
+PRIMITIVES = ("box", "sphere", "cylinder")
+"""Obstacle kinds in the order _deepest_probes numbers them."""
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _deepest_probes(centres, radius, floor, kinds, sizes, positions, rotations, out):
+    """out[m] = max(floor, max over obstacles of radius - signed_distance(centres[m], obstacle)),
+    the exact signed distance (negative inside) of each primitive, in one compiled pass (tested
+    against pybullet's probes): kinds index PRIMITIVES, sizes (n, 3) as Scene's KINDS (unused
+    entries 0), rotations (n, 3, 3) each obstacle's rotation matrix."""
+    for m in range(centres.shape[0]):
+        deepest = floor
+        for o in range(kinds.shape[0]):
+            d0 = centres[m, 0] - positions[o, 0]
+            d1 = centres[m, 1] - positions[o, 1]
+            d2 = centres[m, 2] - positions[o, 2]
+            r = rotations[o]
+            x = d0 * r[0, 0] + d1 * r[1, 0] + d2 * r[2, 0]  # the point in the obstacle's frame
+            y = d0 * r[0, 1] + d1 * r[1, 1] + d2 * r[2, 1]
+            z = d0 * r[0, 2] + d1 * r[1, 2] + d2 * r[2, 2]
+            if kinds[o] == 1:  # sphere
+                sd = math.sqrt(x * x + y * y + z * z) - sizes[o, 0]
+            else:
+                if kinds[o] == 0:  # box
+                    e0, e1, e2 = abs(x) - sizes[o, 0] / 2, abs(y) - sizes[o, 1] / 2, abs(z) - sizes[o, 2] / 2
+                else:  # cylinder: radial and axial excess
+                    e0, e1, e2 = math.sqrt(x * x + y * y) - sizes[o, 0], abs(z) - sizes[o, 1] / 2, -math.inf
+                p0, p1, p2 = max(e0, 0.0), max(e1, 0.0), max(e2, 0.0)
+                sd = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2) + min(max(e0, e1, e2), 0.0)
+            deepest = max(deepest, radius - sd)
+        out[m] = deepest
 
 
 def probe_radius_for(resolution: float, probe_radius: float | None = None) -> float:
@@ -207,9 +240,14 @@ class VoxelGrid:
         depth = np.full(len(centres), -self.clearance)
         near_base = np.ones(len(centres), dtype=bool)
         if self.method == "analytic":
-            for ob in self.scene.obstacles:
-                sd = signed_distance(centres, ob.kind, ob.size, ob.position, ob.rotation())
-                np.maximum(depth, r - sd, out=depth)
+            obstacles = self.scene.obstacles
+            sizes = np.zeros((len(obstacles), 3))
+            for o, ob in enumerate(obstacles):
+                sizes[o, :len(ob.size)] = ob.size
+            _deepest_probes(np.ascontiguousarray(centres, dtype=np.float64), r, -self.clearance,
+                            np.array([PRIMITIVES.index(ob.kind) for ob in obstacles], dtype=np.int64), sizes,
+                            np.array([ob.position for ob in obstacles], dtype=np.float64).reshape(-1, 3),
+                            np.array([ob.rotation() for ob in obstacles], dtype=np.float64).reshape(-1, 3, 3), depth)
             box = self.robot.base_box
             reach = r + self.clearance + 0.02  # the clearance band, the probe and pybullet's margins
             near_base = (np.all(centres >= box[0] - reach, axis=-1) & np.all(centres <= box[1] + reach, axis=-1)

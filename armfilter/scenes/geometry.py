@@ -33,22 +33,3 @@ def boxes_overlap(ca, ra, ha, cb, rb, hb, pad: float = 0.0) -> np.ndarray:
             dist = np.abs(t[..., i2] * rot[..., i1, j] - t[..., i1] * rot[..., i2, j])
             separated |= dist > r_a + r_b
     return ~separated
-
-
-def signed_distance(points: np.ndarray, kind: str, size, position, rotation: np.ndarray) -> np.ndarray:
-    """Exact signed distance (negative inside) from (..., 3) points to a box, sphere or cylinder.
-
-    `size` as `armfilter.scenes.scene.KINDS` documents; `rotation` is the primitive's 3x3 rotation.
-    """
-    local = (np.asarray(points, dtype=np.float64) - np.asarray(position)) @ rotation
-    if kind == "sphere":
-        return np.linalg.norm(local, axis=-1) - size[0]
-    if kind == "box":
-        excess = np.abs(local) - np.asarray(size) / 2
-    elif kind == "cylinder":
-        radial = np.linalg.norm(local[..., :2], axis=-1) - size[0]
-        excess = np.stack([radial, np.abs(local[..., 2]) - size[1] / 2], axis=-1)
-    else:
-        raise ValueError(f"no signed distance for primitive kind {kind!r}")
-    outside = np.linalg.norm(np.maximum(excess, 0.0), axis=-1)
-    return outside + np.minimum(excess.max(axis=-1), 0.0)
