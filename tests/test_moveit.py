@@ -106,3 +106,21 @@ goal_constraints:
     path.write_text("start_state: {}\n")
     with pytest.raises(SceneFormatError, match="missing field start_state.joint_state.name"):
         read_request(path, panda.joint_names)
+
+
+@needs_mbm
+def test_the_c_yaml_loader_reads_the_same_scenes_and_requests(monkeypatch, panda):
+    """read_scene uses libyaml's safe loader where PyYAML has it (5x faster); the pure-Python safe
+    loader gives the same scenes and requests."""
+    import yaml
+
+    from armfilter.scenes import moveit
+
+    files = [(MBM / family / f"scene{i:04d}.yaml", MBM / family / f"request{i:04d}.yaml")
+             for family in ("bookshelf_small", "table_pick") for i in (1, 2)]
+    fast = [(read_scene(s), read_request(r, panda.joint_names)) for s, r in files]
+    monkeypatch.setattr(moveit, "SAFE_LOADER", yaml.SafeLoader)
+    for (scene, request), (s, r) in zip(fast, files):
+        slow = read_request(r, panda.joint_names)
+        assert read_scene(s) == scene
+        assert np.array_equal(slow.start, request.start) and np.array_equal(slow.goal, request.goal)

@@ -23,9 +23,14 @@ class MotionRequest:
     """Values the start state gives to joints that are not arm joints (e.g. fingers)."""
 
 
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""PyYAML's safe loader, in C where PyYAML was built with libyaml (a MotionBenchMaker scene: 22 ms
+in the pure-Python loader, a few ms in C; the same documents either way)."""
+
+
 def _load_yaml(path: Path) -> dict:
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=SAFE_LOADER)
     except (yaml.YAMLError, UnicodeDecodeError) as e:
         raise SceneFormatError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
