@@ -122,3 +122,33 @@ def test_switching_scenes_equals_fresh_checkers(panda):
             with ExactChecker(panda, scene) as fresh:
                 assert np.array_equal(reused.depths(q), fresh.depths(q))
                 assert [reused.state_is_valid(s) for s in q[:50].tolist()] == [fresh.state_is_valid(s) for s in q[:50].tolist()]
+
+
+def test_a_closed_checkers_client_serves_the_next_as_a_new_one_would(panda, monkeypatch):
+    """A closed checker's pybullet client (robot loaded) is kept for the next checker of the same
+    robot (armfilter.exact.bullet.IDLE_CLIENTS); the scene it held leaves nothing behind: not its
+    obstacles, not the pairs it allowed (panda_link5-panda_link7 here). Answers equal those of a
+    checker on a client made for it."""
+    from armfilter.exact import bullet
+
+    acm = Scene(Scene.random(3).obstacles, allowed_pairs=frozenset({frozenset(("panda_link5", "panda_link7"))}))
+    q = panda.sample(4000, 12)
+    with ExactChecker(panda, Scene(())) as plain, ExactChecker(panda, Scene((), allowed_pairs=acm.allowed_pairs)) as allowing:
+        touching = (plain.depths(q) != allowing.depths(q)).any(axis=1)  # link5 and link7 in contact
+    q = np.concatenate([q[touching], q[:200]])
+    assert touching.sum() >= 3
+    first = ExactChecker(panda, acm)
+    client = first.world.client
+    first.close()
+    later = [Scene(()), Scene.random(4)]
+    pooled = []
+    for scene in later:
+        with ExactChecker(panda, scene) as checker:
+            pooled.append((checker.world.client, checker.depths(q)))
+    assert pooled[0][0] == client  # the kept client, not a new one
+    monkeypatch.setattr(bullet, "IDLE_CLIENTS", 0)
+    monkeypatch.setattr(bullet, "_idle", {})
+    for scene, (used, depths) in zip(later, pooled):
+        with ExactChecker(panda, scene) as fresh:
+            assert fresh.world.client != client
+            assert np.array_equal(depths, fresh.depths(q))

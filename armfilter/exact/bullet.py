@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
+from dataclasses import dataclass
 
 from armfilter.exact.depth import FREE_DEPTH
 from armfilter.robots.model import Robot
@@ -29,28 +31,59 @@ def _import_quietly():
 pb = _import_quietly()
 
 
+IDLE_CLIENTS = 4
+"""Closed worlds' clients (robot loaded, no obstacles) kept per robot for the next PybulletWorld:
+loading the Panda's URDF and meshes takes 110 ms of a new world's 140 ms (AMD EPYC), so a new
+ExactChecker for a new scene costs a scene switch instead."""
+_idle: dict[tuple, list[_Client]] = {}
+_idle_lock = threading.Lock()
+
+
+@dataclass
+class _Client:
+    """A pybullet DIRECT client with one robot loaded (fixed base, held joints set)."""
+
+    client: int
+    robot_id: int
+    link_index: dict[str, int]
+    arm_joints: list[int]
+
+
 class PybulletWorld:
-    """A pybullet DIRECT client holding one robot (fixed base) and a scene's obstacles."""
+    """A pybullet DIRECT client holding one robot (fixed base) and a scene's obstacles. `close`
+    removes the obstacles and keeps the client for the next world of the same robot
+    (IDLE_CLIENTS), or disconnects it."""
 
     def __init__(self, robot: Robot, scene: Scene, contact_threshold: float = -FREE_DEPTH):
         self.robot = robot
-        self.client = pb.connect(pb.DIRECT)
-        cid = self.client
+        self._key = (robot.fingerprint, str(robot.urdf_path), contact_threshold)
+        with _idle_lock:
+            idle = _idle.get(self._key)
+            loaded = idle.pop() if idle else None
+        self._loaded = loaded or self._load(robot, contact_threshold)
+        self.client, self.robot_id = self._loaded.client, self._loaded.robot_id
+        self.link_index, self.arm_joints = self._loaded.link_index, self._loaded.arm_joints
+        self.scene, self.obstacle_ids = Scene(()), []
+        self.set_scene(scene)
+
+    def _load(self, robot: Robot, contact_threshold: float) -> _Client:
+        cid = pb.connect(pb.DIRECT)
         pb.setPhysicsEngineParameter(contactBreakingThreshold=contact_threshold, physicsClientId=cid)
         flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
-        self.robot_id = pb.loadURDF(str(robot.urdf_path), useFixedBase=True, flags=flags, physicsClientId=cid)
-        self.link_index = {pb.getBodyInfo(self.robot_id, physicsClientId=cid)[0].decode(): -1}
+        robot_id = pb.loadURDF(str(robot.urdf_path), useFixedBase=True, flags=flags, physicsClientId=cid)
+        link_index = {pb.getBodyInfo(robot_id, physicsClientId=cid)[0].decode(): -1}
         joint_index = {}
-        for j in range(pb.getNumJoints(self.robot_id, physicsClientId=cid)):
-            info = pb.getJointInfo(self.robot_id, j, physicsClientId=cid)
+        for j in range(pb.getNumJoints(robot_id, physicsClientId=cid)):
+            info = pb.getJointInfo(robot_id, j, physicsClientId=cid)
             joint_index[info[1].decode()] = j
-            self.link_index[info[12].decode()] = j
-        self.arm_joints = [joint_index[name] for name in robot.joint_names]
+            link_index[info[12].decode()] = j
         for name, value in robot.fixed_joint_values.items():
-            pb.resetJointState(self.robot_id, joint_index[name], value, physicsClientId=cid)
+            pb.resetJointState(robot_id, joint_index[name], value, physicsClientId=cid)
+        loaded = _Client(cid, robot_id, link_index, [joint_index[name] for name in robot.joint_names])
+        self.client, self.robot_id, self.link_index = cid, robot_id, link_index
         self.scene, self.obstacle_ids = Scene(()), []
         self._filter_pairs(robot.allowed_pairs, enable=False)
-        self.set_scene(scene)
+        return loaded
 
     def set_scene(self, scene: Scene) -> None:
         """Replace the obstacles and the scene's allowed pairs; the robot stays loaded."""
@@ -86,9 +119,18 @@ class PybulletWorld:
         pb.resetJointStatesMultiDof(self.robot_id, self.arm_joints, [[v] for v in q], physicsClientId=self.client)
 
     def close(self) -> None:
-        if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
+        loaded, self._loaded, self.client = getattr(self, "_loaded", None), None, None
+        if loaded is None or not pb.isConnected(loaded.client):
+            return
+        self.client = loaded.client
+        self.set_scene(Scene(()))  # the robot alone, its own allowed pairs still filtered
         self.client = None
+        with _idle_lock:
+            idle = _idle.setdefault(self._key, [])
+            if len(idle) < IDLE_CLIENTS:
+                idle.append(loaded)
+                return
+        pb.disconnect(loaded.client)
 
     def __del__(self):
         try:
