@@ -116,7 +116,7 @@ def main(argv=None) -> int:
     print(machine)
     checker = ExactChecker(robot, Scene(()))
     logs = []
-    for family, i, scene, start, goal in mbm_problems(Path(args.problems), args.families, id_list(args.ids), robot):
+    for family, i, scene, start, goal, _ in mbm_problems(Path(args.problems), args.families, id_list(args.ids), robot):
         try:
             logs += run_problem(family, i, scene, start, goal, args, robot, prefilter, checker, out)
         except planners.PlanningInputError as e:

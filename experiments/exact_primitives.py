@@ -92,7 +92,7 @@ def main(argv=None) -> int:
     machine = this_machine().describe()
     print(machine)
     root = Path(args.problems)
-    scenes = ([(f"{fam} {i}", scene) for fam, i, scene, _, _ in mbm_problems(root, args.families, id_list(args.ids), robot)]
+    scenes = ([(f"{fam} {i}", scene) for fam, i, scene, *_ in mbm_problems(root, args.families, id_list(args.ids), robot)]
               if root.is_dir() else [(f"random {i}", Scene.random(i)) for i in id_list(args.ids)])
     rng = np.random.default_rng(0)
     rows = []

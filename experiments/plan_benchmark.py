@@ -5,7 +5,9 @@ modes, side by side on the same problems and seeds, every returned path re-valid
 
 Before a problem's runs the pre-filter's voxel grid for its scene is filled once
 (Prefilter.warm_up); that time is reported as scene_setup_s, not as planning time: it is paid
-once per scene, however many queries follow. Problems: MoveIt scene/request YAML pairs under --problems (default ../shared/mbm/panda when
+once per scene, however many queries follow. The end-to-end time of a run is that of one query
+in a new scene, from its files to a certified path: reading them, switching the checker to the
+scene, the warm-up (network modes) and planning. Problems: MoveIt scene/request YAML pairs under --problems (default ../shared/mbm/panda when
 present), else --random N problems in random paper scenes. Writes OUT.json, OUT.md and OUT.png;
 each problem's runs go to OUT.runs.jsonl as they finish, and --resume carries on from there.
 --split N reports problems 1-N (where constants were chosen) and those above N apart.
@@ -18,8 +20,10 @@ import argparse
 import json
 import statistics
 import sys
+import time
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -58,15 +62,28 @@ def add_problem_arguments(parser, ids: str, families: list[str] | None = None) -
     parser.add_argument("--ids", default=ids, help="problem numbers, e.g. 1-5,9")
 
 
+class Problem(NamedTuple):
+    family: str
+    number: int
+    scene: Scene
+    start: np.ndarray
+    goal: np.ndarray
+    read_s: float = 0.0
+    """Seconds to read its MoveIt scene and request files (0 for a generated problem)."""
+
+
 def mbm_problems(root: Path, families: list[str] | None, ids: list[int], robot: Robot):
+    """The MotionBenchMaker problems under root (family folders of sceneNNNN.yaml and requestNNNN.yaml)."""
     for fam in sorted(p.name for p in root.iterdir() if p.is_dir()):
         if families and fam not in families:
             continue
         for i in ids:
             scene_path = root / fam / f"scene{i:04d}.yaml"
             if scene_path.is_file():
+                start = time.perf_counter()
+                scene = read_scene(scene_path)
                 request = read_request(root / fam / f"request{i:04d}.yaml", robot.joint_names)
-                yield fam, i, read_scene(scene_path), request.start, request.goal
+                yield Problem(fam, i, scene, request.start, request.goal, time.perf_counter() - start)
 
 
 def random_problems(robot: Robot, n: int, seed: int):
@@ -79,7 +96,7 @@ def random_problems(robot: Robot, n: int, seed: int):
         if len(q) < 2:
             continue
         far = int(np.argmax(np.linalg.norm(q - q[0], axis=1)))
-        yield "random", i, scene, q[0], q[far]
+        yield Problem("random", i, scene, q[0], q[far])
 
 
 def bootstrap_ratio(base: list[float], other: list[float], stat, rng, n: int = 2000) -> tuple[float, float]:
@@ -107,6 +124,8 @@ def summarize(runs: list[dict], modes: list[str]) -> dict:
                 "invalid_paths": sum(1 for r in solved if not r["dense_valid"]),
                 "mean_exact_checks": statistics.fmean(r["exact_checks"] for r in mine),
                 "mean_network_s": statistics.fmean(r["network_seconds"] for r in mine),
+                "median_end_to_end_s": statistics.median(r["end_to_end_s"] for r in mine),
+                "median_scene_setup_s": statistics.median(r["scene_setup_s"] for r in mine),
             }
             base = [by[k + (BASELINE,)]["seconds"] for k in keys if k + (mode,) in by and k + (BASELINE,) in by]
             if base and mode != BASELINE:
@@ -165,8 +184,8 @@ def search_markdown(summary: dict, modes: list[str]) -> str:
 
 
 def markdown(summary: dict, modes: list[str]) -> str:
-    lines = ["| family | mode | solved | invalid | median s | mean s | p95 s | exact checks | network s | "
-             "speed-up (mean, 95% CI) | speed-up (median, 95% CI) |", "|" + "---|" * 11]
+    lines = ["| family | mode | solved | invalid | median s | mean s | p95 s | end-to-end median s | exact checks | "
+             "network s | speed-up (mean, 95% CI) | speed-up (median, 95% CI) |", "|" + "---|" * 12]
     for family, table in summary.items():
         for mode in modes:
             e = table.get(mode)
@@ -177,7 +196,8 @@ def markdown(summary: dict, modes: list[str]) -> str:
             sm = (f"{e['speedup_median']:.2f} ({e['speedup_median_ci95'][0]:.2f}-{e['speedup_median_ci95'][1]:.2f})"
                   if "speedup_median" in e else "")
             lines.append(f"| {family} | {mode} | {e['success_rate']:.0%} | {e['invalid_paths']} | {e['median_s']:.3f} | "
-                         f"{e['mean_s']:.3f} | {e['p95_s']:.3f} | {e['mean_exact_checks']:.0f} | {e['mean_network_s']:.3f} "
+                         f"{e['mean_s']:.3f} | {e['p95_s']:.3f} | {e['median_end_to_end_s']:.3f} | "
+                         f"{e['mean_exact_checks']:.0f} | {e['mean_network_s']:.3f} "
                          f"| {su} | {sm} |")
     return "\n".join(lines) + "\n"
 
@@ -211,9 +231,16 @@ def variants(args) -> list[tuple[str, str, SearchConfig]]:
     return out
 
 
-def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) -> list[dict]:
-    """Every seed and mode on one problem, modes interleaved so they share the machine's state."""
+def run_problem(problem: Problem, args, robot, prefilter, checker) -> list[dict]:
+    """Every seed and mode on one problem, modes interleaved so they share the machine's state.
+    Each run records, beside its planning time, what a query in this new scene costs from its
+    files: reading them, switching the checker to the scene, the network's warm-up (network
+    modes), and planning (end_to_end_s)."""
+    family, i, scene, start, goal, read_seconds = problem
     runs = []
+    started = time.perf_counter()
+    checker.scene = scene
+    switch_seconds = time.perf_counter() - started
     prefilter.set_scene(scene)
     setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
     for seed in range(args.seeds):
@@ -230,6 +257,9 @@ def run_problem(family, i, scene, start, goal, args, robot, prefilter, checker) 
                          "network_states": r.network_states, "network_seconds": r.network_seconds,
                          "pruned": r.pruned, "path_length": r.path_length, "dense_valid": valid,
                          "repaired_segments": r.repaired_segments, "scene_setup_s": setup_seconds,
+                         "scene_read_s": read_seconds, "checker_scene_s": switch_seconds,
+                         "end_to_end_s": read_seconds + switch_seconds + r.planning_seconds
+                         + (setup_seconds if planners.MODES[mode].network else 0.0),
                          "gate_states": r.dense_check.states_checked if r.solved else None,
                          "certified": bool(r.dense_check.valid) if r.solved else None,
                          "max_depth_mm": depth * 1000 if r.solved else None,
@@ -336,18 +366,18 @@ def main(argv=None) -> int:
     journal = Journal(Path(args.out + ".runs.jsonl"), arguments, args.resume) if args.out else None
     todo = [p for p in problems if not (journal and p[:2] in journal.done)]
     if todo:  # one untimed round first: the compiled checks and predictions load on their first calls
-        family, i, scene, start, goal = todo[0]
         try:
-            run_problem(family, i, scene, start, goal, replace_seeds(args, 1), robot, prefilter, checker)
+            run_problem(todo[0], replace_seeds(args, 1), robot, prefilter, checker)
         except planners.PlanningInputError:
             pass
     runs = []
-    for n, (family, i, scene, start, goal) in enumerate(problems):
+    for n, problem in enumerate(problems):
+        family, i = problem.family, problem.number
         if journal and (family, i) in journal.done:
             runs += journal.done[family, i]
             continue
         try:
-            mine = run_problem(family, i, scene, start, goal, args, robot, prefilter, checker)
+            mine = run_problem(problem, args, robot, prefilter, checker)
         except planners.PlanningInputError as e:
             print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
             mine = []

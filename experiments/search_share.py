@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     problems = list(mbm_problems(root, args.families, id_list(args.ids), robot))
     checker = ExactChecker(robot, problems[0][2]) if problems else None
     runs = []
-    for n, (family, i, scene, start, goal) in enumerate(problems):
+    for n, (family, i, scene, start, goal, _) in enumerate(problems):
         checker.scene = scene
         for seed in range(args.seeds):
             try:

@@ -113,6 +113,11 @@ def test_plan_benchmark_tiny(tmp_path):
         assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
         assert search[mode]["motions"]["mean"] == run["motions"]  # one solved run per mode here
     assert search["prefilter"]["motions_vs_baseline_mean"] > 0
+    for r in data["runs"]:  # one query in a new scene: its files, the checker's switch, the warm-up, planning
+        network = r["mode"] == "prefilter"
+        assert r["scene_read_s"] > 0 and r["checker_scene_s"] > 0
+        assert r["end_to_end_s"] == pytest.approx(r["scene_read_s"] + r["checker_scene_s"] + r["seconds"]
+                                                  + (r["scene_setup_s"] if network else 0.0))
     configs = data["configs"]  # what each row ran, as plain data
     assert configs["exact-step0.1"]["search"]["search_check"] == "step"
     assert configs["exact-step0.1"]["search"]["max_step"] == 0.1 and configs["prefilter"]["mode"] == "prefilter"
@@ -154,7 +159,7 @@ def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
     from armfilter.exact import ExactChecker
 
     robot = Robot.load("panda")
-    family, i, scene, start, goal = next(plan_benchmark.mbm_problems(mbm_dir(), ["table_under_pick"], [1], robot))
+    _, _, scene, start, goal, _ = next(plan_benchmark.mbm_problems(mbm_dir(), ["table_under_pick"], [1], robot))
     with ExactChecker(robot, scene) as checker:
         timed = search_share.run(robot, scene, start, goal, checker, seed=2, timeout=20)
         checker.forget()
@@ -206,7 +211,8 @@ def test_ship_model_takes_the_threshold_from_validation_data(tmp_path):
 def test_benchmark_summary_on_hand_made_runs():
     def run(problem, mode, seconds, checks, solved=True, network=0.0):
         return {"family": "f", "problem": problem, "seed": 0, "mode": mode, "solved": solved, "seconds": seconds,
-                "exact_checks": checks, "network_seconds": network, "dense_valid": True if solved else None}
+                "exact_checks": checks, "network_seconds": network, "dense_valid": True if solved else None,
+                "scene_setup_s": 0.1, "end_to_end_s": seconds + 0.01 + (0.1 if mode == "prefilter" else 0.0)}
 
     runs = [run(0, "exact", 2.0, 100), run(0, "prefilter", 1.0, 10),
             run(1, "exact", 4.0, 300), run(1, "prefilter", 1.0, 30, solved=False, network=0.5)]
@@ -216,6 +222,7 @@ def test_benchmark_summary_on_hand_made_runs():
     assert s["prefilter"]["speedup_mean"] == pytest.approx(3.0) and s["prefilter"]["mean_network_s"] == 0.25
     lo, hi = s["prefilter"]["speedup_mean_ci95"]
     assert lo <= 3.0 <= hi
+    assert s["exact"]["median_end_to_end_s"] == pytest.approx(3.01) and s["prefilter"]["median_end_to_end_s"] == pytest.approx(1.11)
     assert plan_benchmark.id_list("1-3,7") == [1, 2, 3, 7]
 
 
