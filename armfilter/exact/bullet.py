@@ -64,9 +64,12 @@ class PybulletWorld:
         self.client, self.robot_id = self._loaded.client, self._loaded.robot_id
         self.link_index, self.arm_joints = self._loaded.link_index, self._loaded.arm_joints
         self.scene, self.obstacle_ids = Scene(()), []
+        if loaded is None:  # a kept client has its robot's allowed pairs filtered already
+            self._filter_pairs(robot.allowed_pairs, enable=False)
         self.set_scene(scene)
 
-    def _load(self, robot: Robot, contact_threshold: float) -> _Client:
+    @staticmethod
+    def _load(robot: Robot, contact_threshold: float) -> _Client:
         cid = pb.connect(pb.DIRECT)
         pb.setPhysicsEngineParameter(contactBreakingThreshold=contact_threshold, physicsClientId=cid)
         flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
@@ -79,11 +82,7 @@ class PybulletWorld:
             link_index[info[12].decode()] = j
         for name, value in robot.fixed_joint_values.items():
             pb.resetJointState(robot_id, joint_index[name], value, physicsClientId=cid)
-        loaded = _Client(cid, robot_id, link_index, [joint_index[name] for name in robot.joint_names])
-        self.client, self.robot_id, self.link_index = cid, robot_id, link_index
-        self.scene, self.obstacle_ids = Scene(()), []
-        self._filter_pairs(robot.allowed_pairs, enable=False)
-        return loaded
+        return _Client(cid, robot_id, link_index, [joint_index[name] for name in robot.joint_names])
 
     def set_scene(self, scene: Scene) -> None:
         """Replace the obstacles and the scene's allowed pairs; the robot stays loaded."""
