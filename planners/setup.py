@@ -157,7 +157,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
                               prefilter if kind.network else None, start=start, goal=goal, clock=clock)
     if kind.sampler:
         context.samplers = oc.install_sampler(space, lambda s, n: PrefilterSampler(
-            s, prefilter, goal, robot.lower, robot.upper, search.sampler, seed=(seed, n), switch=context.switch,
+            s, prefilter, goal, lower, upper, search.sampler, seed=(seed, n), switch=context.switch,
             clock=clock))
     else:
         context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, (seed, n), clock))

@@ -353,6 +353,14 @@ def test_search_bounds_are_validated_and_honoured(panda):
     states = np.array(oc.path_states(setup.getSolutionPath(), 7))
     assert ((states >= lo - 1e-12) & (states <= hi + 1e-12)).all()
     assert setup.armfilter.samplers  # the seeded uniform sampler was allocated for the search
+    # The network's sampler keeps to the box too, from the start (network_after=0) and after.
+    setup = make_setup(panda, scene, a, b, mode="prefilter", checker=checker,
+                       search=SearchConfig(bounds=(lo, hi), network_after=0, sampler=SamplerConfig(record=True)))
+    assert setup.solve(10.0)
+    served = np.array([v for sampler in setup.armfilter.samplers for v, _ in sampler.stats.served_states])
+    assert len(served) and ((served >= lo - 1e-12) & (served <= hi + 1e-12)).all()
+    states = np.array(oc.path_states(setup.getSolutionPath(), 7))
+    assert ((states >= lo - 1e-12) & (states <= hi + 1e-12)).all()
 
 
 def test_repair_replaces_colliding_segments_with_certified_detours(panda):
