@@ -5,7 +5,8 @@ on MotionBenchMaker scenes (or random paper scenes when the problems are absent)
 
 For each scene: uniform states (split into free and colliding by the answer itself) and
 motions from free states up to --reach rad per joint away. Prints the machine and a table of
-microseconds per state (per motion for the motion checks); writes OUT.json and OUT.md.
+microseconds per state (per motion for the motion checks) and the share of the uniform states
+each level of the check decides (ExactChecker.deciding_level); writes OUT.json and OUT.md.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from armfilter import Robot
 from armfilter.exact import ExactChecker
+from armfilter.exact.checker import LEVELS
 from armfilter.exact.paths import segment_states
 from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
@@ -64,6 +66,7 @@ def measure_scene(robot: Robot, scene: Scene, states: int, motions: int, reach: 
         discrete_free, discrete_colliding = split_by_answer(
             lambda p: checker.first_collision(segment_states(*p, 0.01), check_limits=False) < 0, pairs)
         certified = np.mean([checker.certify_motion(*p).valid for p in pairs])  # from the cache
+        levels = checker.deciding_level(q, check_limits=False)
         return {
             "state_is_valid free": per_item_us(checker.state_is_valid, free.tolist()),
             "state_is_valid colliding": per_item_us(checker.state_is_valid, colliding.tolist()),
@@ -75,6 +78,7 @@ def measure_scene(robot: Robot, scene: Scene, states: int, motions: int, reach: 
             "discrete 0.01 rad colliding (per motion)": discrete_colliding,
             "colliding states": float(1 - valid.mean()),
             "certified motions": float(certified),
+            **{f"states decided by {level}": float(np.mean(levels == level)) for level in LEVELS},
         }
 
 
@@ -103,8 +107,8 @@ def main(argv=None) -> int:
     keys = [k for k in rows[0] if k != "scene"]
     summary = {k: statistics.median(r[k] for r in rows if r[k] == r[k]) for k in keys}
     lines = ["| primitive | us (median over scenes) |", "|---|---|"]
-    lines += [f"| {k} | {v:.1%} |" if k in ("colliding states", "certified motions") else f"| {k} | {v:.1f} |"
-              for k, v in summary.items()]
+    shares = {"colliding states", "certified motions"} | {f"states decided by {level}" for level in LEVELS}
+    lines += [f"| {k} | {v:.1%} |" if k in shares else f"| {k} | {v:.1f} |" for k, v in summary.items()]
     table = "\n".join(lines) + "\n"
     print(table)
     if args.out:

@@ -152,3 +152,19 @@ def test_a_closed_checkers_client_serves_the_next_as_a_new_one_would(panda, monk
         with ExactChecker(panda, scene) as fresh:
             assert fresh.world.client != client
             assert np.array_equal(depths, fresh.depths(q))
+
+
+def test_the_deciding_level_agrees_with_the_answers(panda):
+    """Spheres and boxes only ever decide free states (pybullet's depths agree); every colliding
+    state is decided by intersecting hulls or by pybullet; each state gets one level."""
+    from armfilter.exact.checker import LEVELS
+
+    scene = Scene.random(5)
+    q = states_near_obstacles(panda, scene, 1500, 3)
+    with ExactChecker(panda, scene) as checker:
+        levels = checker.deciding_level(q)
+        valid, depths = checker.is_valid(q), checker.depths(q)
+    assert set(levels) <= set(LEVELS) and len(set(levels)) >= 3
+    cheap = np.isin(levels, ["spheres", "boxes"])
+    assert cheap.sum() > 20 and valid[cheap].all() and (depths[cheap] <= 0).all()
+    assert np.isin(levels[~valid], ["hulls", "pybullet"]).all() and (~valid).sum() > 50

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armfilter.errors import ArmfilterError
-from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
+from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase, state_gaps
 from armfilter.exact.bullet import PybulletWorld, pb
 from armfilter.exact.certifier import (
     END,
@@ -64,6 +64,10 @@ class MotionCertificate:
     collision_at: float | None
     """Where on the motion (0 start, 1 end) a penetrating or uncertifiable state was found."""
     states_checked: int
+
+
+LEVELS = ("spheres", "boxes", "hulls", "pybullet")
+"""The levels of the exact check, cheapest first (ExactChecker.deciding_level)."""
 
 
 class ExactChecker:
@@ -253,6 +257,26 @@ class ExactChecker:
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
             raise ArmfilterError(f"motion_collides: n (the number of segments) must be a positive integer, got {n!r}")
         return bool(self._colliding(interpolated_states(a, b, int(n)), coarse_to_fine(int(n)), first_only=True))
+
+    def deciding_level(self, q, check_limits: bool = True) -> np.ndarray:
+        """(N,) the cheapest level of the exact check that decides each state, in LEVELS' order:
+        "spheres" (every pair's bounding spheres apart: free), "boxes" (every pair's boxes
+        apart: free), "hulls" (the convex-hull bounds decide: free, or two hulls intersect), or
+        "pybullet" (pairs closer than the bounds can tell are measured). A diagnostic of where the
+        check's time goes; the answers are is_valid's."""
+        qs = np.ascontiguousarray(self.robot.validate(q, check_limits), dtype=np.float64)
+        geometry, work = self._bounds[0], self._work
+        gaps = np.empty(len(self.broadphase.pairs))
+        none, zeros = np.full(len(gaps), -np.inf), np.zeros(len(gaps))
+        out = np.empty(len(qs), dtype=object)
+        for n, state in enumerate(qs):
+            state_gaps(state, geometry, none, work.pos, work.rot, work.centre, gaps)  # spheres only
+            if (gaps > 0).all():
+                out[n] = "spheres"
+                continue
+            state_gaps(state, geometry, zeros, work.pos, work.rot, work.centre, gaps)
+            out[n] = "boxes" if (gaps > 0).all() else "hulls" if touching(state, *self._bounds) <= 0 else "pybullet"
+        return out
 
     def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
         """(N,) bool: True where no body penetrates anything (the same answer as depths <= 0)."""
