@@ -20,7 +20,7 @@ import numpy as np
 
 from armfilter import Robot
 from armfilter.exact import ExactChecker
-from armfilter.exact.checker import LEVELS
+from armfilter.exact.certifier import LEVELS
 from armfilter.exact.paths import segment_states
 from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json

@@ -241,8 +241,10 @@ def run_problem(problem: Problem, args, robot, prefilter, checker) -> list[dict]
     started = time.perf_counter()
     checker.scene = scene
     switch_seconds = time.perf_counter() - started
-    prefilter.set_scene(scene)
-    setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
+    setup_seconds = 0.0
+    if any(planners.MODES[mode].network for _, mode, _ in variants(args)):
+        prefilter.set_scene(scene)
+        setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
     for seed in range(args.seeds):
         for label, mode, search in variants(args):
             checker.forget()  # each run pays for its own gate

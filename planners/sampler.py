@@ -93,13 +93,10 @@ class PrefilterSampler(StateSampler):
         self.prefilter, self.goal = prefilter, np.asarray(goal, dtype=np.float64)
         self.lower, self.upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
         self.config = config
-        self.batch, self.segment_points, self.keep = config.batch, config.segment_points, config.keep
         self.threshold = prefilter.threshold if config.threshold is None else config.threshold
-        self.uniform_fraction, self.local_batch = config.uniform_fraction, config.local_batch
         self.rng = np.random.default_rng(seed)
         self.queue: list[np.ndarray] = []
         self.stats = SamplerStats()
-        self.record = config.record
         self.switch = switch or Switch()
         self.uniform = UniformSampler(space, lower, upper, seed)
         """Serves every sample while the switch is off: the samples are then a UniformSampler's
@@ -118,25 +115,25 @@ class PrefilterSampler(StateSampler):
         s = self.stats
         s.refills += 1
         if self.config.strategy == "prune":
-            candidates = self.rng.uniform(self.lower, self.upper, size=(self.batch, len(self.lower)))
+            candidates = self.rng.uniform(self.lower, self.upper, size=(self.config.batch, len(self.lower)))
             s.drawn += len(candidates)
             free = candidates[self._predict_max(candidates) <= self.threshold]
-            s.pruned += self.batch - len(free)
+            s.pruned += self.config.batch - len(free)
             self.queue = list(self._ranked(free)[::-1])  # pop() takes the best first
             return
         found, free = self._passage_samples()
-        self.queue = list(np.concatenate([found, free])[: self.keep][::-1])
+        self.queue = list(np.concatenate([found, free])[: self.config.keep][::-1])
 
     def _ranked(self, free: np.ndarray) -> np.ndarray:
         """The `keep` best of the predicted-free states: by the summed positive predicted depth of
         `segment_points` states on their straight segment to the goal (drawn order without)."""
-        if len(free) == 0 or self.segment_points == 0:
-            return free[: self.keep]
-        steps = np.arange(1, self.segment_points + 1)[:, None, None] / (self.segment_points + 1)
+        if len(free) == 0 or self.config.segment_points == 0:
+            return free[: self.config.keep]
+        steps = np.arange(1, self.config.segment_points + 1)[:, None, None] / (self.config.segment_points + 1)
         points = free[None] + (self.goal - free)[None] * steps  # (M, S, dof)
-        depth = self._predict_max(points.reshape(-1, len(self.lower))).reshape(self.segment_points, len(free))
+        depth = self._predict_max(points.reshape(-1, len(self.lower))).reshape(self.config.segment_points, len(free))
         score = np.clip(depth, 0.0, None).sum(axis=0)
-        return free[np.argsort(score, kind="stable")[: self.keep]]
+        return free[np.argsort(score, kind="stable")[: self.config.keep]]
 
     def _passage_samples(self) -> tuple[np.ndarray, np.ndarray]:
         """(narrow-passage samples, other predicted-free states) from batch / 3 pairs (x, y), y a
@@ -144,7 +141,7 @@ class PrefilterSampler(StateSampler):
         bridge: the midpoint when x and y are predicted colliding and it is predicted free;
         gaussian: the free one of a pair where exactly one is predicted colliding."""
         s, dof = self.stats, len(self.lower)
-        n = max(self.batch // 3, 1)
+        n = max(self.config.batch // 3, 1)
         x = self.rng.uniform(self.lower, self.upper, size=(n, dof))
         y = np.clip(x + self.rng.normal(0.0, self.config.spread, size=(n, dof)), self.lower, self.upper)
         mid = (x + y) / 2
@@ -164,7 +161,7 @@ class PrefilterSampler(StateSampler):
         write_state(state, values)
         self.stats.served += 1
         self.stats.served_uniform += source == "uniform"
-        if self.record:
+        if self.config.record:
             self.stats.served_states.append((values.copy(), source))
 
     def _first_free(self, candidates: np.ndarray) -> np.ndarray:
@@ -178,7 +175,7 @@ class PrefilterSampler(StateSampler):
         if not self.switch.on:
             self.uniform.sampleUniform(state)
             return
-        if self.rng.random() < self.uniform_fraction:
+        if self.rng.random() < self.config.uniform_fraction:
             self._serve(state, self.rng.uniform(self.lower, self.upper), "uniform")
             return
         if not self.queue:
@@ -194,7 +191,7 @@ class PrefilterSampler(StateSampler):
             self.uniform.sampleUniformNear(state, near, distance)
             return
         centre = np.array(read_state(near, len(self.lower)))
-        candidates = np.clip(centre + self.rng.uniform(-distance, distance, size=(self.local_batch, len(centre))),
+        candidates = np.clip(centre + self.rng.uniform(-distance, distance, size=(self.config.local_batch, len(centre))),
                              self.lower, self.upper)
         self._serve(state, self._first_free(candidates), "local")
 
@@ -204,6 +201,6 @@ class PrefilterSampler(StateSampler):
             self.uniform.sampleGaussian(state, mean, std_dev)
             return
         centre = np.array(read_state(mean, len(self.lower)))
-        candidates = np.clip(centre + self.rng.normal(0.0, std_dev, size=(self.local_batch, len(centre))),
+        candidates = np.clip(centre + self.rng.normal(0.0, std_dev, size=(self.config.local_batch, len(centre))),
                              self.lower, self.upper)
         self._serve(state, self._first_free(candidates), "local")

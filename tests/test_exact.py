@@ -157,7 +157,7 @@ def test_a_closed_checkers_client_serves_the_next_as_a_new_one_would(panda, monk
 def test_the_deciding_level_agrees_with_the_answers(panda):
     """Spheres and boxes only ever decide free states (pybullet's depths agree); every colliding
     state is decided by intersecting hulls or by pybullet; each state gets one level."""
-    from armfilter.exact.checker import LEVELS
+    from armfilter.exact.certifier import LEVELS
 
     scene = Scene.random(5)
     q = states_near_obstacles(panda, scene, 1500, 3)

@@ -118,12 +118,13 @@ class PybulletWorld:
         pb.resetJointStatesMultiDof(self.robot_id, self.arm_joints, [[v] for v in q], physicsClientId=self.client)
 
     def close(self) -> None:
-        loaded, self._loaded, self.client = getattr(self, "_loaded", None), None, None
-        if loaded is None or not pb.isConnected(loaded.client):
-            return
-        self.client = loaded.client
-        self.set_scene(Scene(()))  # the robot alone, its own allowed pairs still filtered
+        loaded, self._loaded = getattr(self, "_loaded", None), None
+        alive = loaded is not None and pb.isConnected(loaded.client)
+        if alive:
+            self.set_scene(Scene(()))  # the robot alone, its own allowed pairs still filtered
         self.client = None
+        if not alive:
+            return
         with _idle_lock:
             idle = _idle.setdefault(self._key, [])
             if len(idle) < IDLE_CLIENTS:

@@ -120,6 +120,29 @@ def touching(q, boxes, hulls, poses, work) -> int:
     return n
 
 
+LEVELS = ("spheres", "boxes", "hulls", "pybullet")
+"""The levels of the exact check, cheapest first (deciding_levels, ExactChecker.deciding_level)."""
+
+
+@numba.njit(cache=True)
+def deciding_levels(qs, boxes, hulls, poses, work, out):
+    """out[n]: the index in LEVELS of the cheapest level that decides state n: every pair's
+    bounding spheres apart, every pair's boxes apart, the hull bounds (touching finds no pair to
+    measure, or intersecting hulls), or pybullet (touching leaves pairs to measure)."""
+    gaps, zeros, _, _, _, _, pos, rot, centre = work
+    spheres_only = np.full(gaps.shape[0], -np.inf)  # no pair reaches it: the box bound is never taken
+    for n in range(qs.shape[0]):
+        state_gaps(qs[n], boxes, spheres_only, pos, rot, centre, gaps)
+        if (gaps > 0.0).all():
+            out[n] = 0
+            continue
+        state_gaps(qs[n], boxes, zeros, pos, rot, centre, gaps)
+        if (gaps > 0.0).all():
+            out[n] = 1
+        else:
+            out[n] = 2 if touching(qs[n], boxes, hulls, poses, work) <= 0 else 3
+
+
 @numba.njit(cache=True)
 def first_touching(qs, order, start, boxes, hulls, poses, work):
     """The first position from `start` in `order` whose state of qs has touching pairs, and how

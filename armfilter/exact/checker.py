@@ -11,18 +11,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from armfilter.errors import ArmfilterError
-from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase, state_gaps
+from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from armfilter.exact.bullet import PybulletWorld, pb
 from armfilter.exact.certifier import (
     END,
     FULL,
     INVALID,
+    LEVELS,
     MEASURE,
     NO_RESUME,
     VALID,
     Workspace,
     certify_walk,
     coarse_to_fine,
+    deciding_levels,
     ends_within,
     first_touching,
     motion_terms,
@@ -33,7 +35,7 @@ from armfilter.exact.depth import FREE_DEPTH
 from armfilter.exact.hulls import HullBounds
 from armfilter.exact.motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from armfilter.exact.paths import interpolated_states
-from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
+from armfilter.robots.model import InvalidStateError, Robot
 from armfilter.scenes.scene import Scene
 
 CERTIFY_RESOLUTION = 1e-4
@@ -66,10 +68,6 @@ class MotionCertificate:
     states_checked: int
 
 
-LEVELS = ("spheres", "boxes", "hulls", "pybullet")
-"""The levels of the exact check, cheapest first (ExactChecker.deciding_level)."""
-
-
 class ExactChecker:
     """Exact per-body depths and validity of joint states of `robot` in `scene`.
 
@@ -92,10 +90,7 @@ class ExactChecker:
         """Number of states checked so far."""
         self.pair_queries = 0
         """Number of exact (pybullet) pair distance queries so far."""
-        self._lower, self._upper = robot.lower - LIMIT_TOLERANCE, robot.upper + LIMIT_TOLERANCE
-        finite = np.finfo(np.float64).max
-        self._range = {True: (self._lower, self._upper),  # what a motion's ends may hold
-                       False: (np.full(robot.dof, -finite), np.full(robot.dof, finite))}
+        self._lower, self._upper = robot.accepted_range(True)
         self._radii = joint_radii(robot)
         self._joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))], dtype=np.int64)
         self._axes = robot.kinematic_arrays()[2]
@@ -259,24 +254,15 @@ class ExactChecker:
         return bool(self._colliding(interpolated_states(a, b, int(n)), coarse_to_fine(int(n)), first_only=True))
 
     def deciding_level(self, q, check_limits: bool = True) -> np.ndarray:
-        """(N,) the cheapest level of the exact check that decides each state, in LEVELS' order:
-        "spheres" (every pair's bounding spheres apart: free), "boxes" (every pair's boxes
-        apart: free), "hulls" (the convex-hull bounds decide: free, or two hulls intersect), or
-        "pybullet" (pairs closer than the bounds can tell are measured). A diagnostic of where the
-        check's time goes; the answers are is_valid's."""
+        """(N,) the cheapest level of the exact check that decides each state, a name in LEVELS:
+        "spheres" or "boxes" (every pair's bounding spheres, or boxes, apart: free), "hulls" (the
+        convex-hull bounds decide: free, or two hulls intersect) or "pybullet" (pairs closer than
+        the bounds can tell are measured). A diagnostic of where the check's time goes; the
+        answers are is_valid's."""
         qs = np.ascontiguousarray(self.robot.validate(q, check_limits), dtype=np.float64)
-        geometry, work = self._bounds[0], self._work
-        gaps = np.empty(len(self.broadphase.pairs))
-        none, zeros = np.full(len(gaps), -np.inf), np.zeros(len(gaps))
-        out = np.empty(len(qs), dtype=object)
-        for n, state in enumerate(qs):
-            state_gaps(state, geometry, none, work.pos, work.rot, work.centre, gaps)  # spheres only
-            if (gaps > 0).all():
-                out[n] = "spheres"
-                continue
-            state_gaps(state, geometry, zeros, work.pos, work.rot, work.centre, gaps)
-            out[n] = "boxes" if (gaps > 0).all() else "hulls" if touching(state, *self._bounds) <= 0 else "pybullet"
-        return out
+        levels = np.empty(len(qs), dtype=np.int64)
+        deciding_levels(qs, *self._bounds, levels)
+        return np.array(LEVELS, dtype=object)[levels]
 
     def is_valid(self, q, check_limits: bool = True) -> np.ndarray:
         """(N,) bool: True where no body penetrates anything (the same answer as depths <= 0)."""
@@ -310,7 +296,8 @@ class ExactChecker:
             qa, qb = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
         except (TypeError, ValueError):
             qa = qb = None
-        if qa is not None and qa.ndim == 1 and qb.ndim == 1 and ends_within(qa, qb, *self._range[check_limits]):
+        if (qa is not None and qa.ndim == 1 and qb.ndim == 1
+                and ends_within(qa, qb, *self.robot.accepted_range(check_limits))):
             return qa, qb
         for end, q in (("start", a), ("end", b)):
             try:

@@ -326,12 +326,10 @@ class SparsePredictor:
     def first_layer(self, qs: np.ndarray, parallel: bool = False) -> np.ndarray:
         """(N, projection) float32: GELU(LayerNorm(W x)) for the states' inputs x; parallel:
         on numba's threads."""
-        qs = np.ascontiguousarray(qs, dtype=np.float64)
         gather, matmul = (_gather_parallel, _matmul_parallel) if parallel else (_gather_serial, _matmul_serial)
         grid = self.features.grid
-        pose = np.empty((len(qs), len(self.w_pose)), dtype=np.float64)
-        corners = np.empty((len(qs), len(self.sizes), 3), dtype=np.int64)
-        for attempt in range(2):
+
+        def run(qs, pose, corners):
             z = np.repeat(self.free_sum[None], len(qs), axis=0)
             status = gather(qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, self.starts, grid.array,
                             grid.not_free_bits, grid.max_index, grid.resolution, self.free, self.w_voxel, pose,
@@ -340,13 +338,17 @@ class SparsePredictor:
                 matmul(pose.astype(np.float32), self.w_pose, z)
                 layer_norm_(z, *self.norm, self.eps)
                 gelu_(z)
-                return z
-            self._prepare(qs, corners, status)
-        raise RuntimeError("voxels still missing after VoxelGrid.prepare_blocks")  # a bug, not bad input
+            return status, z
+
+        return self._with_voxels(qs, run)
 
     def __call__(self, qs: np.ndarray, parallel: bool = False) -> np.ndarray:
-        if self.mlp is not None and not parallel:
-            return self._serial_mlp(qs)
+        if self.mlp is not None and not parallel:  # the whole pass in one compiled call
+            grid = self.features.grid
+            return self._with_voxels(qs, lambda qs, pose, corners: _forward_mlp(
+                qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, self.starts, grid.array,
+                grid.not_free_bits, grid.max_index, grid.resolution, self.free, self.w_voxel, self.free_sum,
+                self.w_pose, *self.norm, self.eps, self._weights, self._biases, pose, corners))
         h = self.first_layer(qs, parallel)
         if self.mlp is None:
             return self.kan_head(torch.from_numpy(h)).numpy()
@@ -358,17 +360,15 @@ class SparsePredictor:
                 gelu_(h)
         return h
 
-    def _serial_mlp(self, qs: np.ndarray) -> np.ndarray:
-        """The MLP-headed pass as one compiled call (_forward_mlp); missing voxels as first_layer."""
+    def _with_voxels(self, qs: np.ndarray, run) -> np.ndarray:
+        """run(qs, pose, corners) -> (status, out) on the cached voxels; when voxels were missing
+        (status 1) they are computed and run goes again; a patch outside the grid (status 2)
+        raises VoxelIndexError naming the voxel."""
         qs = np.ascontiguousarray(qs, dtype=np.float64)
-        grid = self.features.grid
         pose = np.empty((len(qs), len(self.w_pose)), dtype=np.float64)
         corners = np.empty((len(qs), len(self.sizes), 3), dtype=np.int64)
-        for attempt in range(2):
-            status, out = _forward_mlp(qs, self.offsets, self.terms, self.tool, self.ref, self.sizes, self.starts,
-                                       grid.array, grid.not_free_bits, grid.max_index, grid.resolution, self.free,
-                                       self.w_voxel, self.free_sum, self.w_pose, *self.norm, self.eps, self._weights,
-                                       self._biases, pose, corners)
+        for _ in range(2):
+            status, out = run(qs, pose, corners)
             if status == 0:
                 return out
             self._prepare(qs, corners, status)

@@ -69,6 +69,18 @@ def probe_radius_for(resolution: float, probe_radius: float | None = None) -> fl
     return float(resolution / 2 if probe_radius is None else probe_radius)
 
 
+def primitive_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The scene's obstacles as _deepest_probes takes them: kinds (index into PRIMITIVES), sizes
+    (n, 3; unused entries 0), positions (n, 3) and rotation matrices (n, 3, 3)."""
+    obstacles = scene.obstacles
+    sizes = np.zeros((len(obstacles), 3))
+    for o, ob in enumerate(obstacles):
+        sizes[o, :len(ob.size)] = ob.size
+    return (np.array([PRIMITIVES.index(ob.kind) for ob in obstacles], dtype=np.int64), sizes,
+            np.array([ob.position for ob in obstacles], dtype=np.float64).reshape(-1, 3),
+            np.array([ob.rotation() for ob in obstacles], dtype=np.float64).reshape(-1, 3, 3))
+
+
 class VoxelIndexError(ArmfilterError, IndexError):
     """A voxel index outside the grid's range."""
 
@@ -92,7 +104,7 @@ class VoxelGrid:
         """The value of a voxel whose probe is free by `clearance` or more."""
         self.probes = 0
         """Number of voxel values computed so far (each one probe test)."""
-        self._scene = scene
+        self._scene, self._primitives = scene, primitive_arrays(scene)
         self._world: PybulletWorld | None = None
         self._probe_id = None
         self.clear()
@@ -109,7 +121,7 @@ class VoxelGrid:
     def scene(self, scene: Scene) -> None:
         """A new scene empties the cache."""
         if scene != self._scene:
-            self._scene = scene
+            self._scene, self._primitives = scene, primitive_arrays(scene)
             if self.method == "pybullet":
                 self._close_world()
             self.clear()
@@ -240,14 +252,8 @@ class VoxelGrid:
         depth = np.full(len(centres), -self.clearance)
         near_base = np.ones(len(centres), dtype=bool)
         if self.method == "analytic":
-            obstacles = self.scene.obstacles
-            sizes = np.zeros((len(obstacles), 3))
-            for o, ob in enumerate(obstacles):
-                sizes[o, :len(ob.size)] = ob.size
-            _deepest_probes(np.ascontiguousarray(centres, dtype=np.float64), r, -self.clearance,
-                            np.array([PRIMITIVES.index(ob.kind) for ob in obstacles], dtype=np.int64), sizes,
-                            np.array([ob.position for ob in obstacles], dtype=np.float64).reshape(-1, 3),
-                            np.array([ob.rotation() for ob in obstacles], dtype=np.float64).reshape(-1, 3, 3), depth)
+            _deepest_probes(np.ascontiguousarray(centres, dtype=np.float64), r, -self.clearance, *self._primitives,
+                            depth)
             box = self.robot.base_box
             reach = r + self.clearance + 0.02  # the clearance band, the probe and pybullet's margins
             near_base = (np.all(centres >= box[0] - reach, axis=-1) & np.all(centres <= box[1] + reach, axis=-1)

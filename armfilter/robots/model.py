@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 
@@ -24,6 +25,19 @@ from armfilter.robots.transforms import matrix_to_quaternion
 
 LIMIT_TOLERANCE = 1e-9
 """Radians by which a joint value may pass its limit and still count as within it."""
+
+
+
+@numba.njit(cache=True)
+def _all_within(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """Whether every value of the (N, dof) array lies in [lower, upper] of its joint (NaN never
+    does): Robot.validate's test for a well-formed batch, in well under a microsecond."""
+    for n in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            if not lower[j] <= q[n, j] <= upper[j]:
+                return False
+    return True
+
 
 BUILTIN_ROBOTS: dict[str, Callable[[], "Robot"]] = {}
 """Built-in robot name -> a function that builds it; filled by armfilter.robots.builtin, which
@@ -127,12 +141,25 @@ class Robot:
         return BUILTIN_ROBOTS[name]()
 
     # ----------------------------------------------------------------- joint states
+    def accepted_range(self, check_limits: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) per joint of the values `validate` accepts: the limits widened by
+        LIMIT_TOLERANCE, or (with check_limits=False) every finite value."""
+        return self._accepted[bool(check_limits)]
+
+    @cached_property
+    def _accepted(self) -> dict[bool, tuple[np.ndarray, np.ndarray]]:
+        finite = np.full(self.dof, np.finfo(np.float64).max)
+        return {True: (self.lower - LIMIT_TOLERANCE, self.upper + LIMIT_TOLERANCE), False: (-finite, finite)}
+
     def validate(self, q, check_limits: bool = True) -> np.ndarray:
         """q as an (N, dof) float64 array; a clear InvalidStateError if it is not usable.
 
         check_limits=False accepts finite values outside the joint limits (some benchmark
         problems state goals slightly past the URDF's limits).
         """
+        if (type(q) is np.ndarray and q.dtype == np.float64 and q.ndim == 2 and q.shape[1] == self.dof
+                and _all_within(q, *self.accepted_range(check_limits))):
+            return q  # the planners' batches: one compiled test (the checks below cost ~11 us for 8 states)
         try:
             arr = q.detach().cpu().numpy() if torch.is_tensor(q) else np.asarray(q)
         except (TypeError, ValueError):  # ragged nesting: states of different lengths
