@@ -11,6 +11,7 @@ each level of the check decides (ExactChecker.deciding_level); writes OUT.json a
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 import time
@@ -22,10 +23,12 @@ from armfilter import Robot
 from armfilter.exact import ExactChecker
 from armfilter.exact.certifier import LEVELS
 from armfilter.exact.paths import segment_states
+from armfilter.planning.rrt_connect import motion_free, state_free
 from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
+from planners import ompl_compat
 
 
 def per_item_us(fn, items) -> float:
@@ -50,6 +53,13 @@ def split_by_answer(fn, items) -> tuple[float, float]:
     return tuple(statistics.fmean(times[k]) * 1e6 if times[k] else float("nan") for k in (True, False))
 
 
+def ompl_segment(robot: Robot) -> float:
+    """OMPL's longest valid segment for the robot's joint box (1% of its diagonal by default)."""
+    space = ompl_compat.make_space(robot.lower, robot.upper)
+    space.setup()
+    return space.getLongestValidSegmentLength()
+
+
 def measure_scene(robot: Robot, scene: Scene, states: int, motions: int, reach: float, rng) -> dict:
     with ExactChecker(robot, scene) as checker:
         q = robot.sample(states, rng)
@@ -66,16 +76,30 @@ def measure_scene(robot: Robot, scene: Scene, states: int, motions: int, reach: 
         discrete_free, discrete_colliding = split_by_answer(
             lambda p: checker.first_collision(segment_states(*p, 0.01), check_limits=False) < 0, pairs)
         certified = np.mean([checker.certify_motion(*p).valid for p in pairs])  # from the cache
+        # The search's motion checks at OMPL's resolution: plain OMPL's states in one compiled call
+        # from Python (search_check "batch"), and inside the compiled RRT-Connect (bounds only).
+        segment = ompl_segment(robot)
+        steps = [max(1, math.ceil(float(np.linalg.norm(b - a)) / segment)) for a, b in pairs]
+        batch_free, batch_colliding = split_by_answer(
+            lambda k: not checker.motion_collides(*pairs[k], steps[k], check_limits=False), range(len(pairs)))
+        counters, scratch, bounds = np.zeros(4, dtype=np.int64), np.empty(robot.dof), checker.state_bounds
+        compiled_free, compiled_colliding = split_by_answer(
+            lambda p: motion_free(*p, segment, counters, bounds, scratch), pairs)
         levels = checker.deciding_level(q, check_limits=False)
         return {
             "state_is_valid free": per_item_us(checker.state_is_valid, free.tolist()),
             "state_is_valid colliding": per_item_us(checker.state_is_valid, colliding.tolist()),
+            "compiled search state (bounds only)": per_item_us(lambda x: state_free(x, bounds), q),
             "is_valid (batch)": is_valid_us,
             "depths (batch)": depths_us,
             "certify_motion free (per motion)": certify_free,
             "certify_motion colliding (per motion)": certify_colliding,
             "discrete 0.01 rad free (per motion)": discrete_free,
             "discrete 0.01 rad colliding (per motion)": discrete_colliding,
+            "OMPL resolution, batch call, free (per motion)": batch_free,
+            "OMPL resolution, batch call, colliding (per motion)": batch_colliding,
+            "OMPL resolution, compiled search, free (per motion)": compiled_free,
+            "OMPL resolution, compiled search, colliding (per motion)": compiled_colliding,
             "colliding states": float(1 - valid.mean()),
             "certified motions": float(certified),
             **{f"states decided by {level}": float(np.mean(levels == level)) for level in LEVELS},

@@ -220,14 +220,18 @@ def figure(runs: list[dict], modes: list[str], path: str) -> None:
 
 def variants(args) -> list[tuple[str, str, SearchConfig]]:
     """(label, mode, search config for seed 0) of each run per problem and seed: the modes asked
-    for, and with --exact-step an exact mode whose search checks motions every STEP rad per joint
-    (how much of a lazy mode's gain a coarser exact search gets by itself)."""
+    for, with --exact-step an exact mode whose search checks motions every STEP rad per joint
+    (how much of a lazy mode's gain a coarser exact search gets by itself), and with --exact-batch
+    the exact mode with OMPL's own RRTConnect and compiled batch motion checks (the search
+    before the compiled one)."""
     common = dict(planner=args.planner, range=args.range, guarantee=args.guarantee)
     out = [(m, m, SearchConfig(**common, sampler=args.sampler_config if planners.MODES[m].sampler else SamplerConfig()))
            for m in args.modes]
     if args.exact_step:
         out.append((f"exact-step{args.exact_step:g}", "exact",
                     SearchConfig(**common, search_check="step", max_step=args.exact_step)))
+    if args.exact_batch:
+        out.append(("exact-batch", "exact", SearchConfig(**common, search_check="batch")))
     return out
 
 
@@ -326,6 +330,8 @@ def main(argv=None) -> int:
     parser.add_argument("--modes", nargs="+", default=DEFAULT_MODES, choices=sorted(planners.MODES))
     parser.add_argument("--exact-step", type=float, metavar="STEP",
                         help="also run the exact mode with motions checked every STEP rad per joint in the search")
+    parser.add_argument("--exact-batch", action="store_true",
+                        help="also run the exact mode with OMPL's RRTConnect and compiled batch motion checks")
     parser.add_argument("--planner", default="RRTConnect")
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--range", type=float, default=DEFAULT_RANGE)

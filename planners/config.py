@@ -10,8 +10,10 @@ from dataclasses import asdict, dataclass, field
 from armfilter.errors import ArmfilterError
 from armfilter.exact import GUARANTEES
 
-SEARCH_CHECKS = ("batch", "ompl", "step", "certified")
+SEARCH_CHECKS = ("compiled", "batch", "ompl", "step", "certified")
 """How the exact search checks a motion; see SearchConfig.search_check."""
+COMPILED_PLANNERS = ("RRTConnect",)
+"""Planners search_check "compiled" runs compiled whole (planners.compiled)."""
 DEFAULT_RANGE = 1.0
 """RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
 plans about 4x slower on MotionBenchMaker problems."""
@@ -124,10 +126,13 @@ class SearchConfig:
     planner: an OMPL geometric planner's class name. range: its range, where it has one.
     guarantee: what plan's exact gate certifies for the returned path, "continuous" or "discrete"
     (armfilter.exact.paths.GUARANTEES). search_check: how the exact modes check motions during
-    the search: "batch" (the states OMPL's DiscreteMotionValidator checks at the space's default
-    resolution, as plain OMPL does, in one compiled call per motion), "ompl" (OMPL's own
+    the search: "compiled" (RRT-Connect run compiled whole, planners.compiled.CompiledRRTConnect:
+    OMPL's states at the space's default resolution, each decided by the exact checker's bounds
+    alone, conservatively), "batch" (the states OMPL's DiscreteMotionValidator checks at the
+    space's default resolution, as plain OMPL does, in one compiled call per motion), "ompl" (OMPL's own
     validator, one Python callback per state), "step" (states max_step apart per joint) or
-    "certified" (every motion passes the continuous gate by construction). lazy_threshold: in the
+    "certified" (every motion passes the continuous gate by construction); None: "compiled"
+    where it applies (the exact mode with RRTConnect), else "batch". lazy_threshold: in the
     lazy modes, a state whose predicted depth is above it is checked exactly (default: the
     model's threshold). bounds: (lower, upper) of the box the search samples, inside the joint
     limits (default: the limits). seed: seeds the search's samples for each setup, so a run does
@@ -139,7 +144,7 @@ class SearchConfig:
     planner: str = "RRTConnect"
     range: float = DEFAULT_RANGE
     guarantee: str = "continuous"
-    search_check: str = "batch"
+    search_check: str | None = None
     max_step: float | None = None
     lazy_threshold: float | None = None
     bounds: tuple | None = None
@@ -154,7 +159,7 @@ class SearchConfig:
             raise ArmfilterError(f"range must be a positive number of radians, got {self.range!r}")
         if self.guarantee not in GUARANTEES:
             raise ArmfilterError(f"guarantee must be one of {GUARANTEES}, got {self.guarantee!r}")
-        if self.search_check not in SEARCH_CHECKS:
+        if self.search_check is not None and self.search_check not in SEARCH_CHECKS:
             raise ArmfilterError(f"search_check must be one of {SEARCH_CHECKS}, got {self.search_check!r}")
         if self.max_step is not None and not (_is_number(self.max_step) and self.max_step > 0):
             raise ArmfilterError(f"max_step must be a positive number of radians, got {self.max_step!r}")
@@ -178,6 +183,13 @@ class SearchConfig:
                                  f"got {self.network_after!r}")
         if not isinstance(self.sampler, SamplerConfig):
             raise ArmfilterError(f"sampler must be a SamplerConfig, got {self.sampler!r}")
+
+    def motion_check(self, mode: Mode) -> str:
+        """The search check `mode` runs with: search_check, or its default (None) resolved."""
+        if self.search_check is not None:
+            return self.search_check
+        compiled = mode.gate and not mode.network and self.planner in COMPILED_PLANNERS
+        return "compiled" if compiled else "batch"
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -9,6 +9,7 @@ from armfilter.network import Prefilter
 
 from .clock import SearchClock, timed
 from .ompl_compat import MotionValidator, read_state, set_last_valid
+from .sampler import Switch
 
 
 class StepMotionValidator(MotionValidator):
@@ -45,6 +46,10 @@ class StepMotionValidator(MotionValidator):
 
     @timed("motions")
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
+        return self.answer(s1, s2, last_valid)
+
+    def answer(self, s1, s2, last_valid=None) -> bool:
+        """checkMotion's answer, not timed (for a validator that delegates to this one)."""
         if last_valid is None and self.max_step is None:  # OMPL's states, made and checked in one call
             return not self.checker.motion_collides(*self._ends(s1, s2), self._segments(s1, s2))
         states = self._states(s1, s2)
@@ -90,13 +95,18 @@ class NetworkMotionValidator(MotionValidator):
     predicted depth above `threshold` are checked exactly, most deeply predicted first, and
     the motion is invalid only if one of them is confirmed in collision. A false alarm costs
     one exact check, never a blocked motion; a missed collision is left to `plan`'s exact gate
-    (not exact: `plan` verifies and repairs what it returns)."""
+    (not exact: `plan` verifies and repairs what it returns). While `switch` is off, motions are
+    checked exactly instead, by `exact` (a StepMotionValidator at OMPL's states): the network
+    modes' first phase, with no change of OMPL's validator (which would make OMPL set the space
+    up again and draw its sanity checks' samples from the setup's seeded sampler)."""
 
     def __init__(self, si, prefilter: Prefilter, checker: ExactChecker, max_step: float, threshold: float,
-                 clock: SearchClock | None = None):
+                 clock: SearchClock | None = None, switch: Switch | None = None):
         super().__init__(si)
         self.prefilter, self.checker, self.max_step, self.threshold = prefilter, checker, max_step, threshold
         self.clock = clock or SearchClock()
+        self.switch = switch or Switch()
+        self.exact = StepMotionValidator(si, checker, clock=self.clock)
         self._dof = prefilter.robot.dof
         self.motions = 0
         self.confirmations = 0
@@ -106,6 +116,8 @@ class NetworkMotionValidator(MotionValidator):
 
     @timed("motions")
     def checkMotion(self, s1, s2, last_valid=None) -> bool:
+        if not self.switch.on:
+            return self.exact.answer(s1, s2, last_valid)
         self.motions += 1
         a = read_state(s1, self._dof)
         states = segment_states(a, read_state(s2, self._dof), self.max_step)

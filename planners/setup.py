@@ -16,7 +16,8 @@ from armfilter.scenes import Scene
 
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
-from .config import MODES, Mode, SearchConfig
+from .compiled import CompiledRRTConnect
+from .config import COMPILED_PLANNERS, MODES, Mode, SearchConfig
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler, Switch, UniformSampler
@@ -77,6 +78,8 @@ class PlanningContext:
     """Seconds and calls in the validators and samplers (planners.clock)."""
     start: np.ndarray | None = None
     goal: np.ndarray | None = None
+    planner: object = None
+    """The OMPL planner (kept alive here: OMPL holds a Python-made planner by a raw reference)."""
 
 
 def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.ndarray:
@@ -115,7 +118,11 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     kind = find_mode(mode)
     if not isinstance(search, SearchConfig):
         raise ArmfilterError(f"search must be a planners.SearchConfig, got {search!r}")
-    if search.search_check == "ompl" and kind.sampler and not kind.lazy:
+    check, max_step = search.motion_check(kind), search.max_step
+    if check == "compiled" and (kind.network or not kind.gate or search.planner not in COMPILED_PLANNERS):
+        raise ArmfilterError(f"search_check 'compiled' runs {' or '.join(COMPILED_PLANNERS)} in the exact mode only, "
+                             f"not planner {search.planner!r} in mode {mode!r}")
+    if check == "ompl" and kind.sampler and not kind.lazy:
         raise ArmfilterError(f"mode {mode!r} hands over to the network after network_after motions, which armfilter "
                              f"cannot count in OMPL's own motion validator: use search_check 'batch', 'step' or "
                              f"'certified'")
@@ -138,23 +145,23 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     space = oc.make_space(lower, upper)
     setup = oc.og.SimpleSetup(space)
     si = setup.getSpaceInformation()
-    clock = SearchClock()
+    clock, switch = SearchClock(), Switch()
     validity = ExactValidityChecker(si, checker, clock)
     setup.setStateValidityChecker(validity)
     motion = None
-    check, max_step = search.search_check, search.max_step
     if kind.lazy:
         motion = NetworkMotionValidator(si, prefilter, checker, max_step or LAZY_STEP,
                                         prefilter.threshold if search.lazy_threshold is None else search.lazy_threshold,
-                                        clock)
-    elif kind.gate and check != "ompl":
+                                        clock, switch)
+    elif kind.gate and check not in ("ompl", "compiled"):
         motion = (CertifiedMotionValidator(si, checker, clock) if check == "certified"
                   else StepMotionValidator(si, checker, max_step or SEARCH_STEP, clock) if check == "step"
                   else StepMotionValidator(si, checker, clock=clock))
     if motion is not None:
         si.setMotionValidator(motion)
     context = PlanningContext(robot, scene, kind, search, checker, validity, motion,
-                              prefilter if kind.network else None, start=start, goal=goal, clock=clock)
+                              prefilter if kind.network else None, switch=switch, start=start, goal=goal, clock=clock)
+    si.setup()  # before the Python samplers: OMPL's setup draws 100 states for its sanity checks (~1 ms from Python)
     if kind.sampler:
         context.samplers = oc.install_sampler(space, lambda s, n: PrefilterSampler(
             s, prefilter, goal, lower, upper, search.sampler, seed=(seed, n), switch=context.switch,
@@ -162,10 +169,14 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     else:
         context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, (seed, n), clock))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
-    algorithm = oc.planner(search.planner, si)
+    if check == "compiled":
+        algorithm = CompiledRRTConnect(si, checker, search.range, seed, clock)
+    else:
+        algorithm = oc.planner(search.planner, si)
     if hasattr(algorithm, "setRange"):
         algorithm.setRange(search.range)
     setup.setPlanner(algorithm)
+    context.planner = algorithm
     setup.armfilter = context
     return setup
 
@@ -291,19 +302,15 @@ def _network_search(setup, budget: float) -> tuple[bool, bool]:
     the same planner goes on (its trees kept) with the network's part switched on (the
     PrefilterSampler's samples, the lazy modes' network-decided motions), until `budget`
     seconds in all. Returns (solved, whether the network took part)."""
-    ctx, si = setup.armfilter, setup.getSpaceInformation()
+    ctx = setup.armfilter
     deadline = time.perf_counter() + budget
     network_after, lazy = ctx.search.network_after, ctx.mode.lazy
     if network_after > 0:
-        exact = StepMotionValidator(si, ctx.checker, clock=ctx.clock) if lazy else ctx.motion
-        if lazy:
-            si.setMotionValidator(exact)
-        ctx.switch.on = False
+        exact = ctx.motion.exact if lazy else ctx.motion
+        ctx.switch.on = False  # samples and motions exact, as in the exact mode
         stop = exact.motions + network_after
         solved = oc.solve_until(setup, lambda: exact.motions >= stop or time.perf_counter() >= deadline)
         ctx.switch.on = True
-        if lazy:
-            si.setMotionValidator(ctx.motion)
         if solved:
             return True, False
     if not lazy:
@@ -379,6 +386,13 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         search=replace(search_stats, seconds={**search_stats.seconds, "gate": seconds - (searched - t0)}))
 
 
+def _tree_vertices(setup) -> int | None:
+    planner = setup.armfilter.planner
+    if isinstance(planner, CompiledRRTConnect):
+        return planner.search.vertices if planner.search else 0
+    return oc.tree_vertices(setup, setup.armfilter.search.planner)
+
+
 def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0: tuple[int, float]) -> SearchStats:
     """SearchStats of the solve that just ended (clock counts since `before`; gate time 0 until
     plan adds it)."""
@@ -389,7 +403,7 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
     pf = ctx.prefilter
     return SearchStats(
         samples=calls["samples"], pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
-        states=calls["states"], motions=calls["motions"], tree_vertices=oc.tree_vertices(setup, ctx.search.planner),
+        states=calls["states"], motions=calls["motions"], tree_vertices=_tree_vertices(setup),
         predictions=(pf.predicted - net0[0]) if pf else 0,
         seconds={"search": search_seconds, **spent,
                  "predictions": (pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,

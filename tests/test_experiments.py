@@ -94,10 +94,10 @@ def test_plan_benchmark_tiny(tmp_path):
     out = tmp_path / "bench"
     code = plan_benchmark.main(["--problems", str(mbm_dir()), "--families", "table_under_pick", "--ids", "1",
                                 "--seeds", "1", "--modes", "exact-default", "exact", "prefilter", "--timeout", "20",
-                                "--exact-step", "0.1", "--out", str(out)])
+                                "--exact-step", "0.1", "--exact-batch", "--out", str(out)])
     assert code == 0
     data = json.loads((tmp_path / "bench.json").read_text())
-    assert {r["mode"] for r in data["runs"]} == {"exact-default", "exact", "prefilter", "exact-step0.1"}
+    assert {r["mode"] for r in data["runs"]} == {"exact-default", "exact", "prefilter", "exact-step0.1", "exact-batch"}
     # Each run pays for its own gate: the same path certified by an earlier run is certified again.
     assert all(r["gate_states"] > 0 for r in data["runs"] if r["mode"] == "exact")
     for r in data["runs"]:
@@ -106,9 +106,10 @@ def test_plan_benchmark_tiny(tmp_path):
     assert {"success_rate", "median_s", "mean_s", "p95_s", "speedup_mean", "speedup_median_ci95"} <= set(entry)
     assert (tmp_path / "bench.png").stat().st_size > 5000
     search = data["search"]["all"]  # what each search did, per mode
-    for mode in ("exact", "prefilter"):
+    for mode in ("exact", "exact-batch", "prefilter"):
         run = next(r["search"] for r in data["runs"] if r["mode"] == mode)
-        assert run["motions"] > 0 and run["samples"] > 0 and run["tree_vertices"] >= 2
+        assert run["motions"] > 0 and run["tree_vertices"] >= 2
+        assert (run["samples"] == 0) == (mode == "exact")  # the compiled search draws its own samples
         parts = run["seconds"]
         assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
         assert search[mode]["motions"]["mean"] == run["motions"]  # one solved run per mode here
@@ -120,6 +121,7 @@ def test_plan_benchmark_tiny(tmp_path):
                                                   + (r["scene_setup_s"] if network else 0.0))
     configs = data["configs"]  # what each row ran, as plain data
     assert configs["exact-step0.1"]["search"]["search_check"] == "step"
+    assert configs["exact-batch"]["search"]["search_check"] == "batch" and configs["exact"]["search"]["search_check"] is None
     assert configs["exact-step0.1"]["search"]["max_step"] == 0.1 and configs["prefilter"]["mode"] == "prefilter"
 
 

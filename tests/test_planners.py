@@ -177,7 +177,7 @@ def test_batch_motion_check_gives_ompls_answers(panda):
     scene = Scene.random(5)
     checker = ExactChecker(panda, scene)
     a, b = random_motions(panda, 120, np.random.default_rng(1), checker)
-    setup = make_setup(panda, scene, a[0], a[1], "exact", checker=checker)
+    setup = make_setup(panda, scene, a[0], a[1], "exact", checker=checker, search=SearchConfig(search_check="batch"))
     assert isinstance(setup.armfilter.motion, StepMotionValidator)
     setup.setup()  # the space's resolution
     si, space = setup.getSpaceInformation(), setup.getStateSpace()
@@ -314,16 +314,17 @@ def test_runs_are_paired_and_independent_of_what_ran_before(panda):
     """A seed fixes the search's samples whatever ran earlier in the process (OMPL's own
     generator is seeded once per process); so plain OMPL and the safe mode, with the same seed,
     grow the same tree, and the safe mode's extra checks are its gate's and repair's only."""
-    scene, start, goal = problem(panda, "box", 2)
+    scene, start, goal = problem(panda, "box", 2)  # seed 4: a plain path that passes the gate, so no repair
     checker = ExactChecker(panda, scene)
-    first = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=3))
-    plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=4))  # moves OMPL's generator
-    again = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=3))
-    other = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=4))
+    first = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=4))
+    plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=5))  # moves OMPL's generator
+    again = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=4))
+    other = plan(panda, scene, start, goal, mode="exact-default", checker=checker, search=SearchConfig(seed=5))
     assert np.array_equal(first.path, again.path) and first.exact_checks == again.exact_checks
     assert not np.array_equal(first.path, other.path)
     # A new checker: certificates the report-only check of `first` left in the cache would hide the gate's cost.
-    safe = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), search=SearchConfig(seed=3))
+    safe = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene),
+                search=SearchConfig(seed=4, search_check="batch"))
     assert safe.repaired_segments == 0 and safe.dense_check.states_checked > 0
     assert np.array_equal(safe.path, first.path)
     gate = safe.dense_check.states_checked + len(safe.path) - 2  # the gate, and the waypoints once
@@ -348,11 +349,12 @@ def test_search_bounds_are_validated_and_honoured(panda):
         make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(hi, lo)))
     with pytest.raises(ValueError, match="inside the joint limits"):
         make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(panda.lower - 1, panda.upper)))
-    setup = make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(lo, hi)))
-    assert setup.solve(10.0)
-    states = np.array(oc.path_states(setup.getSolutionPath(), 7))
-    assert ((states >= lo - 1e-12) & (states <= hi + 1e-12)).all()
-    assert setup.armfilter.samplers  # the seeded uniform sampler was allocated for the search
+    for check in ("compiled", "batch"):  # the compiled search samples the space's bounds itself
+        setup = make_setup(panda, scene, a, b, checker=checker, search=SearchConfig(bounds=(lo, hi), search_check=check))
+        assert setup.solve(10.0)
+        states = np.array(oc.path_states(setup.getSolutionPath(), 7))
+        assert ((states >= lo - 1e-12) & (states <= hi + 1e-12)).all()
+    assert setup.armfilter.samplers  # the seeded uniform sampler was allocated for OMPL's search
     # The network's sampler keeps to the box too, from the start (network_after=0) and after.
     setup = make_setup(panda, scene, a, b, mode="prefilter", checker=checker,
                        search=SearchConfig(bounds=(lo, hi), network_after=0, sampler=SamplerConfig(record=True)))
@@ -463,7 +465,8 @@ def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_sl
     samples, the same motion checks, so the same tree) and makes no prediction; with
     network_after=0 the network takes part from the start."""
     scene, start, goal = problem(panda, "table_pick", 1)
-    exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), search=SearchConfig(seed=0))
+    exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene),
+                 search=SearchConfig(seed=0, search_check="batch"))
     assert exact.solved and exact.planning_seconds < 1.0
     long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=100_000))
     assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
@@ -476,7 +479,8 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     """A prefilter run that never hands over to the network grows exact's tree: the same samples,
     motion and state checks and tree; the time split adds up to the search's time."""
     checker = ExactChecker(panda, DEMO_SCENE)
-    exact = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker, search=SearchConfig(seed=1))
+    exact = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker,
+                 search=SearchConfig(seed=1, search_check="batch"))
     late = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter", checker=ExactChecker(panda, DEMO_SCENE),
                 search=SearchConfig(seed=1, network_after=10**9))
     a, b = exact.search, late.search

@@ -63,7 +63,7 @@ class PybulletWorld:
         self._loaded = loaded or self._load(robot, contact_threshold)
         self.client, self.robot_id = self._loaded.client, self._loaded.robot_id
         self.link_index, self.arm_joints = self._loaded.link_index, self._loaded.arm_joints
-        self.scene, self.obstacle_ids = Scene(()), []
+        self.scene, self._made = Scene(()), {}
         if loaded is None:  # a kept client has its robot's allowed pairs filtered already
             self._filter_pairs(robot.allowed_pairs, enable=False)
         self.set_scene(scene)
@@ -85,18 +85,35 @@ class PybulletWorld:
         return _Client(cid, robot_id, link_index, [joint_index[name] for name in robot.joint_names])
 
     def set_scene(self, scene: Scene) -> None:
-        """Replace the obstacles and the scene's allowed pairs; the robot stays loaded."""
+        """Replace the obstacles and the scene's allowed pairs; the robot stays loaded. An
+        obstacle's pybullet body is made when it is first asked for (obstacle_id): most queries
+        in a new scene measure few obstacles or none, and making a body costs ~0.3 ms."""
         cid = self.client
         self._filter_pairs(self.scene.allowed_pairs - self.robot.allowed_pairs, enable=True)
-        for oid in self.obstacle_ids:
+        for oid in self._made.values():
             pb.removeBody(oid, physicsClientId=cid)
-        self.scene = scene
-        self.obstacle_ids = [self._add_obstacle(o) for o in scene.obstacles]
+        self.scene, self._made = scene, {}
         self._filter_pairs(scene.allowed_pairs, enable=False)
+
+    def obstacle_id(self, m: int) -> int:
+        """The pybullet body of the scene's obstacle m (made now if it was not yet)."""
+        oid = self._made.get(m)
+        if oid is None:
+            obstacle = self.scene.obstacles[m]
+            oid = self._made[m] = self._add_obstacle(obstacle)
+            if obstacle.name:
+                self._filter_pairs([p for p in self.scene.allowed_pairs if obstacle.name in p], enable=False)
+        return oid
+
+    @property
+    def obstacle_ids(self) -> list[int]:
+        """The pybullet bodies of all the scene's obstacles, in its order."""
+        return [self.obstacle_id(m) for m in range(len(self.scene.obstacles))]
 
     def _filter_pairs(self, pairs, enable: bool) -> None:
         named = {name: (self.robot_id, idx) for name, idx in self.link_index.items()}
-        named.update({o.name: (oid, -1) for o, oid in zip(self.scene.obstacles, self.obstacle_ids) if o.name})
+        named.update({self.scene.obstacles[m].name: (oid, -1) for m, oid in self._made.items()
+                      if self.scene.obstacles[m].name})
         for pair in pairs:
             a, b = sorted(pair)
             if a in named and b in named:

@@ -16,6 +16,7 @@ import numpy as np
 from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps, state_gaps
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
 from armfilter.exact.motion_bound import certified_stretches, growth_terms, local_rates, stretch
+from armfilter.exact.self_tables import table_bound
 
 VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
 """certify_walk's answers: certified; a penetration or graze at info[0]; measure the close pairs
@@ -94,10 +95,10 @@ def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise) -> float:
 
 
 @numba.njit(cache=True)
-def touching(q, boxes, hulls, poses, work) -> int:
-    """The pairs at state q that neither their boxes nor their hulls keep apart, written to
-    work's `close`, smallest hull bound first. Returns how many, or -1 when two hulls are
-    found to intersect (the state collides)."""
+def touching(q, boxes, hulls, poses, tables, work) -> int:
+    """The pairs at state q that neither their boxes, nor their self tables, nor their hulls
+    keep apart, written to work's `close`, smallest hull bound first. Returns how many, or -1
+    when two hulls are found to intersect (the state collides)."""
     gaps, zeros, rate, bound, close, rates, pos, rot, centre = work
     frame, cs, rs = poses
     state_gaps(q, boxes, zeros, pos, rot, centre, gaps)
@@ -108,6 +109,8 @@ def touching(q, boxes, hulls, poses, work) -> int:
     tmp = scratch()
     n = 0
     for p in suspects[np.argsort(gaps[suspects])]:  # most overlapping boxes first
+        if table_bound(p, q, tables) > 0.0:
+            continue
         d = pair_bound(p, 0.0, 0.0, hulls, cs, rs, tmp)
         if d == -np.inf:  # intersecting hulls: a collision, no measurement needed
             return -1
@@ -120,15 +123,16 @@ def touching(q, boxes, hulls, poses, work) -> int:
     return n
 
 
-LEVELS = ("spheres", "boxes", "hulls", "pybullet")
+LEVELS = ("spheres", "boxes", "tables", "hulls", "pybullet")
 """The levels of the exact check, cheapest first (deciding_levels, ExactChecker.deciding_level)."""
 
 
 @numba.njit(cache=True)
-def deciding_levels(qs, boxes, hulls, poses, work, out):
+def deciding_levels(qs, boxes, hulls, poses, tables, work, out):
     """out[n]: the index in LEVELS of the cheapest level that decides state n: every pair's
-    bounding spheres apart, every pair's boxes apart, the hull bounds (touching finds no pair to
-    measure, or intersecting hulls), or pybullet (touching leaves pairs to measure)."""
+    bounding spheres apart, every pair's boxes apart, every pair's box or self table apart, the
+    hull bounds (touching finds no pair to measure, or intersecting hulls), or pybullet
+    (touching leaves pairs to measure)."""
     gaps, zeros, _, _, _, _, pos, rot, centre = work
     spheres_only = np.full(gaps.shape[0], -np.inf)  # no pair reaches it: the box bound is never taken
     for n in range(qs.shape[0]):
@@ -139,16 +143,24 @@ def deciding_levels(qs, boxes, hulls, poses, work, out):
         state_gaps(qs[n], boxes, zeros, pos, rot, centre, gaps)
         if (gaps > 0.0).all():
             out[n] = 1
+            continue
+        tabled = True
+        for p in range(gaps.shape[0]):
+            if gaps[p] <= 0.0 and table_bound(p, qs[n], tables) <= 0.0:
+                tabled = False
+                break
+        if tabled:
+            out[n] = 2
         else:
-            out[n] = 2 if touching(qs[n], boxes, hulls, poses, work) <= 0 else 3
+            out[n] = 3 if touching(qs[n], boxes, hulls, poses, tables, work) <= 0 else 4
 
 
 @numba.njit(cache=True)
-def first_touching(qs, order, start, boxes, hulls, poses, work):
+def first_touching(qs, order, start, boxes, hulls, poses, tables, work):
     """The first position from `start` in `order` whose state of qs has touching pairs, and how
     many (they are in work's `close`; -1: the state collides); (len(order), 0) when none has."""
     for pos in range(start, order.shape[0]):
-        n = touching(qs[order[pos]], boxes, hulls, poses, work)
+        n = touching(qs[order[pos]], boxes, hulls, poses, tables, work)
         if n != 0:
             return pos, n
     return order.shape[0], 0
@@ -172,14 +184,15 @@ def coarse_to_fine(n: int) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses, work):
+def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses, tables, work):
     """How far (in t, at most need) around state q the motion with joint changes abs_delta is
     certified by the bounds, and how many pairs (in work's `close`) are left to measure.
 
     A pair at distance >= d is certified for the stretch tau with min(speed tau, A tau +
     B tau^2 / 2) = d (armfilter.exact.motion_bound). Every pair gets its sphere bound; then, in
     order of the stretches these give, a pair that may shorten the stretch found so far gets
-    its box bound and, if still short, its hull bound (computed only as far as it matters). A
+    its box bound (or its self table's, where larger) and, if still short, its hull bound
+    (computed only as far as it matters). A
     pair whose hull bound is below exact_within does not shorten the stretch here but is
     listed in `close`, for the caller to measure. work's `bound` keeps each pair's stretch
     from its sphere or box bound and `rate` its A, for that measurement."""
@@ -200,7 +213,7 @@ def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bou
     for p in order:
         if bound[p] >= reach:  # so does every later pair: all certify `reach`
             break
-        g = box_gap(p, boxes, rot, centre, rel, absr, t)
+        g = max(box_gap(p, boxes, rot, centre, rel, absr, t), table_bound(p, q, tables))
         if g > gaps[p]:
             gaps[p] = g
             bound[p] = stretch(max(g, 0.0), speed[p], rate[p], rise[p])
@@ -230,8 +243,8 @@ def _checked_state(lo, hi, phase):
 
 
 @numba.njit(cache=True)
-def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound, hulls, poses, terms, work, queue,
-                 cursor, info) -> int:
+def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound, hulls, poses, tables, terms, work,
+                 queue, cursor, info) -> int:
     """Walks the stretches of the motion from a (terms: motion_terms' delta, abs_delta, speed,
     rise; span) that are not yet certified, breadth first: the end, then the start, then
     midpoints. cursor: queue head, tail, states checked, close pairs handed back. resume: the
@@ -261,7 +274,7 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
                 q[j] = a[j] + t * delta[j]
             cursor[2] += 1
             r, n_close = state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses,
-                                     work)
+                                     tables, work)
             if n_close > 0:
                 cursor[0], cursor[1], cursor[3] = head, tail, n_close
                 info[0], info[1] = t, r

@@ -35,6 +35,7 @@ from armfilter.exact.depth import FREE_DEPTH
 from armfilter.exact.hulls import HullBounds
 from armfilter.exact.motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
 from armfilter.exact.paths import interpolated_states
+from armfilter.exact.self_tables import MAX_JOINTS, SelfTables
 from armfilter.robots.model import InvalidStateError, Robot
 from armfilter.scenes.scene import Scene
 
@@ -68,6 +69,25 @@ class MotionCertificate:
     states_checked: int
 
 
+def _self_tables(robot: Robot, lower, upper, body_links, name_of, has_geometry, radii, joint_of) -> SelfTables:
+    """The robot's self tables (armfilter.exact.self_tables): the self pairs moved relative to
+    each other by at most MAX_JOINTS joints, with the link pairs the robot checks (a scene's
+    allowed pairs only remove some: the table's bound holds for what is left)."""
+    hulls = HullBounds(robot)
+    hulls.set_obstacles([])
+    candidates, weights = {}, {}
+    for a in range(len(robot.bodies)):
+        for b in range(a + 1, len(robot.bodies)):
+            joints = tuple(range(int(joint_of[a]) + 1, int(joint_of[b]) + 1))
+            shapes = tuple((hulls.link(name_of[la]), hulls.link(name_of[lb])) for la in body_links[a]
+                           for lb in body_links[b] if la in has_geometry and lb in has_geometry
+                           and frozenset((name_of[la], name_of[lb])) not in robot.allowed_pairs)
+            if shapes and len(joints) <= MAX_JOINTS:
+                candidates[(a, b)] = (joints, shapes)
+                weights[(a, b)] = pair_weights(robot, [(SELF, a, b)], radii)[0]
+    return SelfTables.cached(robot, lower, upper, candidates, hulls, weights)
+
+
 class ExactChecker:
     """Exact per-body depths and validity of joint states of `robot` in `scene`.
 
@@ -95,6 +115,8 @@ class ExactChecker:
         self._joint_of = np.array([body_joint(robot, b) for b in range(len(robot.bodies))], dtype=np.int64)
         self._axes = robot.kinematic_arrays()[2]
         self.hulls = HullBounds(robot)
+        self._self_tables = _self_tables(robot, self._lower, self._upper, self._body_links, self._link_name,
+                                         self._has_geometry, self._radii, self._joint_of)
         self.scene = scene
 
     @property
@@ -129,23 +151,30 @@ class ExactChecker:
         queries, shapes = [], []
         for kind, first, second in self.broadphase.pairs:
             if kind in (OBSTACLE, SPHERE):
-                obstacle = self.world.obstacle_ids[second]
                 links = [la for la in body_links[first] if la in has_geometry]
-                queries.append([(la, obstacle, -1) for la in links])
+                queries.append([(la, second, -1) for la in links])
                 shapes.append([(self.hulls.link(name_of[la]), obstacle_shapes[second]) for la in links])
             else:
                 link_pairs = self._base_pairs[first] if kind == BASE else self._self_pairs[(first, second)]
-                queries.append([(la, self.world.robot_id, lb) for la, lb in link_pairs])
+                queries.append([(la, -1, lb) for la, lb in link_pairs])
                 shapes.append([(self.hulls.link(name_of[la]), self.hulls.link(name_of[lb])) for la, lb in link_pairs])
         self._queries = queries
         self.hulls.set_pairs(shapes)
         pairs = self.broadphase.pairs
         self._motion_bound = (self._axes, self._radii, self._joint_of, pair_starts(self.robot, pairs),
-                              pair_moving_body(pairs), pair_weights(self.robot, pairs))
+                              pair_moving_body(pairs), pair_weights(self.robot, pairs, self._radii))
         self._work = work = Workspace(len(queries), n_bodies, self.robot.dof)
         # the compiled calls' arguments, built once per scene (not per state or callback)
-        self._bounds = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, work.arrays)
-        self._reach_args = (self.broadphase.geometry, self._motion_bound, self.hulls.geometry, self.hulls.poses)
+        tables = self._self_tables.for_pairs(pairs)
+        self._bounds = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, tables, work.arrays)
+        self._reach_args = (self.broadphase.geometry, self._motion_bound, self.hulls.geometry, self.hulls.poses, tables)
+
+    @property
+    def state_bounds(self) -> tuple:
+        """The compiled state check's arguments for the current scene (the boxes, the hulls, their
+        poses, the self tables and the workspace of armfilter.exact.certifier.touching), for searches compiled
+        whole (armfilter.planning); rebuilt when the scene changes."""
+        return self._bounds
 
     def __enter__(self):
         return self
@@ -194,8 +223,10 @@ class ExactChecker:
     def _distance(self, pair: int, cap: float) -> float:
         """The exact distance of a broadphase pair at the world's current state, or `cap` when
         it is at least that (pybullet's closest points within cap)."""
-        cid, rid, d = self.world.client, self.world.robot_id, cap
-        for la, other, lb in self._queries[pair]:
+        world, d = self.world, cap
+        cid, rid = world.client, world.robot_id
+        for la, obstacle, lb in self._queries[pair]:  # obstacle -1: the robot itself
+            other = rid if obstacle < 0 else world.obstacle_id(obstacle)
             for c in pb.getClosestPoints(rid, other, cap, linkIndexA=la, linkIndexB=lb, physicsClientId=cid):
                 if c[8] < d:
                     d = c[8]

@@ -59,13 +59,14 @@ def joint_radii(robot) -> np.ndarray:
     return radii
 
 
-def pair_weights(robot, pairs) -> np.ndarray:
-    """(P, dof) weights W: pair p's distance changes by at most W[p] @ |q1 - q0| along a motion.
+def pair_weights(robot, pairs, radii: np.ndarray | None = None) -> np.ndarray:
+    """(P, dof) weights W: pair p's distance changes by at most W[p] @ |q1 - q0| along a motion
+    (radii: joint_radii(robot), when the caller has it already: it costs ~2 ms).
 
     A body against a static object (obstacle, base): every joint that carries the body. Two
     bodies a < b: only the joints after a's own joint move b relative to a.
     """
-    radii = joint_radii(robot)
+    radii = joint_radii(robot) if radii is None else radii
     w = np.zeros((len(pairs), robot.dof))
     for p, (kind, first, second) in enumerate(pairs):
         if kind == SELF:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
 import xml.etree.ElementTree as ET
 from importlib import metadata
 from pathlib import Path
@@ -12,7 +11,7 @@ import pybullet_data
 from armfilter.errors import ArmfilterError
 from armfilter.robots.model import BUILTIN_ROBOTS, Robot
 from armfilter.robots.urdf import from_urdf
-from armfilter.util.io import write_atomic
+from armfilter.util.io import cache_dir, write_atomic
 
 PANDA_FINGER_OPENING = 0.065
 """Each finger joint's value, as in MotionBenchMaker's Panda problems (past the URDF's 0.04)."""
@@ -98,13 +97,6 @@ def _subtree_links(root: ET.Element, link: str) -> set[str]:
         out.add(current)
         queue.extend(children.get(current, []))
     return out
-
-
-def cache_dir() -> Path:
-    """Where armfilter keeps generated files: $ARMFILTER_CACHE or ~/.cache/armfilter."""
-    path = Path(os.environ.get("ARMFILTER_CACHE", Path.home() / ".cache" / "armfilter"))
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 BUILTIN_ROBOTS.update(panda=panda, xarm7=xarm7)

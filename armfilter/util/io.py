@@ -10,6 +10,13 @@ from pathlib import Path
 from armfilter.errors import ArmfilterError
 
 
+def cache_dir() -> Path:
+    """Where armfilter keeps generated files: $ARMFILTER_CACHE or ~/.cache/armfilter."""
+    path = Path(os.environ.get("ARMFILTER_CACHE", Path.home() / ".cache" / "armfilter"))
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 class OutputPathError(ArmfilterError):
     """An output path that cannot be written."""
 

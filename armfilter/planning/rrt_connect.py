@@ -1,0 +1,225 @@
+"""RRT-Connect (Kuffner and LaValle, ICRA 2000) compiled whole: sampling, nearest neighbours,
+extension and the discrete motion checks in one loop, as OMPL's RRTConnect runs it, with the
+exact checker's bounds deciding each state without pybullet.
+
+A state is taken as free only when the box and convex-hull bounds prove every pair apart
+(armfilter.exact.certifier.touching finds no pair to measure); a state they cannot clear (a
+pair within a fraction of a millimetre of contact, about 4% of uniform states on MotionBenchMaker
+scenes) is taken as colliding. The search is therefore conservative: every state it accepts is
+free for pybullet too. What it cannot see, the stretches between the states it checks, is the
+exact gate's to certify (planners.plan).
+
+The search resumes: ConnectSearch.run(iterations) goes on from where the last call stopped, so
+the caller (an OMPL planner's solve) can ask its termination condition between calls.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from armfilter.exact.certifier import touching
+
+TRAPPED, ADVANCED, REACHED = 0, 1, 2
+"""What one extension of a tree did (OMPL's RRTConnect::GrowState)."""
+
+RUNNING, SOLVED, FULL = 0, 1, 2
+"""connect's answers: the iterations ran out, the trees met, or a tree needs more room."""
+
+ITERATIONS, MOTIONS, STATES, NEXT_TREE = range(4)
+"""The counters' entries: iterations run, motions and states checked, the tree extended next
+(0: the start tree)."""
+
+
+@numba.njit(cache=True)
+def _uniform(rng) -> float:
+    """A number in [0, 1) from xorshift64* (Vigna 2016); the state is rng[0], never zero."""
+    x = rng[0]
+    x ^= x >> np.uint64(12)
+    x ^= x << np.uint64(25)
+    x ^= x >> np.uint64(27)
+    rng[0] = x
+    return float((x * np.uint64(2685821657736338717)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@numba.njit(cache=True)
+def state_free(q, bounds) -> bool:
+    """Whether the bounds alone prove state q free (bounds: ExactChecker.state_bounds)."""
+    boxes, hulls, poses, tables, work = bounds
+    return touching(q, boxes, hulls, poses, tables, work) == 0
+
+
+@numba.njit(cache=True)
+def motion_free(a, b, segment, counters, bounds, q) -> bool:
+    """Whether the motion a -> b is free at the states OMPL's DiscreteMotionValidator checks: the
+    end b, then the interior a + i / n (b - a), i = 1..n-1, n = ceil(|b - a| / segment), in its
+    order (midpoints of ever smaller intervals, breadth first); the start is taken as valid.
+    counters: the MOTIONS and STATES entries count the work; q (dof,) is scratch."""
+    counters[MOTIONS] += 1
+    counters[STATES] += 1
+    if not state_free(b, bounds):
+        return False
+    dist = 0.0
+    for j in range(a.shape[0]):
+        dist += (b[j] - a[j]) ** 2
+    n = int(math.ceil(math.sqrt(dist) / segment))
+    if n < 2:
+        return True
+    lo, hi = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    lo[0], hi[0] = 1, n - 1
+    head, tail = 0, 1
+    while head < tail:
+        first, last = lo[head], hi[head]
+        head += 1
+        mid = (first + last) // 2
+        for j in range(a.shape[0]):
+            q[j] = a[j] + (b[j] - a[j]) * (mid / n)
+        counters[STATES] += 1
+        if not state_free(q, bounds):
+            return False
+        if first < mid:
+            lo[tail], hi[tail] = first, mid - 1
+            tail += 1
+        if last > mid:
+            lo[tail], hi[tail] = mid + 1, last
+            tail += 1
+    return True
+
+
+@numba.njit(cache=True)
+def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, q):
+    """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
+    (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not."""
+    best, nearest = np.inf, 0
+    for i in range(size[t]):
+        d = 0.0
+        for j in range(target.shape[0]):
+            d += (nodes[t, i, j] - target[j]) ** 2
+        if d < best:
+            best, nearest = d, i
+    d = math.sqrt(best)
+    k = size[t]
+    new = nodes[t, k]
+    if d > max_distance:
+        f = max_distance / d
+        for j in range(target.shape[0]):
+            new[j] = nodes[t, nearest, j] + f * (target[j] - nodes[t, nearest, j])
+        status = ADVANCED
+    else:
+        new[:] = target
+        status = REACHED
+    if not motion_free(nodes[t, nearest], new, segment, counters, bounds, q):
+        return TRAPPED, -1
+    parent[t, k] = nearest
+    size[t] = k + 1
+    return status, k
+
+
+@numba.njit(cache=True)
+def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
+            bounds) -> int:
+    """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
+    start tree, 1 the goal tree): sample, extend one tree towards the sample, then the other
+    towards the new node for as long as it advances. SOLVED: link[0], link[1] are the nodes
+    where the trees met (the same state); FULL: fewer than `room` free slots are left in a tree
+    (an iteration adds at most that many nodes)."""
+    dof = lower.shape[0]
+    target, q = np.empty(dof), np.empty(dof)
+    for _ in range(iterations):
+        if max(size[0], size[1]) + room > nodes.shape[1]:
+            return FULL
+        t = counters[NEXT_TREE]
+        counters[NEXT_TREE] = 1 - t
+        counters[ITERATIONS] += 1
+        for j in range(dof):
+            target[j] = lower[j] + _uniform(rng) * (upper[j] - lower[j])
+        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, q)
+        if status == TRAPPED:
+            continue
+        target[:] = nodes[t, added]
+        status, last = ADVANCED, -1
+        while status == ADVANCED:
+            status, last = _grow(1 - t, target, nodes, parent, size, max_distance, segment, counters, bounds, q)
+        if status == REACHED:
+            link[t], link[1 - t] = added, last
+            return SOLVED
+    return RUNNING
+
+
+class ConnectSearch:
+    """One RRT-Connect search from start to goal in the box [lower, upper], resumable.
+
+    max_distance: the range of an extension (radians of joint-space distance); segment: the
+    longest joint-space distance between two checked states of a motion (OMPL's
+    getLongestValidSegmentLength); seed: the search's own random numbers. The start and goal
+    are taken as valid (the caller checks them).
+    """
+
+    def __init__(self, start, goal, lower, upper, max_distance: float, segment: float, seed: int,
+                 capacity: int = 1024):
+        self.lower, self.upper = (np.ascontiguousarray(v, dtype=np.float64) for v in (lower, upper))
+        dof = len(self.lower)
+        self.max_distance, self.segment = float(max_distance), float(segment)
+        self.room = int(math.ceil(float(np.linalg.norm(self.upper - self.lower)) / self.max_distance)) + 2
+        self.nodes = np.empty((2, max(capacity, 2 * self.room), dof))
+        self.nodes[0, 0], self.nodes[1, 0] = start, goal
+        self.parent = np.full((2, self.nodes.shape[1]), -1, dtype=np.int64)
+        self.size = np.ones(2, dtype=np.int64)
+        self.counters = np.zeros(4, dtype=np.int64)
+        self.rng = np.random.SeedSequence([seed, 0x5eed]).generate_state(1, np.uint64) | np.uint64(1)
+        self.link = np.full(2, -1, dtype=np.int64)
+        self.solved = False
+
+    @property
+    def motions(self) -> int:
+        return int(self.counters[MOTIONS])
+
+    @property
+    def states(self) -> int:
+        return int(self.counters[STATES])
+
+    @property
+    def iterations(self) -> int:
+        return int(self.counters[ITERATIONS])
+
+    @property
+    def vertices(self) -> int:
+        return int(self.size.sum())
+
+    def run(self, iterations: int, bounds: tuple) -> bool:
+        """Up to `iterations` more iterations with the state check's compiled arguments `bounds`
+        (ExactChecker.state_bounds); True once the trees have met."""
+        while not self.solved:
+            status = connect(self.nodes, self.parent, self.size, self.counters, self.rng, self.link, self.lower,
+                             self.upper, self.max_distance, self.segment, self.room, iterations, bounds)
+            if status == FULL:
+                self._grow_capacity()
+                continue
+            self.solved = status == SOLVED
+            break
+        return self.solved
+
+    def _grow_capacity(self) -> None:
+        n = self.nodes.shape[1]
+        nodes = np.empty((2, 2 * n, self.nodes.shape[2]))
+        nodes[:, :n] = self.nodes
+        parent = np.full((2, 2 * n), -1, dtype=np.int64)
+        parent[:, :n] = self.parent
+        self.nodes, self.parent = nodes, parent
+
+    def path(self) -> np.ndarray:
+        """(K, dof) waypoints from start to goal through the nodes where the trees met."""
+        if not self.solved:
+            raise RuntimeError("the search has not found a path")
+        out = []
+        k = int(self.link[0])
+        while k >= 0:
+            out.append(self.nodes[0, k])
+            k = int(self.parent[0, k])
+        out.reverse()
+        k = int(self.parent[1, self.link[1]])  # link[1] holds link[0]'s state
+        while k >= 0:
+            out.append(self.nodes[1, k])
+            k = int(self.parent[1, k])
+        return np.array(out)

@@ -1,0 +1,80 @@
+"""CompiledRRTConnect: an OMPL planner whose whole RRT-Connect loop runs compiled
+(armfilter.planning.ConnectSearch), checking states with the exact checker's bounds and no
+Python callback per state, motion or sample."""
+from __future__ import annotations
+
+from armfilter.errors import ArmfilterError
+from armfilter.exact import ExactChecker
+from armfilter.planning import ConnectSearch
+
+from .clock import SearchClock
+from .config import DEFAULT_RANGE
+from .ompl_compat import ob, og, read_state, write_state
+
+ITERATIONS_PER_CALL = 16
+"""RRT-Connect iterations per compiled call between two looks at the termination condition
+(about 0.1-1 ms of search on MotionBenchMaker problems, 2-core EPYC): a timeout or a Python stop
+condition ends the search within that."""
+
+
+class CompiledRRTConnect(ob.Planner):
+    """OMPL's RRT-Connect (same extensions, range and motion-check states as og.RRTConnect with a
+    DiscreteMotionValidator at the space's longest valid segment), compiled whole. A state is
+    free when `checker`'s box and hull bounds prove it (conservative: a state within a fraction
+    of a millimetre of contact counts as colliding, and no pybullet query is made). The space
+    must be a RealVectorStateSpace of the robot's joints and the goal one state (a GoalState).
+    The random numbers are the planner's own, from `seed`; `clock` counts its motion and state
+    checks (planners.clock). solve() resumes the search until the trees meet; clear() starts
+    over."""
+
+    def __init__(self, si, checker: ExactChecker, range: float = DEFAULT_RANGE, seed: int = 0,
+                 clock: SearchClock | None = None):
+        super().__init__(si, "CompiledRRTConnect")
+        self.checker, self.range, self.seed = checker, float(range), int(seed)
+        self.clock = clock or SearchClock()
+        self._dof = checker.robot.dof
+        self.search: ConnectSearch | None = None
+        """The search of the current query (None until solve)."""
+
+    def _start_search(self) -> ConnectSearch:
+        si = self.getSpaceInformation()
+        space = si.getStateSpace()
+        if space.getDimension() != self._dof or not isinstance(space, ob.RealVectorStateSpace):
+            raise ArmfilterError(f"CompiledRRTConnect plans in a RealVectorStateSpace of {self._dof} joints")
+        goal = self.getProblemDefinition().getGoal()
+        if not hasattr(goal, "getState"):
+            raise ArmfilterError("CompiledRRTConnect needs one goal state (ob.GoalState)")
+        start = self.getPlannerInputStates().nextStart()
+        if start is None:
+            raise ArmfilterError("CompiledRRTConnect: the problem has no valid start state")
+        bounds = space.getBounds()
+        lower = [bounds.low[i] for i in range(self._dof)]
+        upper = [bounds.high[i] for i in range(self._dof)]
+        return ConnectSearch(read_state(start, self._dof), read_state(goal.getState(), self._dof), lower, upper,
+                             self.range, space.getLongestValidSegmentLength(), self.seed)
+
+    def solve(self, ptc):
+        if self.search is None:
+            self.search = self._start_search()
+        search = self.search
+        motions, states = search.motions, search.states
+        solved = search.solved
+        while not solved and not ptc():
+            solved = search.run(ITERATIONS_PER_CALL, self.checker.state_bounds)
+        self.clock.calls["motions"] += search.motions - motions
+        self.clock.calls["states"] += search.states - states
+        if not solved:
+            return ob.PlannerStatus(ob.PlannerStatus.TIMEOUT)
+        si = self.getSpaceInformation()
+        path = og.PathGeometric(si)
+        state = si.allocState()
+        for q in search.path():
+            write_state(state, q)
+            path.append(state)
+        si.freeState(state)
+        self.getProblemDefinition().addSolutionPath(path, False, 0.0, self.getName())
+        return ob.PlannerStatus(ob.PlannerStatus.EXACT_SOLUTION)
+
+    def clear(self):
+        super().clear()
+        self.search = None

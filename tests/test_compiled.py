@@ -1,0 +1,148 @@
+"""The compiled RRT-Connect (armfilter.planning, planners.compiled) against independent
+references: pybullet's closest points for its states, OMPL's DiscreteMotionValidator for its
+motions, the exact gate and a 0.001 rad re-check for its paths."""
+import numpy as np
+import pytest
+from conftest import closest_point_depths, mbm_dir
+
+from armfilter.errors import ArmfilterError
+from armfilter.exact import ExactChecker
+from armfilter.exact.paths import densify
+from armfilter.planning import ConnectSearch
+from armfilter.planning.rrt_connect import motion_free, state_free
+from armfilter.scenes import Scene, read_request, read_scene
+from planners import MODES, make_setup, plan
+from planners import ompl_compat as oc
+from planners.compiled import ITERATIONS_PER_CALL, CompiledRRTConnect
+from planners.config import SearchConfig
+from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
+
+MBM = mbm_dir()
+FAMILIES = sorted(p.name for p in MBM.iterdir() if p.is_dir()) if MBM else []
+
+
+def scenes(robot):
+    out = [Scene.random(3)]
+    if MBM is not None:
+        out.append(read_scene(MBM / "bookshelf_small" / "scene0002.yaml"))
+    return out
+
+
+def test_a_state_the_search_accepts_is_free_for_pybullet(any_robot):
+    """Conservative: no state the bounds call free penetrates by pybullet's closest points;
+    and the states it gives up (within a fraction of a millimetre of contact) are few."""
+    rng = np.random.default_rng(4)
+    for scene in scenes(any_robot):
+        checker = ExactChecker(any_robot, scene)
+        q = any_robot.sample(400, rng)
+        free = np.array([state_free(x, checker.state_bounds) for x in q])
+        reference = closest_point_depths(checker.world, any_robot, q).max(axis=1) <= 0
+        assert not (free & ~reference).any()
+        assert 0.2 * len(q) < free.sum() and free.sum() >= 0.95 * reference.sum()
+        many = any_robot.sample(3000, rng)
+        valid = checker.is_valid(many)
+        free = np.array([state_free(x, checker.state_bounds) for x in many])
+        assert not (free & ~valid).any() and free.sum() >= 0.98 * valid.sum()
+
+
+def test_motion_checks_agree_with_ompls_discrete_validator(panda):
+    """The compiled motion check tests OMPL's states: a motion it accepts, OMPL's own
+    DiscreteMotionValidator with the exact checker accepts too, and they rarely differ."""
+    from ompl import base as ob
+
+    scene = Scene.random(5)
+    checker = ExactChecker(panda, scene)
+    rng = np.random.default_rng(2)
+    a = panda.sample(600, rng)
+    a = a[checker.is_valid(a)][:150]
+    b = np.clip(a + rng.uniform(-0.8, 0.8, size=a.shape), panda.lower, panda.upper)
+    setup = make_setup(panda, scene, a[0], a[1], "exact", checker=checker, search=SearchConfig(search_check="batch"))
+    si, space = setup.getSpaceInformation(), setup.getStateSpace()
+    theirs = ob.DiscreteMotionValidator(si)
+    segment = space.getLongestValidSegmentLength()
+    counters, scratch = np.zeros(4, dtype=np.int64), np.empty(panda.dof)
+    ours = [motion_free(x, y, segment, counters, checker.state_bounds, scratch) for x, y in zip(a, b)]
+    starts, ends = [oc.new_state(space, x) for x in a], [oc.new_state(space, y) for y in b]  # kept alive
+    ompl = [theirs.checkMotion(x(), y()) for x, y in zip(starts, ends)]
+    assert not any(o and not t for o, t in zip(ours, ompl))
+    assert sum(o == t for o, t in zip(ours, ompl)) >= 0.95 * len(a)
+    assert 10 <= sum(ompl) <= len(a) - 10, "the sample must hold both free and colliding motions"
+
+
+def test_the_search_resumes_and_repeats(panda):
+    """Run in steps of one iteration or in one call, a seed grows the same trees; another seed
+    grows others."""
+    checker = ExactChecker(panda, DEMO_SCENE)
+    space = oc.make_space(panda.lower, panda.upper)
+    space.setup()
+    segment = space.getLongestValidSegmentLength()
+
+    def search(seed, step):
+        s = ConnectSearch(DEMO_START, DEMO_GOAL, panda.lower, panda.upper, 1.0, segment, seed, capacity=4)
+        while not s.run(step, checker.state_bounds):
+            pass
+        return s
+
+    one, steps, other = search(1, 10**6), search(1, 1), search(2, 10**6)
+    assert np.array_equal(one.path(), steps.path()) and one.motions == steps.motions and one.states == steps.states
+    assert not np.array_equal(one.path(), other.path())
+    path = one.path()
+    assert np.array_equal(path[0], DEMO_START) and np.array_equal(path[-1], DEMO_GOAL)
+    assert (np.linalg.norm(np.diff(path, axis=0), axis=1) <= 1.0 + 1e-9).all()  # the range
+    assert one.vertices > 4, "the trees outgrew their first capacity"
+
+
+@pytest.mark.parametrize("family", FAMILIES or ["random"])
+def test_compiled_plans_pass_ompls_validator_the_gate_and_a_dense_recheck(panda, family):
+    """The exact mode's default search: its path before the gate passes OMPL's own motion
+    validator (with the exact checker); plan's path is certified, and no state on it 0.001 rad
+    apart penetrates (depths: pybullet's closest points)."""
+    from ompl import base as ob
+
+    if family == "random":
+        scene, start, goal = DEMO_SCENE, DEMO_START, DEMO_GOAL
+    else:
+        scene = read_scene(MBM / family / "scene0003.yaml")
+        request = read_request(MBM / family / "request0003.yaml", panda.joint_names)
+        start, goal = request.start, request.goal
+    checker = ExactChecker(panda, scene)
+    setup = make_setup(panda, scene, start, goal, "exact", checker=checker, search=SearchConfig(seed=2))
+    assert isinstance(setup.armfilter.planner, CompiledRRTConnect)
+    assert oc.solve(setup, 20.0)
+    si = setup.getSpaceInformation()
+    validator = ob.DiscreteMotionValidator(si)
+    path = setup.getSolutionPath()
+    assert all(validator.checkMotion(path.getState(i), path.getState(i + 1)) for i in range(path.getStateCount() - 1))
+    result = plan(panda, scene, start, goal, mode="exact", checker=checker, search=SearchConfig(seed=2), timeout=20)
+    assert result.solved and result.dense_check.valid and result.dense_check.guarantee == "continuous"
+    assert np.allclose(result.path[0], start) and np.allclose(result.path[-1], goal)
+    assert checker.depths(densify(result.path, 0.001), check_limits=False).max() <= 0
+    stats = result.search
+    assert stats.motions > 0 and stats.states >= stats.motions and stats.samples == 0
+    assert stats.tree_vertices >= 2
+
+
+def test_a_stop_condition_ends_the_search(panda):
+    """solve_until's condition is asked between compiled calls of a few iterations each."""
+    scene, start, goal = DEMO_SCENE, DEMO_START, DEMO_GOAL
+    if MBM is not None:  # a long search (thousands of iterations)
+        scene = read_scene(MBM / "bookshelf_tall" / "scene0002.yaml")
+        request = read_request(MBM / "bookshelf_tall" / "request0002.yaml", panda.joint_names)
+        start, goal = request.start, request.goal
+    setup = make_setup(panda, scene, start, goal, "exact", search=SearchConfig(seed=1))
+    planner = setup.armfilter.planner
+    solved = oc.solve_until(setup, lambda: planner.search is not None and planner.search.iterations >= 5)
+    if not solved:
+        assert 5 <= planner.search.iterations < 5 + ITERATIONS_PER_CALL
+    assert setup.armfilter.clock.calls["motions"] == planner.search.motions
+
+
+def test_compiled_is_refused_where_it_cannot_run(panda):
+    for search, mode in [(SearchConfig(search_check="compiled", planner="PRM"), "exact"),
+                         (SearchConfig(search_check="compiled"), "lazy"),
+                         (SearchConfig(search_check="compiled"), "exact-default")]:
+        with pytest.raises(ArmfilterError, match="search_check 'compiled'"):
+            make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode, search=search)
+    assert SearchConfig().motion_check(MODES["exact"]) == "compiled"
+    assert SearchConfig(planner="PRM").motion_check(MODES["exact"]) == "batch"
+    assert SearchConfig().motion_check(MODES["prefilter"]) == "batch"
