@@ -23,9 +23,10 @@ class CompiledRRTConnect(ob.Planner):
     free when `checker`'s box and hull bounds prove it (conservative: a state within a fraction
     of a millimetre of contact counts as colliding, and no pybullet query is made). The space
     must be a RealVectorStateSpace of the robot's joints and the goal one state (a GoalState).
-    The random numbers are the planner's own, from `seed`; `clock` counts its motion and state
-    checks (planners.clock). solve() resumes the search until the trees meet; clear() starts
-    over."""
+    The random numbers are the planner's own, from `seed` and the number of searches started
+    before (so the runs of an ompl.tools.Benchmark, which clears the planner between them,
+    differ, and repeat as a whole); `clock` counts its motion and state checks
+    (planners.clock). solve() resumes the search until the trees meet; clear() starts over."""
 
     def __init__(self, si, checker: ExactChecker, range: float = DEFAULT_RANGE, seed: int = 0,
                  clock: SearchClock | None = None):
@@ -35,6 +36,8 @@ class CompiledRRTConnect(ob.Planner):
         self._dof = checker.robot.dof
         self.search: ConnectSearch | None = None
         """The search of the current query (None until solve)."""
+        self.searches = 0
+        """Searches started so far (each clear() and new solve starts one)."""
 
     def _start_search(self) -> ConnectSearch:
         si = self.getSpaceInformation()
@@ -50,8 +53,9 @@ class CompiledRRTConnect(ob.Planner):
         bounds = space.getBounds()
         lower = [bounds.low[i] for i in range(self._dof)]
         upper = [bounds.high[i] for i in range(self._dof)]
+        self.searches += 1
         return ConnectSearch(read_state(start, self._dof), read_state(goal.getState(), self._dof), lower, upper,
-                             self.range, space.getLongestValidSegmentLength(), self.seed)
+                             self.range, space.getLongestValidSegmentLength(), (self.seed, self.searches - 1))
 
     def solve(self, ptc):
         if self.search is None:

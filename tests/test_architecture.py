@@ -1,5 +1,5 @@
 """The import graph is the architecture: no module imports another that (through others) imports
-it back, the subpackages form layers (robots and scenes, then exact, network, data, training),
+it back, the subpackages form layers (robots and scenes, then exact, planning and network, data, training),
 and the library never imports the OMPL glue or the experiments."""
 import ast
 

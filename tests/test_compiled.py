@@ -122,6 +122,23 @@ def test_compiled_plans_pass_ompls_validator_the_gate_and_a_dense_recheck(panda,
     assert stats.tree_vertices >= 2
 
 
+def test_a_cleared_planner_searches_anew_and_the_sequence_repeats(panda):
+    """OMPL's Benchmark clears the planner between runs: each run is another search, and a new
+    setup with the same seed repeats the same runs."""
+    def runs():
+        setup = make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, "exact", search=SearchConfig(seed=3))
+        out = []
+        for _ in range(2):
+            assert oc.solve(setup, 10.0)
+            out.append(np.array(oc.path_states(setup.getSolutionPath(), panda.dof)))
+            setup.clear()
+        return out
+
+    first, again = runs(), runs()
+    assert not np.array_equal(first[0], first[1])
+    assert all(np.array_equal(x, y) for x, y in zip(first, again))
+
+
 def test_a_stop_condition_ends_the_search(panda):
     """solve_until's condition is asked between compiled calls of a few iterations each."""
     scene, start, goal = DEMO_SCENE, DEMO_START, DEMO_GOAL

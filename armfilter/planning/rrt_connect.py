@@ -152,11 +152,11 @@ class ConnectSearch:
 
     max_distance: the range of an extension (radians of joint-space distance); segment: the
     longest joint-space distance between two checked states of a motion (OMPL's
-    getLongestValidSegmentLength); seed: the search's own random numbers. The start and goal
-    are taken as valid (the caller checks them).
+    getLongestValidSegmentLength); seed (an int or a sequence of ints): the search's own random
+    numbers. The start and goal are taken as valid (the caller checks them).
     """
 
-    def __init__(self, start, goal, lower, upper, max_distance: float, segment: float, seed: int,
+    def __init__(self, start, goal, lower, upper, max_distance: float, segment: float, seed,
                  capacity: int = 1024):
         self.lower, self.upper = (np.ascontiguousarray(v, dtype=np.float64) for v in (lower, upper))
         dof = len(self.lower)
@@ -167,7 +167,8 @@ class ConnectSearch:
         self.parent = np.full((2, self.nodes.shape[1]), -1, dtype=np.int64)
         self.size = np.ones(2, dtype=np.int64)
         self.counters = np.zeros(4, dtype=np.int64)
-        self.rng = np.random.SeedSequence([seed, 0x5eed]).generate_state(1, np.uint64) | np.uint64(1)
+        entropy = [int(seed)] if np.ndim(seed) == 0 else [int(v) for v in seed]
+        self.rng = np.random.SeedSequence(entropy + [0x5eed]).generate_state(1, np.uint64) | np.uint64(1)
         self.link = np.full(2, -1, dtype=np.int64)
         self.solved = False
 
