@@ -168,7 +168,7 @@ def search_summary(runs: list[dict], modes: list[str]) -> dict:
 
 def search_markdown(summary: dict, modes: list[str]) -> str:
     lines = [f"| family | mode | solved runs | motions checked (mean / median) | vs {BASELINE} | samples | tree | "
-             "search s: motions / states / samples / OMPL / gate (of which predictions) |", "|" + "---|" * 8]
+             "mean s: setup / motions / states / samples / OMPL / gate (of which predictions) |", "|" + "---|" * 8]
     for family, table in summary.items():
         for mode in modes:
             e = table.get(mode)
@@ -178,7 +178,8 @@ def search_markdown(summary: dict, modes: list[str]) -> str:
             ratio = f"{e['motions_vs_baseline_mean']:.2f}x" if "motions_vs_baseline_mean" in e else ""
             lines.append(f"| {family} | {mode} | {e['solved_runs']} | {e['motions']['mean']:.0f} / "
                          f"{e['motions']['median']:.0f} | {ratio} | {e['samples']['mean']:.0f} | "
-                         f"{e['tree_vertices']['mean'] if e['tree_vertices'] else float('nan'):.0f} | {t['motions']:.3f} / {t['states']:.3f} / {t['samples']:.3f} / "
+                         f"{e['tree_vertices']['mean'] if e['tree_vertices'] else float('nan'):.0f} | {t['setup']:.4f} / "
+                         f"{t['motions']:.3f} / {t['states']:.3f} / {t['samples']:.3f} / "
                          f"{t['ompl']:.3f} / {t['gate']:.3f} ({t['predictions']:.3f}) |")
     return "\n".join(lines) + "\n"
 

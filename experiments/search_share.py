@@ -2,8 +2,10 @@
 
     python -m experiments.search_share --ids 1-10 --seeds 3 --out share
 
-Each run is `plan(mode="exact")` taken apart by its SearchStats: the search (OMPL's RRT-Connect
-with the exact state and motion checks, each call timed), then the exact gate with its repairs. A network
+Each run is `plan(mode="exact", search_check="batch")` taken apart by its SearchStats: the
+setup, the search (OMPL's RRT-Connect with the exact state and motion checks, each call timed;
+the default compiled search has no callbacks to take apart), then the exact gate with its
+repairs. A network
 that answered every search check for free, and always right, would leave the same tree, the
 same path and the same gate, so a run's time could fall at most to its time minus its search
 checks; the ratio of the two is the bound printed per family (median, mean and p95 taken over
@@ -33,11 +35,12 @@ def run(robot, scene, start, goal, checker, seed: int, timeout: float) -> dict:
     """One exact-mode plan, its time split into search checks (state and motion checks, from
     PlanResult.search), gate and the rest."""
     checker.forget()
-    r = plan(robot, scene, start, goal, mode="exact", search=SearchConfig(seed=seed), timeout=timeout, checker=checker)
+    r = plan(robot, scene, start, goal, mode="exact", search=SearchConfig(seed=seed, search_check="batch"),
+             timeout=timeout, checker=checker)
     t = r.search.seconds
     checks_s = t["motions"] + t["states"]
     return {"solved": r.solved, "seconds": r.planning_seconds, "gate_s": t["gate"], "search_checks_s": checks_s,
-            "search_checks": r.search.motions + r.search.states, "rest_s": t["search"] - checks_s,
+            "search_checks": r.search.motions + r.search.states, "rest_s": t["setup"] + t["search"] - checks_s,
             "exact_checks": r.exact_checks}
 
 

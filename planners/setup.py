@@ -187,7 +187,9 @@ class PlanResult:
     path: np.ndarray | None
     """(K, dof) waypoints from start to goal, or None."""
     planning_seconds: float
-    """Search, dense re-check and repairs: the time to a path that passed the dense check."""
+    """The setup (make_setup: input checks, OMPL's objects), search, the gate and repairs: the
+    time from the call to a path that passed the gate (a plain-OMPL run's report-only check is
+    not in it)."""
     exact_checks: int
     network_states: int
     network_seconds: float
@@ -225,9 +227,9 @@ class SearchStats:
     cannot report them safely: planners.ompl_compat.NO_PLANNER_DATA)."""
     predictions: int
     seconds: dict
-    """search (OMPL's solve, all of it), motions, states, samples (the callbacks), predictions
-    (network and features, within those), ompl (search minus callbacks: the planner and the
-    glue), gate (exact gate and repairs)."""
+    """setup (make_setup), search (OMPL's solve, all of it), motions, states, samples (the
+    callbacks), predictions (network and features, within those), ompl (search minus callbacks:
+    the planner and the glue; all of the compiled search), gate (exact gate and repairs)."""
 
 
 def _passing_search_check(guarantee: str) -> str:
@@ -334,13 +336,14 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
             and 0 < timeout < float("inf")):
         raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
     oc.quiet()
+    t0 = time.perf_counter()
+    checks0 = checker.checks if checker is not None else 0
     setup = make_setup(robot, scene, start, goal, mode, search, prefilter=prefilter, checker=checker)
     ctx = setup.armfilter
     kind, guarantee, seed = ctx.mode, search.guarantee, search.seed
-    checks0 = ctx.checker.checks
     pf = ctx.prefilter
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
-    t0 = time.perf_counter()
+    searching = time.perf_counter()
     network_used = False
     clock0 = ctx.clock.snapshot()
     if kind.network:
@@ -353,7 +356,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     elif solved and network_used and kind.lazy:  # one cheap shortcut pass, with network motion checks
         oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
     searched = time.perf_counter()
-    search_stats = _search_stats(setup, clock0, searched - t0, net0)
+    search_stats = _search_stats(setup, clock0, searched - searching, net0)
     path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
     repaired, dense, fell_back = 0, None, False
     if solved and kind.gate:
@@ -383,7 +386,8 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
         path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
         fell_back=fell_back, mode=mode, planner=search.planner,
-        search=replace(search_stats, seconds={**search_stats.seconds, "gate": seconds - (searched - t0)}))
+        search=replace(search_stats, seconds={**search_stats.seconds, "setup": searching - t0,
+                                              "gate": t0 + seconds - searched}))
 
 
 def _tree_vertices(setup) -> int | None:
@@ -394,8 +398,8 @@ def _tree_vertices(setup) -> int | None:
 
 
 def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0: tuple[int, float]) -> SearchStats:
-    """SearchStats of the solve that just ended (clock counts since `before`; gate time 0 until
-    plan adds it)."""
+    """SearchStats of the solve that just ended (clock counts since `before`; setup and gate
+    times 0 until plan adds them)."""
     ctx = setup.armfilter
     seconds0, calls0 = before
     spent = {k: ctx.clock.seconds[k] - seconds0[k] for k in KINDS}
@@ -407,4 +411,4 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
         predictions=(pf.predicted - net0[0]) if pf else 0,
         seconds={"search": search_seconds, **spent,
                  "predictions": (pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
-                 "ompl": search_seconds - sum(spent.values()), "gate": 0.0})
+                 "ompl": search_seconds - sum(spent.values()), "setup": 0.0, "gate": 0.0})

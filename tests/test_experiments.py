@@ -155,7 +155,7 @@ def test_plan_benchmark_resumes_and_splits(tmp_path, capsys):
 
 @pytest.mark.skipif(mbm_dir() is None, reason="MotionBenchMaker problems not found")
 def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
-    """The timed run is plan(mode="exact"): the same exact checks, search and gate; its parts add up."""
+    """The timed run is plan(mode="exact", search_check="batch"): the same exact checks, search and gate; its parts add up."""
     import planners
     from armfilter import Robot
     from armfilter.exact import ExactChecker
@@ -165,7 +165,7 @@ def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
     with ExactChecker(robot, scene) as checker:
         timed = search_share.run(robot, scene, start, goal, checker, seed=2, timeout=20)
         checker.forget()
-        result = planners.plan(robot, scene, start, goal, mode="exact", timeout=20, checker=checker, search=SearchConfig(seed=2))
+        result = planners.plan(robot, scene, start, goal, mode="exact", timeout=20, checker=checker, search=SearchConfig(seed=2, search_check="batch"))
     assert timed["solved"] and result.solved and timed["exact_checks"] == result.exact_checks
     assert timed["search_checks"] > 0 and 0 < timed["search_checks_s"] < timed["seconds"]
     assert timed["gate_s"] + timed["search_checks_s"] + timed["rest_s"] == pytest.approx(timed["seconds"])

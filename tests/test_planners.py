@@ -488,7 +488,8 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     assert a.motions > 0 and a.tree_vertices >= 2 and a.predictions == 0 and b.predictions == 0
     parts = a.seconds
     assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
-    assert 0 < parts["search"] + parts["gate"] <= exact.planning_seconds + 1e-9
+    assert parts["setup"] > 0 and parts["search"] > 0 and parts["gate"] > 0
+    assert parts["setup"] + parts["search"] + parts["gate"] == pytest.approx(exact.planning_seconds, rel=0.02)
 
 
 def test_planners_whose_planner_data_crashes_ompl_are_not_asked_for_it(tmp_path):
