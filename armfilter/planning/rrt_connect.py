@@ -19,7 +19,9 @@ import math
 import numba
 import numpy as np
 
-from armfilter.exact.certifier import touching
+from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps
+from armfilter.exact.hulls import pair_bound, place_shapes, scratch
+from armfilter.exact.self_tables import table_bound
 
 TRAPPED, ADVANCED, REACHED = 0, 1, 2
 """What one extension of a tree did (OMPL's RRTConnect::GrowState)."""
@@ -44,21 +46,47 @@ def _uniform(rng) -> float:
 
 
 @numba.njit(cache=True)
-def state_free(q, bounds) -> bool:
-    """Whether the bounds alone prove state q free (bounds: ExactChecker.state_bounds)."""
+def state_free(q, bounds, hint) -> bool:
+    """Whether the bounds alone prove state q free (bounds: ExactChecker.state_bounds): the
+    answer of armfilter.exact.certifier.touching(...) == 0, pair by pair, each pair's bounds
+    cheapest first (bounding spheres, boxes, self table, hulls), ending at the first pair they
+    do not clear. hint[0], the pair that ended the last such check, is tried first: consecutive
+    states of a motion, and of a search, mostly collide on the same pair."""
     boxes, hulls, poses, tables, work = bounds
-    return touching(q, boxes, hulls, poses, tables, work) == 0
+    gaps, _, _, _, _, _, pos, rot, centre = work
+    frame, cs, rs = poses
+    place_bodies(q, boxes, pos, rot, centre)
+    sphere_gaps(boxes, centre, gaps)
+    rel, absr, t = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    placed, tmp = False, scratch()
+    n = gaps.shape[0]
+    first = hint[0] if hint[0] < n else 0
+    for k in range(-1, n):
+        p = first if k < 0 else k
+        if (k >= 0 and p == first) or gaps[p] > 0.0:
+            continue
+        if box_gap(p, boxes, rot, centre, rel, absr, t) > 0.0 or table_bound(p, q, tables) > 0.0:
+            continue
+        if not placed:
+            place_shapes(frame, pos, rot, cs, rs)
+            placed = True
+        if pair_bound(p, 0.0, 0.0, hulls, cs, rs, tmp) > 0.0:
+            continue
+        hint[0] = p
+        return False
+    return True
 
 
 @numba.njit(cache=True)
-def motion_free(a, b, segment, counters, bounds, q) -> bool:
+def motion_free(a, b, segment, counters, bounds, hint, q) -> bool:
     """Whether the motion a -> b is free at the states OMPL's DiscreteMotionValidator checks: the
     end b, then the interior a + i / n (b - a), i = 1..n-1, n = ceil(|b - a| / segment), in its
     order (midpoints of ever smaller intervals, breadth first); the start is taken as valid.
-    counters: the MOTIONS and STATES entries count the work; q (dof,) is scratch."""
+    counters: the MOTIONS and STATES entries count the work; hint: state_free's; q (dof,) is
+    scratch."""
     counters[MOTIONS] += 1
     counters[STATES] += 1
-    if not state_free(b, bounds):
+    if not state_free(b, bounds, hint):
         return False
     dist = 0.0
     for j in range(a.shape[0]):
@@ -76,7 +104,7 @@ def motion_free(a, b, segment, counters, bounds, q) -> bool:
         for j in range(a.shape[0]):
             q[j] = a[j] + (b[j] - a[j]) * (mid / n)
         counters[STATES] += 1
-        if not state_free(q, bounds):
+        if not state_free(q, bounds, hint):
             return False
         if first < mid:
             lo[tail], hi[tail] = first, mid - 1
@@ -88,7 +116,7 @@ def motion_free(a, b, segment, counters, bounds, q) -> bool:
 
 
 @numba.njit(cache=True)
-def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, q):
+def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, q):
     """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
     (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not."""
     best, nearest = np.inf, 0
@@ -109,7 +137,7 @@ def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bound
     else:
         new[:] = target
         status = REACHED
-    if not motion_free(nodes[t, nearest], new, segment, counters, bounds, q):
+    if not motion_free(nodes[t, nearest], new, segment, counters, bounds, hint, q):
         return TRAPPED, -1
     parent[t, k] = nearest
     size[t] = k + 1
@@ -118,7 +146,7 @@ def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bound
 
 @numba.njit(cache=True)
 def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
-            bounds) -> int:
+            bounds, hint) -> int:
     """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
     start tree, 1 the goal tree): sample, extend one tree towards the sample, then the other
     towards the new node for as long as it advances. SOLVED: link[0], link[1] are the nodes
@@ -134,13 +162,14 @@ def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance
         counters[ITERATIONS] += 1
         for j in range(dof):
             target[j] = lower[j] + _uniform(rng) * (upper[j] - lower[j])
-        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, q)
+        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, q)
         if status == TRAPPED:
             continue
         target[:] = nodes[t, added]
         status, last = ADVANCED, -1
         while status == ADVANCED:
-            status, last = _grow(1 - t, target, nodes, parent, size, max_distance, segment, counters, bounds, q)
+            status, last = _grow(1 - t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint,
+                                 q)
         if status == REACHED:
             link[t], link[1 - t] = added, last
             return SOLVED
@@ -170,6 +199,7 @@ class ConnectSearch:
         entropy = [int(seed)] if np.ndim(seed) == 0 else [int(v) for v in seed]
         self.rng = np.random.SeedSequence(entropy + [0x5eed]).generate_state(1, np.uint64) | np.uint64(1)
         self.link = np.full(2, -1, dtype=np.int64)
+        self.hint = np.zeros(1, dtype=np.int64)
         self.solved = False
 
     @property
@@ -193,7 +223,7 @@ class ConnectSearch:
         (ExactChecker.state_bounds); True once the trees have met."""
         while not self.solved:
             status = connect(self.nodes, self.parent, self.size, self.counters, self.rng, self.link, self.lower,
-                             self.upper, self.max_distance, self.segment, self.room, iterations, bounds)
+                             self.upper, self.max_distance, self.segment, self.room, iterations, bounds, self.hint)
             if status == FULL:
                 self._grow_capacity()
                 continue
