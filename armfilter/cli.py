@@ -45,6 +45,33 @@ def finite_float(text: str) -> float:
     return value
 
 
+def add_robot_arguments(p: argparse.ArgumentParser, builtin: bool = True) -> None:
+    """--robot NAME, or --urdf PATH with the options of armfilter.robots.from_urdf; builtin=False:
+    --urdf only, for commands whose input (a dataset, a model) names its robot, when the URDF it
+    was made from has moved."""
+    if builtin:
+        p.add_argument("--robot", default="panda", help="a built-in robot (armfilter robots lists them)")
+        p.add_argument("--urdf", help="your own arm's URDF instead of --robot")
+    else:
+        p.add_argument("--urdf", help="the robot's URDF, where the one its input records has moved (the same "
+                                      "content: its fingerprint is checked)")
+    p.add_argument("--tip-link", help="with --urdf: the last arm link (default: the child of the deepest revolute joint)")
+    p.add_argument("--joint-values", metavar="JOINT=VALUE,...", help="with --urdf: values of the non-arm joints")
+    p.add_argument("--allowed-pairs", metavar="LINK:LINK,...", help="with --urdf: link pairs that touch by design")
+
+
+def robot_from_args(args):
+    """The robot that add_robot_arguments' options name."""
+    from armfilter.robots.spec import RobotSpec
+
+    if args.urdf is None and (args.tip_link or args.joint_values or args.allowed_pairs):
+        raise ArmfilterError("--tip-link, --joint-values and --allowed-pairs go with --urdf")
+    if args.urdf is None and getattr(args, "robot", None) is None:
+        return None  # the input's own robot
+    return RobotSpec.parse(getattr(args, "robot", None), args.urdf, args.tip_link, args.joint_values,
+                           args.allowed_pairs).build()
+
+
 def cmd_robots(args) -> int:
     from armfilter.robots.builtin import MissingExtraError
     from armfilter.robots.model import Robot
@@ -81,10 +108,9 @@ def load_scene(spec: str | None, seed: int):
 
 def cmd_check(args) -> int:
     from armfilter.exact.checker import ExactChecker
-    from armfilter.robots.model import Robot
     from armfilter.util.timing import median_seconds
 
-    robot = Robot.load(args.robot)
+    robot = robot_from_args(args)
     scene = load_scene(args.scene, args.seed)
     q = robot.sample(args.states, np.random.default_rng([args.seed, 1]))
     fk_s = median_seconds(lambda: robot.fk(q))
@@ -125,9 +151,8 @@ def cmd_show_voxels(args) -> int:
     from armfilter.figures import show_voxels
     from armfilter.network.features import FeatureBuilder
     from armfilter.network.voxels import VoxelGrid
-    from armfilter.robots.model import Robot
 
-    robot = Robot.load(args.robot)
+    robot = robot_from_args(args)
     if args.body not in robot.body_names:
         raise ArmfilterError(f"unknown body {args.body!r}; {robot.name} has {', '.join(robot.body_names)}")
     b = robot.body_names.index(args.body)
@@ -151,10 +176,13 @@ def cmd_show_voxels(args) -> int:
 
 def cmd_generate(args) -> int:
     from armfilter.data.generation import PRESETS, GenerationConfig, generate, print_summary
+    from armfilter.robots.spec import RobotSpec
     from armfilter.scenes.families import parse_mix
 
     preset = PRESETS[args.preset]
-    config = GenerationConfig(args.robot, args.envs or preset["envs"], args.states or preset["states"], args.seed,
+    robot = robot_from_args(args)  # refuses a bad robot before any work
+    config = GenerationConfig(RobotSpec.from_dict(robot.source) if args.urdf else args.robot,
+                              args.envs or preset["envs"], args.states or preset["states"], args.seed,
                               scenes=parse_mix(args.scenes), clearance=args.voxel_clearance)
     try:
         manifest = generate(config, args.out, workers=args.workers, executor=args.executor)
@@ -183,7 +211,7 @@ def cmd_train(args) -> int:
     net = NetConfig(head=args.arch, grid_size=args.grid_size, spline_order=args.spline_order,
                     projection=args.widths[0], widths=tuple(args.widths))
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device)
-    info = train(args.data, args.out, net, config, resume=args.resume)
+    info = train(args.data, args.out, net, config, resume=args.resume, robot=robot_from_args(args))
     print(f"test MSE {info['test_mse']:.3e} after {len(info['log'])} epochs ({info['train_seconds']:.0f} s); "
           f"model in {Path(args.out) / 'model.pt'}")
     return 0
@@ -195,7 +223,7 @@ def cmd_evaluate(args) -> int:
     from armfilter.network.prefilter import Prefilter
     from armfilter.training.evaluate import report
 
-    prefilter = Prefilter.load(args.model, precision=args.precision)
+    prefilter = Prefilter.load(args.model, robot=robot_from_args(args), precision=args.precision)
     bodies = prefilter.robot.body_names
     results = {"model": str(args.model), "precision": prefilter.precision}
     if args.data:
@@ -258,21 +286,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("robots", help="list the built-in robots and their bodies")
     p.set_defaults(func=cmd_robots)
     p = sub.add_parser("check", help="check random states exactly in a scene and time it")
-    p.add_argument("--robot", default="panda")
+    add_robot_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="scene and state seed")
     p.add_argument("--states", type=positive_int, default=4096)
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--json", help="write the report to this JSON file")
     p.set_defaults(func=cmd_check, output_files=("json",))
     p = sub.add_parser("show-voxels", help="draw one body's voxel patch in a scene (the paper's Fig. 2) to a PNG")
-    p.add_argument("--robot", default="panda")
+    add_robot_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="scene and state seed")
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--body", default="tool")
     p.add_argument("--out", default="voxels.png")
     p.set_defaults(func=cmd_show_voxels, output_files=("out",))
     p = sub.add_parser("generate", help="generate a labelled dataset: one shard per random environment")
-    p.add_argument("--robot", default="panda")
+    add_robot_arguments(p)
     p.add_argument("--preset", choices=["small", "paper"], default="small",
                    help="small: 16 x 256; paper: 4096 environments x 2048 states")
     p.add_argument("--envs", type=positive_int, help="environments (overrides the preset)")
@@ -303,11 +331,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     p.add_argument("--arch", choices=["kan", "mlp"], default="mlp",
                    help="the head after Linear-LayerNorm-GELU: mlp (what the shipped models use) or the paper's kan")
-    p.add_argument("--widths", type=positive_int, nargs="+", default=[256, 128, 64, 8])
+    p.add_argument("--widths", type=positive_int, nargs="+", default=[256, 128, 64, 8],
+                   help="the projection and head widths; the last is set to the dataset robot's body count")
     p.add_argument("--grid-size", type=positive_int, default=4)
     p.add_argument("--spline-order", type=positive_int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
+    add_robot_arguments(p, builtin=False)
     p.set_defaults(func=cmd_train)
     p = sub.add_parser("evaluate", help="accuracy of a model: MSE, confusion matrices, threshold sweep")
     p.add_argument("--model", default="panda", help="a checkpoint, or the name of a shipped model")
@@ -321,6 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="metres: a link predicted deeper than this counts as flagged")
     p.add_argument("--precision", choices=["float32", "bfloat16"], help="default: the model's own")
     p.add_argument("--json", help="write the report here, and PNGs beside it")
+    add_robot_arguments(p, builtin=False)
     p.set_defaults(func=cmd_evaluate, output_files=("json",))
     add_plugin_commands(sub)
     for command in sub.choices.values():

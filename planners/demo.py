@@ -23,10 +23,28 @@ DEMO_MODES = ("exact-default", "exact", "prefilter", "lazy", "lazy+prefilter")
 """Every mode of planners.config.MODES."""
 
 
+def demo_problem(robot, scene: Scene, checker, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A start and goal for any robot in `scene`: of 512 uniform states, the two free ones whose
+    tool positions lie farthest apart (the Panda's own problem is DEMO_START, DEMO_GOAL)."""
+    from armfilter.errors import ArmfilterError
+
+    q = robot.sample(512, np.random.default_rng([seed, 7]))
+    q = q[checker.is_valid(q)][:128]
+    if len(q) < 2:
+        raise ArmfilterError(f"{robot.name} has fewer than 2 free states of 512 in scene {scene.name!r}")
+    tip = robot.fk(q, reference=False)[:, -1, :3]
+    far = np.linalg.norm(tip[:, None] - tip[None], axis=2)
+    i, j = np.unravel_index(int(np.argmax(far)), far.shape)
+    return q[i], q[j]
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="plan a built-in shelf problem with plain OMPL and with the plugin")
-    from armfilter.cli import positive_float, positive_int
+    from armfilter.cli import add_robot_arguments, positive_float, positive_int
 
+    add_robot_arguments(p)
+    p.add_argument("--model", help="the network for another robot than the Panda (a checkpoint); without one, "
+                                   "only the exact modes run")
     p.add_argument("--seeds", type=positive_int, default=3, help="plans per mode (the table shows medians)")
     p.add_argument("--timeout", type=positive_float, default=20.0)
     p.add_argument("--out", default="demo.png", help="PNG of the scene and each mode's path")
@@ -35,32 +53,41 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from armfilter import Robot
+    from armfilter.cli import robot_from_args
     from armfilter.exact import ExactChecker, densify
     from armfilter.figures import scene_with_paths
     from armfilter.network import Prefilter
-
-    from .config import SearchConfig
-    from .setup import plan
-
-    robot = Robot.load("panda")
-    prefilter = Prefilter.load("panda", robot=robot)
-    checker = ExactChecker(robot, DEMO_SCENE)
     from armfilter.util.machine import this_machine
 
-    print(this_machine().describe(threads=prefilter.threads, precision=prefilter.PREDICT_PRECISION))
-    print(f"Panda, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): hand from the lower to the "
-          f"upper shelf compartment; RRT-Connect, {args.seeds} seeds per mode, medians")
-    prefilter.set_scene(DEMO_SCENE)
-    print(f"network warm-up (the scene's voxel grid, once per scene, not in the times below): "
-          f"{prefilter.warm_up():.3f} s")
+    from .config import MODES, SearchConfig
+    from .setup import plan
+
+    robot = robot_from_args(args)
+    panda = robot.fingerprint == Robot.load("panda").fingerprint
+    prefilter = (Prefilter.load(args.model, robot=robot) if args.model
+                 else Prefilter.load("panda", robot=robot) if panda else None)
+    checker = ExactChecker(robot, DEMO_SCENE)
+    start, goal = (DEMO_START, DEMO_GOAL) if panda else demo_problem(robot, DEMO_SCENE, checker)
+    modes = DEMO_MODES if prefilter else tuple(m for m in DEMO_MODES if not MODES[m].network)
+    print(this_machine().describe(threads=prefilter.threads if prefilter else 1,
+                                  precision=prefilter.PREDICT_PRECISION if prefilter else None))
+    where = ("hand from the lower to the upper shelf compartment" if panda else
+             "between the two free states of 512 whose tools lie farthest apart")
+    print(f"{robot.name}, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): {where}; RRT-Connect, "
+          f"{args.seeds} seeds per mode, medians" + ("" if prefilter else "; no model: the exact modes only"))
+    if prefilter:
+        prefilter.set_scene(DEMO_SCENE)
+        print(f"network warm-up (the scene's voxel grid, once per scene, not in the times below): "
+              f"{prefilter.warm_up():.3f} s")
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")
     drawn = {}
 
     def run_once(mode: str, seed: int):
         checker.forget()  # each run pays for its own gate
-        return plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, prefilter=prefilter, checker=checker, timeout=args.timeout, search=SearchConfig(seed=seed))
+        return plan(robot, DEMO_SCENE, start, goal, mode=mode, prefilter=prefilter, checker=checker,
+                    timeout=args.timeout, search=SearchConfig(seed=seed))
 
-    for mode in DEMO_MODES:
+    for mode in modes:
         results = [run_once(mode, s) for s in range(args.seeds)]
         solved = [r for r in results if r.solved]
         valid = sum(r.dense_check.valid for r in solved)

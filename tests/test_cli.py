@@ -1,6 +1,8 @@
 import json
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -65,3 +67,105 @@ def test_show_voxels_writes_a_png(tmp_path):
     assert main(["show-voxels", "--seed", "1", "--body", "tool", "--out", str(path)]) == 0
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 20_000
     assert main(["show-voxels", "--body", "elbow", "--out", str(path)]) == 2
+
+
+def pybullet_arm(name):
+    from pathlib import Path
+
+    import pybullet_data
+
+    return str(Path(pybullet_data.getDataPath()) / name)
+
+
+@pytest.mark.parametrize("urdf, dof, bodies", [("kuka_iiwa/model.urdf", 7, 7), ("xarm/xarm6_robot.urdf", 6, 6)])
+def test_check_and_show_voxels_take_your_own_urdf(tmp_path, urdf, dof, bodies):
+    """Any arm from the command line: the report names its bodies, the figure draws one of them."""
+    path = tmp_path / "r.json"
+    assert main(["check", "--urdf", pybullet_arm(urdf), "--states", "64", "--json", str(path)]) == 0
+    report = json.loads(path.read_text())
+    assert len(report["colliding_body_fraction"]) == bodies and report["states"] == 64
+    from armfilter.robots import RobotSpec
+
+    robot = RobotSpec(urdf=pybullet_arm(urdf)).build()
+    assert robot.dof == dof and report["robot"] == robot.name
+    png = tmp_path / "v.png"
+    assert main(["show-voxels", "--urdf", pybullet_arm(urdf), "--body", robot.body_names[-1], "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_robot_options_are_checked_before_any_work(capsys, tmp_path):
+    kuka = pybullet_arm("kuka_iiwa/model.urdf")
+    assert main(["check", "--tip-link", "lbr_iiwa_link_7"]) == 2
+    assert "--tip-link, --joint-values and --allowed-pairs go with --urdf" in capsys.readouterr().err
+    assert main(["check", "--urdf", kuka, "--joint-values", "a"]) == 2
+    assert "--joint-values: 'a' is not joint=value" in capsys.readouterr().err
+    assert main(["check", "--urdf", kuka, "--allowed-pairs", "lbr_iiwa_link_1"]) == 2
+    assert "--allowed-pairs: 'lbr_iiwa_link_1' is not link:link" in capsys.readouterr().err
+    assert main(["check", "--urdf", str(tmp_path / "none.urdf")]) == 2
+    assert "URDF not found" in capsys.readouterr().err
+    assert main(["check", "--urdf", kuka, "--tip-link", "nowhere"]) == 2
+    assert "nowhere" in capsys.readouterr().err
+
+
+def test_a_robot_spec_round_trips_and_refuses_mixed_options():
+    from armfilter.errors import ArmfilterError
+    from armfilter.robots import RobotSpec
+
+    spec = RobotSpec.parse(urdf=pybullet_arm("kuka_iiwa/model.urdf"), tip_link="lbr_iiwa_link_7",
+                           allowed_pairs="lbr_iiwa_link_1:lbr_iiwa_link_3")
+    assert RobotSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
+    assert spec.build().fingerprint == RobotSpec.from_dict(spec.to_dict()).build().fingerprint
+    with pytest.raises(ArmfilterError, match="takes no tip link"):
+        RobotSpec(builtin="panda", tip_link="panda_link7")
+    with pytest.raises(ArmfilterError, match="not both or neither"):
+        RobotSpec()
+
+
+def test_a_tiny_model_for_a_six_joint_arm_from_the_command_line_plans(tmp_path, capsys):
+    """URDF -> generate -> train -> evaluate -> plan with the network: the 6-joint xArm6 of
+    pybullet_data, two environments and one epoch; the model records its robot and layout, and
+    is refused for another robot with a message naming both."""
+    import numpy as np
+
+    import planners
+    from armfilter.data.dataset import Dataset
+    from armfilter.errors import ArmfilterError
+    from armfilter.exact import ExactChecker
+    from armfilter.network import Prefilter
+    from armfilter.robots import RobotSpec
+    from armfilter.scenes import Scene
+    from planners.config import SearchConfig
+
+    xarm6 = pybullet_arm("xarm/xarm6_robot.urdf")
+    data, run = tmp_path / "data", tmp_path / "run"
+    assert main(["generate", "--urdf", xarm6, "--envs", "2", "--states", "64", "--workers", "1",
+                 "--out", str(data)]) == 0
+    manifest = json.loads((data / "manifest.json").read_text())
+    assert manifest["robot"]["source"]["urdf"] == str(Path(xarm6).resolve())
+    assert len(manifest["layout"]["bodies"]) == 6
+    assert main(["train", "--data", str(data), "--out", str(run), "--epochs", "1", "--batch-size", "64"]) == 0
+    assert main(["evaluate", "--model", str(run / "model.pt"), "--data", str(data), "--split", "all"]) == 0
+    assert "per link: recall" in capsys.readouterr().out
+    prefilter = Prefilter.load(run / "model.pt")
+    robot = prefilter.robot
+    scene = Scene.random(1)
+    prefilter.set_scene(scene)
+    assert robot.dof == 6 and prefilter.predict(robot.sample(4, 0)).shape == (4, 6)
+    with ExactChecker(robot, scene) as checker:
+        q = robot.sample(64, np.random.default_rng(0))
+        q = q[checker.is_valid(q)]
+    result = planners.plan(robot, scene, q[0], q[1], mode="prefilter", prefilter=prefilter, timeout=20,
+                           search=SearchConfig(network_after=0))
+    assert result.solved and result.dense_check.valid and result.network_states > 0
+    moved = tmp_path / "moved"  # the same files elsewhere: the same robot (content, not paths)
+    shutil.copytree(Path(xarm6).parent, moved)
+    assert main(["train", "--data", str(data), "--out", str(tmp_path / "run2"), "--epochs", "1", "--batch-size", "64",
+                 "--urdf", str(moved / Path(xarm6).name)]) == 0
+    manifest["robot"]["source"]["urdf"] = str(tmp_path / "gone.urdf")
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ArmfilterError, match="gone.urdf, which is not there: pass that robot"):
+        Dataset(data)
+    kuka = RobotSpec(urdf=pybullet_arm("kuka_iiwa/model.urdf")).build()
+    with pytest.raises(ArmfilterError, match=f"made for robot '{robot.name}' \\(6 joints\\), not this "
+                                             f"'{kuka.name}' \\(7 joints\\)"):
+        Prefilter.load(run / "model.pt", robot=kuka)

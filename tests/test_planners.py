@@ -1,6 +1,7 @@
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -307,6 +308,21 @@ def test_demo_problem_is_valid_and_the_demo_runs(panda, tmp_path):
         assert f"\n{mode} " in out.stdout
     assert f"({len(DEMO_MODES)} modes)" in out.stdout  # each mode's path drawn
     assert (tmp_path / "d.png").stat().st_size > 20_000
+
+
+def test_the_demo_finds_a_problem_for_your_own_arm(tmp_path):
+    """`armfilter demo --urdf`: a problem found for that arm in the demo scene; without a model
+    for it, the exact modes only, each path certified."""
+    import pybullet_data
+
+    kuka = str(Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model.urdf")
+    out = subprocess.run([sys.executable, "-m", "armfilter.cli", "demo", "--urdf", kuka, "--seeds", "1", "--out",
+                          str(tmp_path / "k.png")], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "lbr_iiwa, scene 'demo-shelf'" in out.stdout and "the exact modes only" in out.stdout
+    assert "\nexact " in out.stdout and "\nexact-default " in out.stdout and "\nlazy " not in out.stdout
+    assert "1/1 valid" in out.stdout.split("\nexact ")[1].splitlines()[0]
+    assert (tmp_path / "k.png").stat().st_size > 20_000
 
 
 @needs_mbm

@@ -18,6 +18,7 @@ from armfilter.errors import ArmfilterError
 from armfilter.network.fastpath import SparseInputs, sparse_inputs
 from armfilter.network.features import FeatureBuilder, FeatureLayout, require_robot
 from armfilter.robots.model import Robot
+from armfilter.robots.spec import robot_for
 
 
 class Dataset:
@@ -41,7 +42,7 @@ class Dataset:
             raise DatasetError(f"{self.folder}: {len(missing)} shard(s) the manifest lists are missing "
                                f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''}); re-run the "
                                f"generation to repair it")
-        self.robot = robot or Robot.load(made_for["name"])
+        self.robot = robot_for(made_for, robot, f"dataset {self.folder}")
         require_robot(self.robot, made_for, f"dataset {self.folder}")
         self.layout = FeatureLayout.from_dict(layout)
         self.builder = FeatureBuilder(self.robot, self.layout.grid(self.robot))

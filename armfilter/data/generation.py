@@ -24,6 +24,7 @@ import numpy as np
 from armfilter.data.shards import SHARD_FORMAT, Shard, ShardError, read_shard, sha256, shard_bytes
 from armfilter.errors import ArmfilterError
 from armfilter.exact.depth import DEFAULT_CLEARANCE, checked_clearance
+from armfilter.robots.spec import RobotSpec
 from armfilter.scenes.families import FAMILIES, family_of_shard, family_scene
 from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
 from armfilter.util.io import check_output, write_atomic, write_json
@@ -51,7 +52,8 @@ PAPER_SCENES = (("paper", 1.0),)
 class GenerationConfig:
     """What a dataset is made of, validated when built; described in its manifest (`describe`)."""
 
-    robot: str
+    robot: str | RobotSpec
+    """A built-in robot's name, or how to build another (a RobotSpec)."""
     envs: int
     states: int
     seed: int = 0
@@ -62,8 +64,8 @@ class GenerationConfig:
     """The voxel values' floor (VoxelGrid): probes free by this much or more read -clearance."""
 
     def __post_init__(self):
-        if not isinstance(self.robot, str):
-            raise ArmfilterError(f"robot must be a robot's name, got {self.robot!r}")
+        if not isinstance(self.robot, (str, RobotSpec)):
+            raise ArmfilterError(f"robot must be a built-in robot's name or a RobotSpec, got {self.robot!r}")
         for name in ("envs", "states"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
@@ -83,6 +85,8 @@ class GenerationConfig:
         datasets still match)."""
         out = {**asdict(self), "shard_format": SHARD_FORMAT, "workspace": PAPER_WORKSPACE,
                "keep_out": BASE_KEEP_OUT, "generator": "Scene.random"}
+        if isinstance(self.robot, RobotSpec):  # where its URDF lies is not what the shards depend on
+            out["robot"] = {k: v for k, v in self.robot.to_dict().items() if k != "urdf"}
         del out["scenes"]
         if self.clearance == DEFAULT_CLEARANCE:
             del out["clearance"]
@@ -91,6 +95,10 @@ class GenerationConfig:
             # their config digests still match
             out.update(generator="armfilter.scene_families", scenes=[list(p) for p in self.scenes])
         return out
+
+    @property
+    def spec(self) -> RobotSpec:
+        return self.robot if isinstance(self.robot, RobotSpec) else RobotSpec(builtin=self.robot)
 
     @property
     def digest(self) -> str:
@@ -124,9 +132,7 @@ def _worker_context(config: GenerationConfig):
         from armfilter.exact.checker import ExactChecker
         from armfilter.network.features import FeatureBuilder
         from armfilter.network.voxels import VoxelGrid
-        from armfilter.robots.model import Robot
-
-        robot = Robot.load(config.robot)
+        robot = config.spec.build()
         empty = Scene(())
         grid = VoxelGrid(robot, empty, resolution=config.resolution, clearance=config.clearance)
         _context.clear()
@@ -239,18 +245,20 @@ def generate(config: GenerationConfig, out: str | os.PathLike, workers: int = 1,
 
 def _open_manifest(config: GenerationConfig, out: Path) -> dict:
     from armfilter.network.features import FeatureLayout
-    from armfilter.robots.model import Robot
 
     path = out / MANIFEST
+    robot = config.spec.build()
     if path.is_file():
         manifest = json.loads(path.read_text())
         if manifest.get("config_digest") != config.digest:
             raise DatasetError(f"{out} holds another dataset: {config_differences(manifest.get('config') or {}, config.describe())}; "
                                f"use a new folder, or the same settings to resume")
+        differences = robot.differences(manifest.get("robot") or {})
+        if differences:
+            raise DatasetError(f"{out} was made for another robot ({'; '.join(differences)}); use a new folder")
         return manifest
     if any(out.glob("shard-*.npz")):
         raise DatasetError(f"{out} has shards but no {MANIFEST}; use an empty folder")
-    robot = Robot.load(config.robot)
     layout = FeatureLayout.for_robot(robot, resolution=config.resolution, clearance=config.clearance)
     return {"format": SHARD_FORMAT, "config": config.describe(), "config_digest": config.digest,
             "robot": robot.record, "layout": layout.to_dict(),
@@ -333,7 +341,9 @@ def summarize(manifest: dict, config: GenerationConfig, out: Path) -> dict:
     }
 
 
-def print_summary(summary: dict, out=sys.stdout) -> None:
+def print_summary(summary: dict, out=None) -> None:
+    """The summary on `out` (default: stdout at the time of the call)."""
+    out = out if out is not None else sys.stdout
     print(f"{summary['environments']} environments, {summary['states']:,} labelled states", file=out)
     print(f"colliding states: {summary['colliding_state_fraction']:.1%}; per body: " + ", ".join(
         f"{b} {f:.1%}" for b, f in summary["colliding_body_fraction"].items()), file=out)

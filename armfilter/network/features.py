@@ -36,8 +36,18 @@ def require_robot(robot: Robot, made_for: dict | Robot, what: str) -> None:
     record = made_for.record if isinstance(made_for, Robot) else made_for
     differences = robot.differences(record)
     if differences:
-        raise LayoutMismatchError(f"{what} was made for robot {record.get('name')!r}, not this {robot.name!r}: "
-                                  + "; ".join(differences))
+        def joints(parts) -> str:
+            n = sum(1 for p in parts if p.startswith("limits of "))
+            return f" ({n} joints)" if n else ""
+
+        shown = "; ".join(differences[:MISMATCHES_SHOWN])
+        more = f"; and {len(differences) - MISMATCHES_SHOWN} more" if len(differences) > MISMATCHES_SHOWN else ""
+        raise LayoutMismatchError(f"{what} was made for robot {record.get('name')!r}{joints(record.get('parts') or {})}"
+                                  f", not this {robot.name!r}{joints(robot.identity)}: {shown}{more}")
+
+
+MISMATCHES_SHOWN = 6
+"""Differences a robot mismatch names (another arm differs in every part: the first few say so)."""
 
 
 def default_patch_sizes(robot: Robot) -> tuple[int, ...]:

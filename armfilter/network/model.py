@@ -11,7 +11,7 @@ them, and their gradients, against the Cox-de Boor recursion). FastNet fuses the
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -24,6 +24,10 @@ HEADS = ("kan", "mlp")
 
 @dataclass(frozen=True)
 class NetConfig:
+    """The network's shape. input_dim and the last width are a feature layout's (1854 inputs
+    and 8 bodies: the Panda's and the xArm7's); `for_layout` sets them for another robot's
+    (train does, from its dataset)."""
+
     input_dim: int = 1854
     projection: int = 256
     widths: tuple[int, ...] = (256, 128, 64, 8)
@@ -37,6 +41,10 @@ class NetConfig:
             raise ArmfilterError(f"head must be one of {HEADS}, got {self.head!r}")
         if self.widths[0] != self.projection:
             raise ArmfilterError(f"the head's first width {self.widths[0]} must equal the projection {self.projection}")
+
+    def for_layout(self, layout) -> NetConfig:
+        """This config with the inputs and outputs of `layout` (a FeatureLayout)."""
+        return replace(self, input_dim=layout.dim, widths=(*self.widths[:-1], len(layout.bodies)))
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}

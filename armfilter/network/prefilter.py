@@ -17,6 +17,7 @@ from armfilter.network.fastpath import PARALLEL_FROM, SparsePredictor
 from armfilter.network.features import FeatureBuilder, FeatureLayout, LayoutMismatchError
 from armfilter.network.model import FastNet
 from armfilter.robots.model import Robot
+from armfilter.robots.spec import robot_for
 from armfilter.scenes.scene import Scene
 from armfilter.util.machine import this_machine
 
@@ -70,7 +71,7 @@ class Prefilter:
         if not path.is_file():
             raise CheckpointError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
         payload = read_checkpoint(path)
-        robot = robot or Robot.load(payload["robot"]["name"])
+        robot = robot_for(payload["robot"], robot, f"model {path}")
         net, payload = load_model(path, robot, payload=payload)
         info = payload["info"]
         if precision is None:  # the model's choice where the CPU runs it natively, else float32

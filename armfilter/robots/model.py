@@ -115,6 +115,10 @@ class Robot:
         "collision geometry of <link>", ...) -> a digest of that part's content: never of where
         its files are installed. See `fingerprint` and `differences`."""
         self._torch_cache: dict[torch.device, tuple] = {}
+        self.source: dict | None = None
+        """How the robot was built, as armfilter.robots.spec.RobotSpec.to_dict() says it (set by
+        Robot.load and from_urdf): what a dataset or model records, so that another process can
+        build the robot again; its fingerprint says whether it is the same robot."""
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, dof={self.dof}, bodies={[b.name for b in self.bodies]})"
@@ -138,7 +142,9 @@ class Robot:
             raise UnknownRobotError(
                 f"unknown robot {name!r}; built-in robots: {', '.join(sorted(BUILTIN_ROBOTS))}"
             )
-        return BUILTIN_ROBOTS[name]()
+        robot = BUILTIN_ROBOTS[name]()
+        robot.source = {"builtin": name}
+        return robot
 
     # ----------------------------------------------------------------- joint states
     def accepted_range(self, check_limits: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -266,8 +272,12 @@ class Robot:
 
     @property
     def record(self) -> dict:
-        """{name, fingerprint, parts}: what datasets and models store of the robot they were made for."""
-        return {"name": self.name, "fingerprint": self.fingerprint, "parts": dict(self.identity)}
+        """{name, fingerprint, parts, source}: what datasets and models store of the robot they were
+        made for (source: how to build it, when known)."""
+        out = {"name": self.name, "fingerprint": self.fingerprint, "parts": dict(self.identity)}
+        if self.source is not None:
+            out["source"] = dict(self.source)
+        return out
 
     def differences(self, record: dict) -> list[str]:
         """What differs between this robot and a stored `record` (empty when it is this robot)."""

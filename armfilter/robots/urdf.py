@@ -35,8 +35,12 @@ def from_urdf(path: str | os.PathLike, name: str | None = None, tip_link: str | 
     if not path.is_file():
         raise FileNotFoundError(f"URDF not found: {path}")
     urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False, load_collision_meshes=False)
-    return _RobotBuilder(urdf, path, joint_values or {}).build(name or urdf.robot.name, tip_link, allowed_pairs,
-                                                              tool_name)
+    robot = _RobotBuilder(urdf, path, joint_values or {}).build(name or urdf.robot.name, tip_link, allowed_pairs,
+                                                               tool_name)
+    robot.source = {"urdf": str(path.resolve()), "tip_link": tip_link,
+                    "joint_values": [[str(k), float(v)] for k, v in (joint_values or {}).items()],
+                    "allowed_pairs": [list(p) for p in allowed_pairs]}
+    return robot
 
 
 def _digest(*values) -> str:

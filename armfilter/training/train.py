@@ -97,15 +97,18 @@ def dataset_mse(forward: SparseForward, data: Dataset, envs: list[int]) -> float
 
 
 def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: NetConfig = NetConfig(),
-          config: TrainConfig = TrainConfig(), resume: bool = False, progress: bool = True) -> dict:
-    """Train a CollisionDepthNet on a dataset; writes RUN/model.pt, checkpoint.pt, log.csv/json, loss.png."""
+          config: TrainConfig = TrainConfig(), resume: bool = False, progress: bool = True,
+          robot=None) -> dict:
+    """Train a CollisionDepthNet on a dataset; writes RUN/model.pt, checkpoint.pt, log.csv/json,
+    loss.png. robot: the dataset's robot, where the URDF its manifest records has moved."""
     run = Path(run_dir)
     check_output(run, folder=True)
-    data = Dataset(data_dir)  # every shard the manifest lists is checked to be there
+    data = Dataset(data_dir, robot=robot)  # every shard the manifest lists is checked to be there
     data.verify()  # and to hold what the manifest says, before the first step
     checkpoint = run / "checkpoint.pt"
     if resume and not checkpoint.is_file():
         raise ArmfilterError(f"--resume: {checkpoint} does not exist (nothing to resume; leave out --resume to start)")
+    net_config = net_config.for_layout(data.layout)  # the dataset's robot: its inputs and bodies
     device = pick_device(config.device)
     torch.manual_seed(config.seed)
     net = CollisionDepthNet(net_config).to(device)

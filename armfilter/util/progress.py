@@ -6,8 +6,11 @@ import time
 
 
 class Progress:
-    def __init__(self, total: int, unit: str = "states", label: str = "", stream=sys.stderr):
-        self.total, self.unit, self.label, self.stream = total, unit, label, stream
+    def __init__(self, total: int, unit: str = "states", label: str = "", stream=None):
+        """stream: default the process's stderr at the time of the call (not of the import:
+        a replaced sys.stderr, as a test's capture, is followed)."""
+        self.total, self.unit, self.label = total, unit, label
+        self.stream = stream if stream is not None else sys.stderr
         self.done = 0
         self.start = time.perf_counter()
         self._last = 0.0
