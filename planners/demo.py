@@ -52,7 +52,6 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from armfilter import Robot
     from armfilter.cli import robot_from_args
     from armfilter.exact import ExactChecker, densify
     from armfilter.figures import scene_with_paths
@@ -63,7 +62,7 @@ def run(args) -> int:
     from .setup import plan
 
     robot = robot_from_args(args)
-    panda = robot.fingerprint == Robot.load("panda").fingerprint
+    panda = args.urdf is None and args.robot == "panda"  # the built-in problem and model
     prefilter = (Prefilter.load(args.model, robot=robot) if args.model
                  else Prefilter.load("panda", robot=robot) if panda else None)
     checker = ExactChecker(robot, DEMO_SCENE)

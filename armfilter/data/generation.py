@@ -244,7 +244,7 @@ def generate(config: GenerationConfig, out: str | os.PathLike, workers: int = 1,
 
 
 def _open_manifest(config: GenerationConfig, out: Path) -> dict:
-    from armfilter.network.features import FeatureLayout
+    from armfilter.network.features import FeatureLayout, require_robot
 
     path = out / MANIFEST
     robot = config.spec.build()
@@ -253,9 +253,7 @@ def _open_manifest(config: GenerationConfig, out: Path) -> dict:
         if manifest.get("config_digest") != config.digest:
             raise DatasetError(f"{out} holds another dataset: {config_differences(manifest.get('config') or {}, config.describe())}; "
                                f"use a new folder, or the same settings to resume")
-        differences = robot.differences(manifest.get("robot") or {})
-        if differences:
-            raise DatasetError(f"{out} was made for another robot ({'; '.join(differences)}); use a new folder")
+        require_robot(robot, manifest.get("robot") or {}, f"dataset {out}")
         return manifest
     if any(out.glob("shard-*.npz")):
         raise DatasetError(f"{out} has shards but no {MANIFEST}; use an empty folder")
