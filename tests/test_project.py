@@ -89,3 +89,16 @@ def test_importing_the_scene_module_does_not_import_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={**os.environ, "PYTHONPATH": str(REPO)})
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_the_readme_workflow_for_your_own_arm_runs_as_written(tmp_path):
+    """The README's URDF -> generate -> train -> evaluate -> demo block, run by bash in an empty
+    folder with this interpreter's environment first on PATH."""
+    text = (REPO / "README.md").read_text()
+    block = next(b for b in re.findall(r"```bash\n(.*?)```", text, flags=re.S) if "armfilter generate --urdf" in b)
+    env = {**os.environ, "PATH": os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"],
+           "PYTHONPATH": str(REPO)}
+    out = subprocess.run(["bash", "-e", "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=900, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "per link: recall" in out.stdout and "xarm6, scene 'demo-shelf'" in out.stdout
+    assert (tmp_path / "xarm6.png").stat().st_size > 20_000 and (tmp_path / "xarm6-run" / "model.pt").is_file()
