@@ -89,11 +89,13 @@ class PybulletWorld:
         obstacle's pybullet body is made when it is first asked for (obstacle_id): most queries
         in a new scene measure few obstacles or none, and making a body costs ~0.3 ms."""
         cid = self.client
-        self._filter_pairs(self.scene.allowed_pairs - self.robot.allowed_pairs, enable=True)
-        for oid in self._made.values():
+        for oid in self._made.values():  # their filters go with them
             pb.removeBody(oid, physicsClientId=cid)
-        self.scene, self._made = scene, {}
-        self._filter_pairs(scene.allowed_pairs, enable=False)
+        old, self._made = self.scene.allowed_pairs, {}
+        # only the link pairs whose filter changes (MotionBenchMaker scenes share one matrix)
+        self._filter_pairs(old - scene.allowed_pairs - self.robot.allowed_pairs, enable=True)
+        self.scene = scene
+        self._filter_pairs(scene.allowed_pairs - old, enable=False)
 
     def obstacle_id(self, m: int) -> int:
         """The pybullet body of the scene's obstacle m (made now if it was not yet)."""
