@@ -39,17 +39,19 @@ class CompiledRRTConnect(ob.Planner):
         self.searches = 0
         """Searches started so far (each clear() and new solve starts one)."""
 
-    def _start_search(self) -> ConnectSearch:
+    def _start_search(self):
+        """The search of the problem, or the PlannerStatus type that says why there is none (as
+        OMPL's planners answer: INVALID_START, UNRECOGNIZED_GOAL_TYPE)."""
         si = self.getSpaceInformation()
         space = si.getStateSpace()
         if space.getDimension() != self._dof or not isinstance(space, ob.RealVectorStateSpace):
             raise ArmfilterError(f"CompiledRRTConnect plans in a RealVectorStateSpace of {self._dof} joints")
         goal = self.getProblemDefinition().getGoal()
         if not hasattr(goal, "getState"):
-            raise ArmfilterError("CompiledRRTConnect needs one goal state (ob.GoalState)")
+            return ob.PlannerStatus.UNRECOGNIZED_GOAL_TYPE
         start = self.getPlannerInputStates().nextStart()
         if start is None:
-            raise ArmfilterError("CompiledRRTConnect: the problem has no valid start state")
+            return ob.PlannerStatus.INVALID_START
         bounds = space.getBounds()
         lower = [bounds.low[i] for i in range(self._dof)]
         upper = [bounds.high[i] for i in range(self._dof)]
@@ -59,7 +61,10 @@ class CompiledRRTConnect(ob.Planner):
 
     def solve(self, ptc):
         if self.search is None:
-            self.search = self._start_search()
+            search = self._start_search()
+            if not isinstance(search, ConnectSearch):
+                return ob.PlannerStatus(search)
+            self.search = search
         search = self.search
         motions, states = search.motions, search.states
         solved = search.solved

@@ -11,7 +11,7 @@ from armfilter.exact.paths import densify
 from armfilter.planning import ConnectSearch
 from armfilter.planning.rrt_connect import motion_free, state_free
 from armfilter.scenes import Scene, read_request, read_scene
-from planners import MODES, make_setup, plan
+from planners import MODES, ExactValidityChecker, make_setup, plan
 from planners import ompl_compat as oc
 from planners.compiled import ITERATIONS_PER_CALL, CompiledRRTConnect
 from planners.config import SearchConfig
@@ -155,6 +155,23 @@ def test_a_stop_condition_ends_the_search(panda):
     if not solved:
         assert 5 <= planner.search.iterations < 5 + ITERATIONS_PER_CALL
     assert setup.armfilter.clock.calls["motions"] == planner.search.motions
+
+
+def test_an_invalid_start_is_answered_as_ompls_planners_answer_it(panda):
+    from ompl import base as ob
+
+    checker = ExactChecker(panda, DEMO_SCENE)
+    inside_the_table = np.zeros(panda.dof)
+    assert not checker.state_is_valid(list(inside_the_table))
+    space = oc.make_space(panda.lower, panda.upper)
+    setup = oc.og.SimpleSetup(space)
+    setup.setStateValidityChecker(ExactValidityChecker(setup.getSpaceInformation(), checker))
+    setup.setStartAndGoalStates(oc.new_state(space, inside_the_table), oc.new_state(space, DEMO_GOAL))
+    setup.setPlanner(CompiledRRTConnect(setup.getSpaceInformation(), checker))
+    oc.ou.setLogLevel(oc.ou.LOG_NONE)
+    status = setup.solve(1.0)
+    oc.quiet()
+    assert status.getStatus() == ob.PlannerStatus.INVALID_START and not setup.haveSolutionPath()
 
 
 def test_compiled_is_refused_where_it_cannot_run(panda):
