@@ -16,7 +16,9 @@ COMPILED_PLANNERS = ("RRTConnect",)
 """Planners search_check "compiled" runs compiled whole (planners.compiled)."""
 DEFAULT_RANGE = 1.0
 """RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
-plans about 4x slower on MotionBenchMaker problems."""
+plans about 4x slower on MotionBenchMaker problems. For the compiled search too (MBM 1-25, two
+seeds, 2-core EPYC: ranges 0.5 / 1.0 / 1.5 / 2.0 gave means 20.1 / 14.8 / 17.9 / 26.7 ms,
+medians 7.2 / 6.1 / 5.1 / 5.2 ms, p95 30 / 50 / 61 / 110 ms)."""
 NETWORK_AFTER = 250
 """Motions every network mode's search checks exactly, as the exact mode does (uniform samples),
 before the network joins in: problems an exact search solves at once never pay for predictions
