@@ -55,11 +55,12 @@ class Mode:
 
 
 MODES = {m.name: m for m in (
-    Mode("exact", "plain OMPL's search (or the search_check asked for), then the exact gate certifies the path and "
-                  "what fails is re-planned with certified motions"),
+    Mode("exact", "RRT-Connect compiled whole (or OMPL's planner with the search_check asked for), then the exact "
+                  "gate certifies the path and what fails is re-planned with certified motions"),
     Mode("exact-default", "plain OMPL: the exact checker at OMPL's default motion resolution, path returned as found",
          gate=False),
-    Mode("prefilter", "as exact, with samples from PrefilterSampler once the search has checked network_after motions",
+    Mode("prefilter", "OMPL's planner with compiled batch motion checks (search_check 'batch'), the exact gate, and "
+                      "samples from PrefilterSampler once the search has checked network_after motions",
          sampler=True),
     Mode("lazy", "once the search has checked network_after motions, the network decides motions (the states it "
                  "flags are confirmed exactly); the path is shortened with those checks, then the exact gate verifies "
