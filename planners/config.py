@@ -140,7 +140,9 @@ class SearchConfig:
     model's threshold). bounds: (lower, upper) of the box the search samples, inside the joint
     limits (default: the limits). seed: seeds the search's samples for each setup, so a run does
     not depend on what ran before it in the process. network_after: motions the network modes
-    check exactly before the network joins in (0: from the start). sampler: the
+    check exactly before the network joins in (0: from the start): with search_check None and
+    RRTConnect the exact mode's compiled search runs them and the network's search starts a new
+    tree; otherwise OMPL's planner runs them and keeps its trees. sampler: the
     PrefilterSampler's options (modes with a sampler only).
     """
 

@@ -17,7 +17,7 @@ from armfilter.scenes import Scene
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
 from .compiled import CompiledRRTConnect
-from .config import COMPILED_PLANNERS, MODES, Mode, SearchConfig
+from .config import COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler, Switch, UniformSampler
@@ -108,12 +108,14 @@ def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
 
 
 def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
-               prefilter: Prefilter | None = None, checker: ExactChecker | None = None):
+               prefilter: Prefilter | None = None, checker: ExactChecker | None = None,
+               clock: SearchClock | None = None):
     """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
     the checker, validators, sampler and prefilter. `mode`: a name in planners.config.MODES;
     `search`: the search's options (planners.config.SearchConfig, which says what each does).
-    Raises PlanningInputError before planning for a bad start or goal, ArmfilterError for
-    options the mode cannot use.
+    `clock`: where the validators, samplers and planner count their calls (default a new
+    one; two setups of one query share one). Raises PlanningInputError before planning for a
+    bad start or goal, ArmfilterError for options the mode cannot use.
     """
     kind = find_mode(mode)
     if not isinstance(search, SearchConfig):
@@ -145,7 +147,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     space = oc.make_space(lower, upper)
     setup = oc.og.SimpleSetup(space)
     si = setup.getSpaceInformation()
-    clock, switch = SearchClock(), Switch()
+    clock, switch = clock or SearchClock(), Switch()
     validity = ExactValidityChecker(si, checker, clock)
     setup.setStateValidityChecker(validity)
     motion = None
@@ -298,28 +300,37 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     return None, repaired, dense
 
 
-def _network_search(setup, budget: float) -> tuple[bool, bool]:
-    """The network modes' search: the exact mode's (OMPL's motion checks in one compiled call
-    each, uniform samples) for its first `search.network_after` motions; then, if no path was found,
-    the same planner goes on (its trees kept) with the network's part switched on (the
-    PrefilterSampler's samples, the lazy modes' network-decided motions), until `budget`
-    seconds in all. Returns (solved, whether the network took part)."""
+def _network_search(setup, budget: float) -> tuple[bool, bool, object]:
+    """The network modes' search: the exact mode's for its first `search.network_after` motions;
+    then, if no path was found, with the network's part switched on (the PrefilterSampler's
+    samples, the lazy modes' network-decided motions), until `budget` seconds in all. With
+    search_check None and a compiled planner the first phase is the exact mode's compiled
+    search (a setup of its own, sharing this one's clock) and the network phase starts a new tree
+    of OMPL's planner; otherwise the same OMPL planner goes on, its trees kept. Returns (solved,
+    whether the network took part, the setup that holds the solution)."""
     ctx = setup.armfilter
     deadline = time.perf_counter() + budget
     network_after, lazy = ctx.search.network_after, ctx.mode.lazy
-    if network_after > 0:
+    if network_after > 0 and ctx.search.search_check is None and ctx.search.planner in COMPILED_PLANNERS:
+        first = make_setup(ctx.robot, ctx.scene, ctx.start, ctx.goal, "exact",
+                           replace(ctx.search, sampler=SamplerConfig()), checker=ctx.checker, clock=ctx.clock)
+        planner = first.armfilter.planner
+        if oc.solve_until(first, lambda: (planner.search is not None and planner.search.motions >= network_after)
+                          or time.perf_counter() >= deadline):
+            return True, False, first
+    elif network_after > 0:
         exact = ctx.motion.exact if lazy else ctx.motion
         ctx.switch.on = False  # samples and motions exact, as in the exact mode
         stop = exact.motions + network_after
         solved = oc.solve_until(setup, lambda: exact.motions >= stop or time.perf_counter() >= deadline)
         ctx.switch.on = True
         if solved:
-            return True, False
+            return True, False, setup
     if not lazy:
         remaining = deadline - time.perf_counter()
-        return remaining > 0 and oc.solve(setup, remaining), True
+        return remaining > 0 and oc.solve(setup, remaining), True, setup
     stop = ctx.motion.motions + LAZY_SEARCH_MOTIONS
-    return oc.solve_until(setup, lambda: ctx.motion.motions >= stop or time.perf_counter() >= deadline), True
+    return oc.solve_until(setup, lambda: ctx.motion.motions >= stop or time.perf_counter() >= deadline), True, setup
 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
@@ -348,7 +359,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     clock0 = ctx.clock.snapshot()
     if kind.network:
         budget = timeout * (LAZY_SEARCH_SHARE if kind.lazy else 1 - GATE_RESERVE)
-        solved, network_used = _network_search(setup, budget)
+        solved, network_used, setup = _network_search(setup, budget)
     else:
         solved = oc.solve(setup, timeout * (1 - GATE_RESERVE) if kind.gate else timeout)
     if solved and simplify:

@@ -109,7 +109,8 @@ def test_plan_benchmark_tiny(tmp_path):
     for mode in ("exact", "exact-batch", "prefilter"):
         run = next(r["search"] for r in data["runs"] if r["mode"] == mode)
         assert run["motions"] > 0 and run["tree_vertices"] >= 2
-        assert (run["samples"] == 0) == (mode == "exact")  # the compiled search draws its own samples
+        # the compiled search draws its own samples; prefilter's first phase (it solves here) is that search
+        assert (run["samples"] == 0) == (mode in ("exact", "prefilter"))
         parts = run["seconds"]
         assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
         assert search[mode]["motions"]["mean"] == run["motions"]  # one solved run per mode here

@@ -481,12 +481,17 @@ def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_sl
     samples, the same motion checks, so the same tree) and makes no prediction; with
     network_after=0 the network takes part from the start."""
     scene, start, goal = problem(panda, "table_pick", 1)
-    exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene),
-                 search=SearchConfig(seed=0, search_check="batch"))
+    exact = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene), search=SearchConfig(seed=0))
     assert exact.solved and exact.planning_seconds < 1.0
     long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=100_000))
     assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
-    assert long_exact_phase.exact_checks == exact.exact_checks
+    assert long_exact_phase.exact_checks == exact.exact_checks + 2  # the first phase's setup checks both ends again
+    # With OMPL's planner in both phases (search_check "batch"), the same tree as the exact mode's batch search.
+    batch = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene),
+                 search=SearchConfig(seed=0, search_check="batch"))
+    same = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene),
+                search=SearchConfig(seed=0, network_after=100_000, search_check="batch"))
+    assert np.array_equal(same.path, batch.path) and same.exact_checks == batch.exact_checks
     network = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=0))
     assert network.solved and network.dense_check.valid and network.network_states > 0
 
@@ -498,7 +503,7 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     exact = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker,
                  search=SearchConfig(seed=1, search_check="batch"))
     late = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter", checker=ExactChecker(panda, DEMO_SCENE),
-                search=SearchConfig(seed=1, network_after=10**9))
+                search=SearchConfig(seed=1, network_after=10**9, search_check="batch"))
     a, b = exact.search, late.search
     assert (a.samples, a.motions, a.states, a.tree_vertices) == (b.samples, b.motions, b.states, b.tree_vertices)
     assert a.motions > 0 and a.tree_vertices >= 2 and a.predictions == 0 and b.predictions == 0
@@ -506,6 +511,14 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
     assert parts["setup"] > 0 and parts["search"] > 0 and parts["gate"] > 0
     assert parts["setup"] + parts["search"] + parts["gate"] == pytest.approx(exact.planning_seconds, rel=0.02)
+    # By default both run the compiled search: the prefilter mode's first phase is the exact mode's.
+    compiled = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=ExactChecker(panda, DEMO_SCENE),
+                    search=SearchConfig(seed=1))
+    first_phase = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter",
+                       checker=ExactChecker(panda, DEMO_SCENE), search=SearchConfig(seed=1, network_after=10**9))
+    a, b = compiled.search, first_phase.search
+    assert (a.samples, a.motions, a.states, a.tree_vertices) == (b.samples, b.motions, b.states, b.tree_vertices)
+    assert a.motions > 0 and a.samples == 0 and np.array_equal(compiled.path, first_phase.path)
 
 
 def test_planners_whose_planner_data_crashes_ompl_are_not_asked_for_it(tmp_path):

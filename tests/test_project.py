@@ -102,3 +102,14 @@ def test_the_readme_workflow_for_your_own_arm_runs_as_written(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert "per link: recall" in out.stdout and "xarm6, scene 'demo-shelf'" in out.stdout
     assert (tmp_path / "xarm6.png").stat().st_size > 20_000 and (tmp_path / "xarm6-run" / "model.pt").is_file()
+
+
+def test_every_package_folder_is_installed():
+    """A subpackage missing from pyproject's list works in the editable checkout and fails in a
+    real install (as armfilter.planning did once, in CI only)."""
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {init.parent.relative_to(REPO).as_posix().replace("/", ".")
+               for top in ("armfilter", "planners", "experiments") for init in (REPO / top).rglob("__init__.py")}
+    assert folders == listed
