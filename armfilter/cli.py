@@ -60,16 +60,22 @@ def add_robot_arguments(p: argparse.ArgumentParser, builtin: bool = True) -> Non
     p.add_argument("--allowed-pairs", metavar="LINK:LINK,...", help="with --urdf: link pairs that touch by design")
 
 
-def robot_from_args(args):
-    """The robot that add_robot_arguments' options name."""
+def robot_spec_from_args(args):
+    """The RobotSpec that add_robot_arguments' options name (None: the input's own robot)."""
     from armfilter.robots.spec import RobotSpec
 
     if args.urdf is None and (args.tip_link or args.joint_values or args.allowed_pairs):
         raise ArmfilterError("--tip-link, --joint-values and --allowed-pairs go with --urdf")
     if args.urdf is None and getattr(args, "robot", None) is None:
-        return None  # the input's own robot
+        return None
     return RobotSpec.parse(getattr(args, "robot", None), args.urdf, args.tip_link, args.joint_values,
-                           args.allowed_pairs).build()
+                           args.allowed_pairs)
+
+
+def robot_from_args(args):
+    """The robot that add_robot_arguments' options name (None: the input's own robot)."""
+    spec = robot_spec_from_args(args)
+    return spec.build() if spec is not None else None
 
 
 def cmd_robots(args) -> int:
@@ -176,12 +182,11 @@ def cmd_show_voxels(args) -> int:
 
 def cmd_generate(args) -> int:
     from armfilter.data.generation import PRESETS, GenerationConfig, generate, print_summary
-    from armfilter.robots.spec import RobotSpec
     from armfilter.scenes.families import parse_mix
 
     preset = PRESETS[args.preset]
-    robot = robot_from_args(args)  # refuses a bad robot before any work
-    config = GenerationConfig(RobotSpec.from_dict(robot.source) if args.urdf else args.robot,
+    spec = robot_spec_from_args(args)  # generate builds the robot before any work
+    config = GenerationConfig(spec if spec.urdf else spec.builtin,
                               args.envs or preset["envs"], args.states or preset["states"], args.seed,
                               scenes=parse_mix(args.scenes), clearance=args.voxel_clearance)
     try:

@@ -23,7 +23,7 @@ from armfilter import Robot
 from armfilter.exact import ExactChecker
 from armfilter.exact.certifier import LEVELS
 from armfilter.exact.paths import segment_states
-from armfilter.planning.rrt_connect import motion_free, state_free
+from armfilter.planning.rrt_connect import motion_free, state_free, state_scratch
 from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
@@ -83,14 +83,14 @@ def measure_scene(robot: Robot, scene: Scene, states: int, motions: int, reach: 
         batch_free, batch_colliding = split_by_answer(
             lambda k: not checker.motion_collides(*pairs[k], steps[k], check_limits=False), range(len(pairs)))
         counters, scratch, bounds = np.zeros(4, dtype=np.int64), np.empty(robot.dof), checker.state_bounds
-        hint = np.zeros(1, dtype=np.int64)
+        hint, tmp = np.zeros(1, dtype=np.int64), state_scratch()
         compiled_free, compiled_colliding = split_by_answer(
-            lambda p: motion_free(*p, segment, counters, bounds, hint, scratch), pairs)
+            lambda p: motion_free(*p, segment, counters, bounds, hint, tmp, scratch), pairs)
         levels = checker.deciding_level(q, check_limits=False)
         return {
             "state_is_valid free": per_item_us(checker.state_is_valid, free.tolist()),
             "state_is_valid colliding": per_item_us(checker.state_is_valid, colliding.tolist()),
-            "compiled search state (bounds only)": per_item_us(lambda x: state_free(x, bounds, hint), q),
+            "compiled search state (bounds only)": per_item_us(lambda x: state_free(x, bounds, hint, tmp), q),
             "is_valid (batch)": is_valid_us,
             "depths (batch)": depths_us,
             "certify_motion free (per motion)": certify_free,

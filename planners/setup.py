@@ -311,7 +311,7 @@ def _network_search(setup, budget: float) -> tuple[bool, bool, object]:
     ctx = setup.armfilter
     deadline = time.perf_counter() + budget
     network_after, lazy = ctx.search.network_after, ctx.mode.lazy
-    if network_after > 0 and ctx.search.search_check is None and ctx.search.planner in COMPILED_PLANNERS:
+    if network_after > 0 and ctx.search.motion_check(MODES["exact"]) == "compiled":
         first = make_setup(ctx.robot, ctx.scene, ctx.start, ctx.goal, "exact",
                            replace(ctx.search, sampler=SamplerConfig()), checker=ctx.checker, clock=ctx.clock)
         planner = first.armfilter.planner

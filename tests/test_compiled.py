@@ -9,7 +9,7 @@ from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker, certifier
 from armfilter.exact.paths import densify
 from armfilter.planning import ConnectSearch
-from armfilter.planning.rrt_connect import motion_free, state_free
+from armfilter.planning.rrt_connect import motion_free, state_free, state_scratch
 from armfilter.scenes import Scene, read_request, read_scene
 from planners import MODES, ExactValidityChecker, make_setup, plan
 from planners import ompl_compat as oc
@@ -35,14 +35,14 @@ def test_a_state_the_search_accepts_is_free_for_pybullet(any_robot):
     for scene in scenes(any_robot):
         checker = ExactChecker(any_robot, scene)
         q = any_robot.sample(400, rng)
-        hint = np.zeros(1, dtype=np.int64)
-        free = np.array([state_free(x, checker.state_bounds, hint) for x in q])
+        hint, tmp = np.zeros(1, dtype=np.int64), state_scratch()
+        free = np.array([state_free(x, checker.state_bounds, hint, tmp) for x in q])
         reference = closest_point_depths(checker.world, any_robot, q).max(axis=1) <= 0
         assert not (free & ~reference).any()
         assert 0.2 * len(q) < free.sum() and free.sum() >= 0.95 * reference.sum()
         many = any_robot.sample(3000, rng)
         valid = checker.is_valid(many)
-        free = np.array([state_free(x, checker.state_bounds, hint) for x in many])
+        free = np.array([state_free(x, checker.state_bounds, hint, tmp) for x in many])
         assert not (free & ~valid).any() and free.sum() >= 0.98 * valid.sum()
         touching = np.array([certifier.touching(x, *checker.state_bounds) == 0 for x in many])
         assert np.array_equal(free, touching), "pair by pair, with the hint: touching's answers"
@@ -64,7 +64,8 @@ def test_motion_checks_agree_with_ompls_discrete_validator(panda):
     theirs = ob.DiscreteMotionValidator(si)
     segment = space.getLongestValidSegmentLength()
     counters, hint, scratch = np.zeros(4, dtype=np.int64), np.zeros(1, dtype=np.int64), np.empty(panda.dof)
-    ours = [motion_free(x, y, segment, counters, checker.state_bounds, hint, scratch) for x, y in zip(a, b)]
+    tmp = state_scratch()
+    ours = [motion_free(x, y, segment, counters, checker.state_bounds, hint, tmp, scratch) for x, y in zip(a, b)]
     starts, ends = [oc.new_state(space, x) for x in a], [oc.new_state(space, y) for y in b]  # kept alive
     ompl = [theirs.checkMotion(x(), y()) for x, y in zip(starts, ends)]
     assert not any(o and not t for o, t in zip(ours, ompl))

@@ -286,7 +286,8 @@ class ExactChecker:
 
     def deciding_level(self, q, check_limits: bool = True) -> np.ndarray:
         """(N,) the cheapest level of the exact check that decides each state, a name in LEVELS:
-        "spheres" or "boxes" (every pair's bounding spheres, or boxes, apart: free), "hulls" (the
+        "spheres" or "boxes" (every pair's bounding spheres, or boxes, apart: free), "tables"
+        (every pair apart by its box or its self table, armfilter.exact.self_tables), "hulls" (the
         convex-hull bounds decide: free, or two hulls intersect) or "pybullet" (pairs closer than
         the bounds can tell are measured). A diagnostic of where the check's time goes; the
         answers are is_valid's."""

@@ -2,10 +2,10 @@
 extension and the discrete motion checks in one loop, as OMPL's RRTConnect runs it, with the
 exact checker's bounds deciding each state without pybullet.
 
-A state is taken as free only when the box and convex-hull bounds prove every pair apart
-(armfilter.exact.certifier.touching finds no pair to measure); a state they cannot clear (a
-pair within a fraction of a millimetre of contact, about 4% of uniform states on MotionBenchMaker
-scenes) is taken as colliding. The search is therefore conservative: every state it accepts is
+A state is taken as free only when the box, self-table and convex-hull bounds prove every pair
+apart (armfilter.exact.certifier.touching finds no pair to measure); a state they cannot clear (a
+pair within a fraction of a millimetre of contact: about 0.2% of the free uniform states on
+MotionBenchMaker scenes) is taken as colliding. The search is therefore conservative: every state it accepts is
 free for pybullet too. What it cannot see, the stretches between the states it checks, is the
 exact gate's to certify (planners.plan).
 
@@ -46,19 +46,25 @@ def _uniform(rng) -> float:
 
 
 @numba.njit(cache=True)
-def state_free(q, bounds, hint) -> bool:
+def state_scratch():
+    """state_free's scratch space, made once per compiled call, not per state."""
+    return np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch()
+
+
+@numba.njit(cache=True)
+def state_free(q, bounds, hint, tmp) -> bool:
     """Whether the bounds alone prove state q free (bounds: ExactChecker.state_bounds): the
     answer of armfilter.exact.certifier.touching(...) == 0, pair by pair, each pair's bounds
     cheapest first (bounding spheres, boxes, self table, hulls), ending at the first pair they
     do not clear. hint[0], the pair that ended the last such check, is tried first: consecutive
-    states of a motion, and of a search, mostly collide on the same pair."""
+    states of a motion, and of a search, mostly collide on the same pair. tmp: state_scratch()."""
     boxes, hulls, poses, tables, work = bounds
     gaps, _, _, _, _, _, pos, rot, centre = work
     frame, cs, rs = poses
     place_bodies(q, boxes, pos, rot, centre)
     sphere_gaps(boxes, centre, gaps)
-    rel, absr, t = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
-    placed, tmp = False, scratch()
+    rel, absr, t, hull_tmp = tmp
+    placed = False
     n = gaps.shape[0]
     first = hint[0] if hint[0] < n else 0
     for k in range(-1, n):
@@ -70,7 +76,7 @@ def state_free(q, bounds, hint) -> bool:
         if not placed:
             place_shapes(frame, pos, rot, cs, rs)
             placed = True
-        if pair_bound(p, 0.0, 0.0, hulls, cs, rs, tmp) > 0.0:
+        if pair_bound(p, 0.0, 0.0, hulls, cs, rs, hull_tmp) > 0.0:
             continue
         hint[0] = p
         return False
@@ -78,15 +84,15 @@ def state_free(q, bounds, hint) -> bool:
 
 
 @numba.njit(cache=True)
-def motion_free(a, b, segment, counters, bounds, hint, q) -> bool:
+def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
     """Whether the motion a -> b is free at the states OMPL's DiscreteMotionValidator checks: the
     end b, then the interior a + i / n (b - a), i = 1..n-1, n = ceil(|b - a| / segment), in its
     order (midpoints of ever smaller intervals, breadth first); the start is taken as valid.
-    counters: the MOTIONS and STATES entries count the work; hint: state_free's; q (dof,) is
-    scratch."""
+    counters: the MOTIONS and STATES entries count the work; hint, tmp: state_free's; q (dof,)
+    is scratch."""
     counters[MOTIONS] += 1
     counters[STATES] += 1
-    if not state_free(b, bounds, hint):
+    if not state_free(b, bounds, hint, tmp):
         return False
     dist = 0.0
     for j in range(a.shape[0]):
@@ -104,7 +110,7 @@ def motion_free(a, b, segment, counters, bounds, hint, q) -> bool:
         for j in range(a.shape[0]):
             q[j] = a[j] + (b[j] - a[j]) * (mid / n)
         counters[STATES] += 1
-        if not state_free(q, bounds, hint):
+        if not state_free(q, bounds, hint, tmp):
             return False
         if first < mid:
             lo[tail], hi[tail] = first, mid - 1
@@ -116,7 +122,7 @@ def motion_free(a, b, segment, counters, bounds, hint, q) -> bool:
 
 
 @numba.njit(cache=True)
-def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, q):
+def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q):
     """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
     (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not."""
     best, nearest = np.inf, 0
@@ -137,7 +143,7 @@ def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bound
     else:
         new[:] = target
         status = REACHED
-    if not motion_free(nodes[t, nearest], new, segment, counters, bounds, hint, q):
+    if not motion_free(nodes[t, nearest], new, segment, counters, bounds, hint, tmp, q):
         return TRAPPED, -1
     parent[t, k] = nearest
     size[t] = k + 1
@@ -153,7 +159,7 @@ def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance
     where the trees met (the same state); FULL: fewer than `room` free slots are left in a tree
     (an iteration adds at most that many nodes)."""
     dof = lower.shape[0]
-    target, q = np.empty(dof), np.empty(dof)
+    target, q, tmp = np.empty(dof), np.empty(dof), state_scratch()
     for _ in range(iterations):
         if max(size[0], size[1]) + room > nodes.shape[1]:
             return FULL
@@ -162,14 +168,14 @@ def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance
         counters[ITERATIONS] += 1
         for j in range(dof):
             target[j] = lower[j] + _uniform(rng) * (upper[j] - lower[j])
-        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, q)
+        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q)
         if status == TRAPPED:
             continue
         target[:] = nodes[t, added]
         status, last = ADVANCED, -1
         while status == ADVANCED:
             status, last = _grow(1 - t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint,
-                                 q)
+                                 tmp, q)
         if status == REACHED:
             link[t], link[1 - t] = added, last
             return SOLVED
