@@ -16,9 +16,9 @@ import json
 import sys
 from pathlib import Path
 
-from armfilter import Robot
 from armfilter.network import FeatureLayout
 from armfilter.network.checkpoint import load_model, read_checkpoint, save_model
+from armfilter.robots.spec import robot_for
 from armfilter.training.evaluate import FREE_FLAG_LIMIT
 
 PACKAGE_MODELS = Path(__file__).resolve().parents[1] / "armfilter" / "network" / "models"
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     chosen = validation["chosen_threshold"]
     if chosen is None:
         raise SystemExit(f"no swept threshold flags at most {FREE_FLAG_LIMIT:.0%} of the validation data's free states")
-    robot = Robot.load(payload["robot"]["name"])
+    robot = robot_for(payload["robot"], None, f"model {path}")
     layout = FeatureLayout.from_dict(payload["layout"])
     net, payload = load_model(path, robot, layout, payload)
     info = {**payload["info"], "threshold": chosen["threshold"], "precision": args.precision,

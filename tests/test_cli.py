@@ -45,7 +45,7 @@ def test_check_on_a_scene_file(tmp_path):
 
 def test_errors_are_reported_with_exit_code_2(capsys):
     assert main(["check", "--robot", "ur5"]) == 2
-    assert "built-in robots: panda, xarm7" in capsys.readouterr().err
+    assert "built-in robots: kuka_iiwa, panda, xarm7" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:  # argparse refuses it
         main(["check", "--states", "0"])
     assert exit_info.value.code == 2 and "--states: must be a positive integer, got 0" in capsys.readouterr().err

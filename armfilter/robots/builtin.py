@@ -1,4 +1,5 @@
-"""The built-in robots: the Franka Panda (pybullet_data) and the xArm7 (example-robot-data)."""
+"""The built-in robots: the Franka Panda and the KUKA LBR iiwa (pybullet_data, so every install
+has them) and the xArm7 (example-robot-data)."""
 from __future__ import annotations
 
 import hashlib
@@ -31,6 +32,11 @@ def panda() -> Robot:
         # The hand, both fingers and panda_link7 are rigidly attached (the fingers are held),
         # so the pairs among them that touch by design are allowed automatically.
     )
+
+
+def kuka_iiwa() -> Robot:
+    """pybullet_data's KUKA LBR iiwa 14 (kuka_iiwa/model.urdf): 7 joints, 7 bodies, no tool."""
+    return from_urdf(Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model.urdf", name="kuka_iiwa")
 
 
 def xarm7() -> Robot:
@@ -99,4 +105,4 @@ def _subtree_links(root: ET.Element, link: str) -> set[str]:
     return out
 
 
-BUILTIN_ROBOTS.update(panda=panda, xarm7=xarm7)
+BUILTIN_ROBOTS.update(panda=panda, kuka_iiwa=kuka_iiwa, xarm7=xarm7)
