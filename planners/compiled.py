@@ -26,12 +26,14 @@ class CompiledRRTConnect(ob.Planner):
     The random numbers are the planner's own, from `seed` and the number of searches started
     before (so the runs of an ompl.tools.Benchmark, which clears the planner between them,
     differ, and repeat as a whole); `clock` counts its motion and state checks
-    (planners.clock). solve() resumes the search until the trees meet; clear() starts over."""
+    (planners.clock). certified: every motion certified continuously by the bounds instead
+    (ConnectSearch's certified search: its paths pass the continuous gate). solve() resumes the
+    search until the trees meet; clear() starts over."""
 
     def __init__(self, si, checker: ExactChecker, range: float = DEFAULT_RANGE, seed: int = 0,
-                 clock: SearchClock | None = None):
+                 clock: SearchClock | None = None, certified: bool = False):
         super().__init__(si, "CompiledRRTConnect")
-        self.checker, self.range, self.seed = checker, float(range), int(seed)
+        self.checker, self.range, self.seed, self.certified = checker, float(range), int(seed), bool(certified)
         self.clock = clock or SearchClock()
         self._dof = checker.robot.dof
         self.search: ConnectSearch | None = None
@@ -57,7 +59,8 @@ class CompiledRRTConnect(ob.Planner):
         upper = [bounds.high[i] for i in range(self._dof)]
         self.searches += 1
         return ConnectSearch(read_state(start, self._dof), read_state(goal.getState(), self._dof), lower, upper,
-                             self.range, space.getLongestValidSegmentLength(), (self.seed, self.searches - 1))
+                             self.range, space.getLongestValidSegmentLength(), (self.seed, self.searches - 1),
+                             certified=self.certified)
 
     def solve(self, ptc):
         if self.search is None:
@@ -69,7 +72,7 @@ class CompiledRRTConnect(ob.Planner):
         motions, states = search.motions, search.states
         solved = search.solved
         while not solved and not ptc():
-            solved = search.run(ITERATIONS_PER_CALL, self.checker.state_bounds)
+            solved = search.run(ITERATIONS_PER_CALL, self.checker)
         self.clock.calls["motions"] += search.motions - motions
         self.clock.calls["states"] += search.states - states
         if not solved:

@@ -10,10 +10,10 @@ from dataclasses import asdict, dataclass, field
 from armfilter.errors import ArmfilterError
 from armfilter.exact import GUARANTEES
 
-SEARCH_CHECKS = ("compiled", "batch", "ompl", "step", "certified")
+SEARCH_CHECKS = ("compiled", "compiled-certified", "batch", "ompl", "step", "certified")
 """How the exact search checks a motion; see SearchConfig.search_check."""
 COMPILED_PLANNERS = ("RRTConnect",)
-"""Planners search_check "compiled" runs compiled whole (planners.compiled)."""
+"""Planners search_check "compiled" and "compiled-certified" run compiled whole (planners.compiled)."""
 DEFAULT_RANGE = 1.0
 """RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
 plans about 4x slower on MotionBenchMaker problems. For the compiled search too (MBM 1-25, two
@@ -131,7 +131,8 @@ class SearchConfig:
     (armfilter.exact.paths.GUARANTEES). search_check: how the exact modes check motions during
     the search: "compiled" (RRT-Connect run compiled whole, planners.compiled.CompiledRRTConnect:
     OMPL's states at the space's default resolution, each decided by the exact checker's bounds
-    alone, conservatively), "batch" (the states OMPL's DiscreteMotionValidator checks at the
+    alone, conservatively), "compiled-certified" (the same search with every motion certified
+    continuously by the bounds, conservatively: its paths pass the continuous gate), "batch" (the states OMPL's DiscreteMotionValidator checks at the
     space's default resolution, as plain OMPL does, in one compiled call per motion), "ompl" (OMPL's own
     validator, one Python callback per state), "step" (states max_step apart per joint) or
     "certified" (every motion passes the continuous gate by construction); None: "compiled"

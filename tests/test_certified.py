@@ -170,11 +170,12 @@ def box_points(robot, q, rng_points):
 
 
 def test_configuration_bound_covers_brute_force_displacements(any_robot):
-    """The bound at a checked state (motion_bound.local_rates, growth_terms) against brute
-    force: no point of a body's box moves farther from its place at q(t0), within
-    |t - t0| <= tau, than A tau + B tau^2 / 2; for two bodies a < b, relative to a's frame, with
-    the joints after a's. (That the boxes hold the collision geometry is the box-bound test.)"""
-    from armfilter.exact.motion_bound import growth_terms, local_rates
+    """The bounds at a checked state (motion_bound.local_rates, growth_terms; corner_speeds,
+    corner_growth) against brute force: no point of a body's box moves farther from its place
+    at q(t0), within |t - t0| <= tau, than A tau + B tau^2 / 2, nor than A' tau + B' tau^2 / 2;
+    for two bodies a < b, relative to a's frame, with the joints after a's. (That the boxes hold
+    the collision geometry is the box-bound test.)"""
+    from armfilter.exact.motion_bound import corner_growth, corner_speeds, growth_terms, local_rates
 
     robot = any_robot
     rng = np.random.default_rng(2)
@@ -184,7 +185,7 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
     n = len(robot.bodies)
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
     points = np.concatenate([signs, rng.uniform(-1, 1, size=(40, 3))])
-    tight = 0
+    tight = tighter = 0
     with ExactChecker(robot, Scene(())) as checker:
         bp = checker.broadphase
         for _ in range(40):
@@ -196,6 +197,8 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
             rates = np.empty((robot.dof + 1, n))
             local_rates(*bp.frames, bp.half, axes, radii, joint_of, abs_delta, rates)
             growth = growth_terms(radii, joint_of, abs_delta)
+            corner, corner_rise = np.empty((robot.dof + 1, n)), corner_growth(radii, joint_of, abs_delta)
+            corner_speeds(*bp.frames, bp.half, axes, joint_of, b - a, corner)
             start, pos0, rot0 = box_points(robot, a + t0 * (b - a), points)
             for tau in (0.01, 0.05, 0.2, 0.5):
                 for t in (t0 - tau, t0 + tau):
@@ -206,16 +209,20 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
                         moved = np.linalg.norm(now[body] - start[body], axis=1).max()
                         static = radii[:, body] @ abs_delta * tau
                         bound = min(rates[0, body] * tau + growth[0, body] * tau ** 2 / 2, static)
-                        assert moved <= bound + 1e-9, (body, tau, moved, bound)
+                        by_corners = corner[0, body] * tau + corner_rise[0, body] * tau ** 2 / 2
+                        assert moved <= min(bound, by_corners) + 1e-9, (body, tau, moved, bound, by_corners)
                         tight += bound < 0.8 * static
+                        tighter += by_corners < 0.8 * bound
                         for first in range(body):  # relative to an earlier body's frame
                             s = body_joint(robot, first) + 1
                             rel0 = (start[body] - pos0[first]) @ rot0[first]
                             rel = (now[body] - pos[first]) @ rot[first]
                             moved = np.linalg.norm(rel - rel0, axis=1).max()
                             bound = rates[s, body] * tau + growth[s, body] * tau ** 2 / 2
-                            assert moved <= bound + 1e-9, (first, body, tau, moved, bound)
+                            by_corners = corner[s, body] * tau + corner_rise[s, body] * tau ** 2 / 2
+                            assert moved <= min(bound, by_corners) + 1e-9, (first, body, tau, moved, bound, by_corners)
     assert tight > 100  # the configuration bound is much tighter in many cases
+    assert tighter > 100  # and the corner speeds' tighter still in many
 
 
 def test_yes_no_answers_equal_depths(panda):

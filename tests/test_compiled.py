@@ -9,7 +9,7 @@ from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker, certifier
 from armfilter.exact.paths import densify
 from armfilter.planning import ConnectSearch
-from armfilter.planning.rrt_connect import motion_free, state_free, state_scratch
+from armfilter.planning.rrt_connect import motion_certified, motion_free, state_free, state_scratch
 from armfilter.scenes import Scene, read_request, read_scene
 from planners import MODES, ExactValidityChecker, make_setup, plan
 from planners import ompl_compat as oc
@@ -83,7 +83,7 @@ def test_the_search_resumes_and_repeats(panda):
 
     def search(seed, step):
         s = ConnectSearch(DEMO_START, DEMO_GOAL, panda.lower, panda.upper, 1.0, segment, seed, capacity=4)
-        while not s.run(step, checker.state_bounds):
+        while not s.run(step, checker):
             pass
         return s
 
@@ -124,6 +124,43 @@ def test_compiled_plans_pass_ompls_validator_the_gate_and_a_dense_recheck(panda,
     stats = result.search
     assert stats.motions > 0 and stats.states >= stats.motions and stats.samples == 0
     assert stats.tree_vertices >= 2
+
+
+@pytest.mark.parametrize("family", FAMILIES[:3] or ["random"])
+def test_a_certified_search_needs_no_gate_repair(panda, family):
+    """search_check "compiled-certified" (what the gate's repairs search with): every motion of
+    its path passes the continuous gate as it is, and no state 0.001 rad apart on it penetrates
+    (depths: pybullet's closest points); the motions it rejects include ones the discrete
+    search takes."""
+    if family == "random":
+        scene, start, goal = DEMO_SCENE, DEMO_START, DEMO_GOAL
+    else:
+        scene = read_scene(MBM / family / "scene0004.yaml")
+        request = read_request(MBM / family / "request0004.yaml", panda.joint_names)
+        start, goal = request.start, request.goal
+    checker = ExactChecker(panda, scene)
+    setup = make_setup(panda, scene, start, goal, "exact", checker=checker,
+                       search=SearchConfig(seed=1, search_check="compiled-certified"))
+    assert setup.armfilter.planner.certified
+    assert oc.solve(setup, 20.0)
+    path = np.array(oc.path_states(setup.getSolutionPath(), panda.dof))
+    checker.forget()
+    assert all(checker.certify_motion(a, b, check_limits=False).valid for a, b in zip(path[:-1], path[1:]))
+    assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
+    space = oc.make_space(panda.lower, panda.upper)
+    space.setup()
+    rng = np.random.default_rng(0)
+    a, b = panda.sample(300, rng), panda.sample(300, rng)
+    b = a + (b - a) * 0.3
+    counters, tmp, scratch = np.zeros(4, dtype=np.int64), state_scratch(), np.empty(panda.dof)
+    hint = np.zeros(1, dtype=np.int64)
+    segment = space.getLongestValidSegmentLength()
+    took = [motion_free(x, y, segment, counters, checker.state_bounds, hint, tmp, scratch) for x, y in zip(a, b)]
+    proven = [motion_certified(x, y, counters, checker.certify_bounds) for x, y in zip(a, b)]
+    gate = [checker.certify_motion(x, y).valid for x, y in zip(a, b)]
+    assert not any(p and not g for p, g in zip(proven, gate))  # never takes what the gate refuses
+    assert not any(p and not t for p, t in zip(proven, took))
+    assert sum(proven) >= 0.9 * sum(gate) and sum(took) > sum(proven)
 
 
 def test_a_cleared_planner_searches_anew_and_the_sequence_repeats(panda):
@@ -175,11 +212,12 @@ def test_an_invalid_start_is_answered_as_ompls_planners_answer_it(panda):
     assert status.getStatus() == ob.PlannerStatus.INVALID_START and not setup.haveSolutionPath()
 
 
-def test_compiled_is_refused_where_it_cannot_run(panda):
-    for search, mode in [(SearchConfig(search_check="compiled", planner="PRM"), "exact"),
-                         (SearchConfig(search_check="compiled"), "lazy"),
-                         (SearchConfig(search_check="compiled"), "exact-default")]:
-        with pytest.raises(ArmfilterError, match="search_check 'compiled'"):
+@pytest.mark.parametrize("check", ["compiled", "compiled-certified"])
+def test_compiled_is_refused_where_it_cannot_run(panda, check):
+    for search, mode in [(SearchConfig(search_check=check, planner="PRM"), "exact"),
+                         (SearchConfig(search_check=check), "lazy"),
+                         (SearchConfig(search_check=check), "exact-default")]:
+        with pytest.raises(ArmfilterError, match=f"search_check '{check}'"):
             make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode, search=search)
     assert SearchConfig().motion_check(MODES["exact"]) == "compiled"
     assert SearchConfig(planner="PRM").motion_check(MODES["exact"]) == "batch"

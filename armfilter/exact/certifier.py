@@ -15,7 +15,15 @@ import numpy as np
 
 from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps, state_gaps
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
-from armfilter.exact.motion_bound import certified_stretches, growth_terms, local_rates, stretch
+from armfilter.exact.motion_bound import (
+    certified_stretches,
+    corner_growth,
+    corner_speeds,
+    growth_terms,
+    local_rates,
+    pair_stretch,
+    pair_travel,
+)
 from armfilter.exact.self_tables import table_bound
 
 VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
@@ -35,11 +43,12 @@ class Workspace:
 
     def __init__(self, n_pairs: int, n_bodies: int, dof: int):
         self.delta, self.abs_delta = np.empty(dof), np.empty(dof)
-        self.speed, self.rise = np.empty(n_pairs), np.empty(n_pairs)
+        self.speed, self.rise, self.corner_rise = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
         self.gaps, self.zeros = np.empty(n_pairs), np.zeros(n_pairs)
         self.rate, self.bound = np.empty(n_pairs), np.empty(n_pairs)
         self.close = np.empty(n_pairs, dtype=np.int64)
-        self.rates = np.empty((dof + 1, n_bodies))
+        self.rates, self.corner_rates = np.empty((dof + 1, n_bodies)), np.empty((dof + 1, n_bodies))
+        self.corner_rate = np.empty(n_pairs)
         self.pos, self.rot, self.centre = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3))
         self.queue = np.empty((1024, 3))
         self.cursor = np.zeros(4, dtype=np.int64)
@@ -47,11 +56,12 @@ class Workspace:
 
     @property
     def terms(self) -> tuple:
-        return self.delta, self.abs_delta, self.speed, self.rise
+        return self.delta, self.abs_delta, self.speed, self.rise, self.corner_rise
 
     @property
     def arrays(self) -> tuple:
-        return (self.gaps, self.zeros, self.rate, self.bound, self.close, self.rates, self.pos, self.rot, self.centre)
+        return (self.gaps, self.zeros, self.rate, self.bound, self.close, self.rates, self.pos, self.rot, self.centre,
+                self.corner_rate, self.corner_rates)
 
     def grow_queue(self) -> None:
         """Twice the queue, with the pending stretches moved to its start."""
@@ -74,23 +84,24 @@ def ends_within(a: np.ndarray, b: np.ndarray, lower: np.ndarray, upper: np.ndarr
 
 
 @numba.njit(cache=True)
-def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise) -> float:
+def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise, corner_rise) -> float:
     """The terms of the straight motion a -> b that every checked state on it uses: delta = b - a,
-    |delta|, per pair the speed W |delta| (metres per unit of t) and rise B (armfilter.
-    motion_bound). Returns the span, max |delta| (radians)."""
+    |delta|, per pair the speed W |delta| (metres per unit of t) and the rises B and B'
+    (armfilter.exact.motion_bound). Returns the span, max |delta| (radians)."""
     axes, radii, joint_of, starts, moving, weights = motion_bound
     span = 0.0
     for j in range(a.shape[0]):
         delta[j] = b[j] - a[j]
         abs_delta[j] = abs(delta[j])
         span = max(span, abs_delta[j])
-    growth = growth_terms(radii, joint_of, abs_delta)
+    growth, corner = growth_terms(radii, joint_of, abs_delta), corner_growth(radii, joint_of, abs_delta)
     for p in range(speed.shape[0]):
         v = 0.0
         for j in range(a.shape[0]):
             v += weights[p, j] * abs_delta[j]
         speed[p] = max(v, 1e-12)
         rise[p] = growth[starts[p], moving[p]]
+        corner_rise[p] = corner[starts[p], moving[p]]
     return span
 
 
@@ -99,7 +110,7 @@ def touching(q, boxes, hulls, poses, tables, work) -> int:
     """The pairs at state q that neither their boxes, nor their self tables, nor their hulls
     keep apart, written to work's `close`, smallest hull bound first. Returns how many, or -1
     when two hulls are found to intersect (the state collides)."""
-    gaps, zeros, rate, bound, close, rates, pos, rot, centre = work
+    gaps, zeros, rate, bound, close, rates, pos, rot, centre, _, _ = work
     frame, cs, rs = poses
     state_gaps(q, boxes, zeros, pos, rot, centre, gaps)
     suspects = np.nonzero(gaps <= 0.0)[0]
@@ -133,7 +144,7 @@ def deciding_levels(qs, boxes, hulls, poses, tables, work, out):
     bounding spheres apart, every pair's boxes apart, every pair's box or self table apart, the
     hull bounds (touching finds no pair to measure, or intersecting hulls), or pybullet
     (touching leaves pairs to measure)."""
-    gaps, zeros, _, _, _, _, pos, rot, centre = work
+    gaps, zeros, _, _, _, _, pos, rot, centre, _, _ = work
     spheres_only = np.full(gaps.shape[0], -np.inf)  # no pair reaches it: the box bound is never taken
     for n in range(qs.shape[0]):
         state_gaps(qs[n], boxes, spheres_only, pos, rot, centre, gaps)
@@ -184,25 +195,27 @@ def coarse_to_fine(n: int) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses, tables, work):
-    """How far (in t, at most need) around state q the motion with joint changes abs_delta is
+def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses, tables, work):
+    """How far (in t, at most need) around state q the motion of `terms` (motion_terms') is
     certified by the bounds, and how many pairs (in work's `close`) are left to measure.
 
-    A pair at distance >= d is certified for the stretch tau with min(speed tau, A tau +
-    B tau^2 / 2) = d (armfilter.exact.motion_bound). Every pair gets its sphere bound; then, in
+    A pair at distance >= d is certified for the stretch armfilter.exact.motion_bound.pair_stretch
+    gives. Every pair gets its sphere bound; then, in
     order of the stretches these give, a pair that may shorten the stretch found so far gets
     its box bound (or its self table's, where larger) and, if still short, its hull bound
     (computed only as far as it matters). A
     pair whose hull bound is below exact_within does not shorten the stretch here but is
     listed in `close`, for the caller to measure. work's `bound` keeps each pair's stretch
-    from its sphere or box bound and `rate` its A, for that measurement."""
-    gaps, _, rate, bound, close, rates, pos, rot, centre = work
+    from its sphere or box bound and `rate`, `corner_rate` its A and A', for that measurement."""
+    delta, abs_delta, speed, rise, corner_rise = terms
+    gaps, _, rate, bound, close, rates, pos, rot, centre, corner_rate, corner_rates = work
     axes, radii, joint_of, starts, moving, _ = motion_bound
     frame, cs, rs = poses
     place_bodies(q, boxes, pos, rot, centre)
     local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, abs_delta, rates)
+    corner_speeds(pos, rot, centre, boxes[4], axes, joint_of, delta, corner_rates)
     sphere_gaps(boxes, centre, gaps)
-    certified_stretches(gaps, speed, rise, rates, starts, moving, rate, bound)
+    certified_stretches(gaps, speed, rise, corner_rise, rates, corner_rates, starts, moving, rate, corner_rate, bound)
     short = np.nonzero(bound < need)[0]
     if len(short) == 0:
         return need, 0
@@ -216,10 +229,10 @@ def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bou
         g = max(box_gap(p, boxes, rot, centre, rel, absr, t), table_bound(p, q, tables))
         if g > gaps[p]:
             gaps[p] = g
-            bound[p] = stretch(max(g, 0.0), speed[p], rate[p], rise[p])
+            bound[p] = pair_stretch(max(g, 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
             if bound[p] >= reach:
                 continue
-        cap = min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach)
+        cap = pair_travel(reach, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
         d = pair_bound(p, cap, exact_within, hulls, cs, rs, tmp)
         if d == -np.inf:  # intersecting hulls
             return -1.0, 0
@@ -227,7 +240,7 @@ def state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bou
             close[n_close] = p
             n_close += 1
         elif d < cap:
-            reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
+            reach = max(pair_stretch(d, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p]), bound[p])
     return reach, n_close
 
 
@@ -245,11 +258,10 @@ def _checked_state(lo, hi, phase):
 @numba.njit(cache=True)
 def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound, hulls, poses, tables, terms, work,
                  queue, cursor, info) -> int:
-    """Walks the stretches of the motion from a (terms: motion_terms' delta, abs_delta, speed,
-    rise; span) that are not yet certified, breadth first: the end, then the start, then
+    """Walks the stretches of the motion from a (terms: motion_terms'; span) that are not yet certified, breadth first: the end, then the start, then
     midpoints. cursor: queue head, tail, states checked, close pairs handed back. resume: the
     stretch the caller measured for the state handed back (NO_RESUME: none)."""
-    delta, abs_delta, speed, rise = terms
+    delta = terms[0]
     head, tail = cursor[0], cursor[1]
     q = np.empty(a.shape[0])
     while True:
@@ -273,8 +285,7 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
             for j in range(q.shape[0]):
                 q[j] = a[j] + t * delta[j]
             cursor[2] += 1
-            r, n_close = state_reach(q, need, speed, rise, abs_delta, exact_within, boxes, motion_bound, hulls, poses,
-                                     tables, work)
+            r, n_close = state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses, tables, work)
             if n_close > 0:
                 cursor[0], cursor[1], cursor[3] = head, tail, n_close
                 info[0], info[1] = t, r

@@ -33,7 +33,15 @@ from armfilter.exact.certifier import (
 )
 from armfilter.exact.depth import FREE_DEPTH
 from armfilter.exact.hulls import HullBounds
-from armfilter.exact.motion_bound import body_joint, joint_radii, pair_moving_body, pair_starts, pair_weights, stretch
+from armfilter.exact.motion_bound import (
+    body_joint,
+    joint_radii,
+    pair_moving_body,
+    pair_starts,
+    pair_stretch,
+    pair_travel,
+    pair_weights,
+)
 from armfilter.exact.paths import interpolated_states
 from armfilter.exact.self_tables import MAX_JOINTS, SelfTables
 from armfilter.robots.model import InvalidStateError, Robot
@@ -168,6 +176,9 @@ class ExactChecker:
         tables = self._self_tables.for_pairs(pairs)
         self._bounds = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, tables, work.arrays)
         self._reach_args = (self.broadphase.geometry, self._motion_bound, self.hulls.geometry, self.hulls.poses, tables)
+        # no pybullet in a compiled search: a pair is taken at its hull bound down to contact (0)
+        self._certify_args = (CERTIFY_RESOLUTION, 0.0, *self._reach_args, work.terms, work.arrays,
+                              np.empty((4096, 3)), np.zeros(4, dtype=np.int64), np.zeros(2))
 
     @property
     def state_bounds(self) -> tuple:
@@ -175,6 +186,16 @@ class ExactChecker:
         poses, the self tables and the workspace of armfilter.exact.certifier.touching), for searches compiled
         whole (armfilter.planning); rebuilt when the scene changes."""
         return self._bounds
+
+    @property
+    def certify_bounds(self) -> tuple:
+        """The compiled certification's arguments for the current scene (the gate's walk,
+        armfilter.exact.certifier.certify_walk, at CERTIFY_RESOLUTION, on the bounds alone: a
+        pair counts at its hull bound, a lower bound on pybullet's distance, down to contact, and
+        one whose bound is below 0 is handed back, which such a search takes as blocked), for
+        searches that certify their motions compiled (armfilter.planning); rebuilt when the
+        scene changes."""
+        return self._certify_args
 
     def __enter__(self):
         return self
@@ -352,17 +373,17 @@ class ExactChecker:
         self.checks += 1
         work = self._work
         q = a + t * work.delta
-        reach, n_close = state_reach(q, need, work.speed, work.rise, work.abs_delta, EXACT_WITHIN, *self._reach_args,
-                                     work.arrays)
+        reach, n_close = state_reach(q, need, work.terms, EXACT_WITHIN, *self._reach_args, work.arrays)
         return self._measured(q, reach, work.close[:n_close])
 
     def _measured(self, q: np.ndarray, reach: float, close: np.ndarray) -> float:
         """`reach` (what the bounds certify around state q of the started motion) shortened by
         the pybullet distances of the close pairs whose box bound does not certify it already;
         -1 at a penetration. A pair at distance d is certified for every tau with
-        min(speed tau, A tau + B tau^2 / 2) <= d (armfilter.exact.motion_bound)."""
+        pair_travel(tau) <= d (armfilter.exact.motion_bound)."""
         work = self._work
-        bound, rate, speed, rise = work.bound, work.rate, work.speed, work.rise
+        bound, speed = work.bound, work.speed
+        rate, rise, corner_rate, corner_rise = work.rate, work.rise, work.corner_rate, work.corner_rise
         close = close[bound[close] < reach]
         if len(close) == 0:
             return reach
@@ -370,12 +391,12 @@ class ExactChecker:
         for p in close[np.argsort(bound[close])]:
             if bound[p] >= reach:  # this and every later pair certify `reach` already
                 break
-            cap = float(min(speed[p] * reach, rate[p] * reach + 0.5 * rise[p] * reach * reach))
+            cap = float(pair_travel(reach, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p]))
             d = self._distance(p, cap)
             if d < 0.0:
                 return -1.0
             if d < cap:
-                reach = max(stretch(d, speed[p], rate[p], rise[p]), bound[p])
+                reach = max(pair_stretch(d, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p]), bound[p])
         return reach
 
     def certify_motion(self, a, b, check_limits: bool = True) -> MotionCertificate:
@@ -385,8 +406,8 @@ class ExactChecker:
         The end is checked first, then the start, then the midpoints of what is not yet
         certified, breadth first (armfilter.exact.certifier). At each checked state t the pairs'
         distances d_p (box and hull bounds, measured by pybullet only where they come within
-        EXACT_WITHIN) certify every t' with
-        |t' - t| <= min_p d_p / (W_p . |b - a|). A penetration found at a checked state makes
+        EXACT_WITHIN) certify every t' within the stretch motion_bound.pair_stretch gives for the
+        closest of them (at most min_p d_p / (W_p . |b - a|) and the corner-speed bound's). A penetration found at a checked state makes
         the motion invalid; so does a checked state that certifies less than
         CERTIFY_RESOLUTION radians around itself (a graze closer than the bound resolves).
         Motions certified before in the same scene (either direction) are answered from a cache.

@@ -112,6 +112,24 @@ def _solve(g, rhs, m):
     return True
 
 
+@numba.njit(cache=True, inline="always")
+def _holds_origin(w) -> bool:
+    """Whether the tetrahedron w[:4] holds the origin (its barycentric coordinates by Cramer's
+    rule, all >= 0): the usual end of GJK on intersecting shapes, decided without the face
+    search of _closest_on_simplex (which costs about ten times more). False when w is flat."""
+    ax, ay, az = w[1, 0] - w[0, 0], w[1, 1] - w[0, 1], w[1, 2] - w[0, 2]
+    bx, by, bz = w[2, 0] - w[0, 0], w[2, 1] - w[0, 1], w[2, 2] - w[0, 2]
+    cx, cy, cz = w[3, 0] - w[0, 0], w[3, 1] - w[0, 1], w[3, 2] - w[0, 2]
+    px, py, pz = -w[0, 0], -w[0, 1], -w[0, 2]
+    det = ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+    if abs(det) < 1e-18:
+        return False
+    l1 = (px * (by * cz - bz * cy) - py * (bx * cz - bz * cx) + pz * (bx * cy - by * cx)) / det
+    l2 = (ax * (py * cz - pz * cy) - ay * (px * cz - pz * cx) + az * (px * cy - py * cx)) / det
+    l3 = (ax * (by * pz - bz * py) - ay * (bx * pz - bz * px) + az * (bx * py - by * px)) / det
+    return l1 >= 0.0 and l2 >= 0.0 and l3 >= 0.0 and l1 + l2 + l3 <= 1.0
+
+
 @numba.njit(cache=True)
 def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
     """The point v of the simplex w[:n] (n <= 4) nearest the origin; w is reduced to the
@@ -119,6 +137,9 @@ def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
     point w[n - 1] are tried: the previous simplex's nearest point was nearest among the others,
     so the new nearest face holds the new point (van den Bergen, 4.3.3). Returns the new n.
     g (3, 3), rhs (3,), lam (4,) and idx (4,) int are scratch."""
+    if n == 4 and _holds_origin(w):
+        v[0] = v[1] = v[2] = 0.0
+        return 4
     best, best_mask = 1e300, 0
     bx, by, bz = 0.0, 0.0, 0.0
     for mask in range(1 << (n - 1), 1 << n):
@@ -246,6 +267,8 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
         d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
                          stop_at + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
         best = min(best, d)
+        if best == -np.inf:  # intersecting hulls: the other shape pairs cannot change the answer
+            break
     return best
 
 

@@ -22,6 +22,17 @@ axis now, plus what the joints between j and the body can add while the motion g
 c_j = sum_{j<i<=k} radii[i, b] |dq_i| per unit of t. Over a stretch of length tau on either side
 no point moves farther than A tau + B tau^2 / 2, with A = sum_j |dq_j| min(d_j, radii[j, b]) and
 B = sum_j |dq_j| c_j, nor farther than the configuration-independent bound.
+
+A tighter first term (`corner_speeds`, `corner_growth`): a point x moves with velocity
+v = sum_j dq_j u_j, u_j = w_j x (x - p_j) (w_j the unit axis, p_j a point on it), which is affine
+in x, so over a box its largest length is at a corner: A' = max over corners |v| at the state,
+with no triangle inequality over the joints (about half of A on MotionBenchMaker paths). Its
+change along the motion: relative to the frame before joint s, du_j/dt = W x u_j + w_j x r_j
+(Jacobi's identity), with W = sum_{s<=i<j} dq_i w_i the turning of joint j's axis and
+r_j = sum_{i>=j} dq_i w_i x (x - p_i) the point's motion from joint j on, so
+|dv/dt| <= B' = sum_{j>=s} |dq_j| (radii[j, b] sum_{s<=i<j} |dq_i| + sum_{j<=i<=k} |dq_i| radii[i, b]),
+and no point moves farther than A' tau + B' tau^2 / 2. A pair is certified for the larger of the
+stretches the two bounds give (each alone holds).
 """
 from __future__ import annotations
 
@@ -137,18 +148,79 @@ def local_rates(pos, rot, centre, half, axes, radii, joint_of, abs_delta, out):
 
 
 @numba.njit(cache=True)
-def certified_stretches(gaps, speed, rise, rates, starts, moving, rate, out):
-    """Per pair: rate[p] = A (from local_rates' table) and out[p] = the largest tau with
-    min(speed tau, A tau + rise tau^2 / 2) <= max(gaps[p], 0)."""
-    for p in range(gaps.shape[0]):
-        a = rates[starts[p], moving[p]]
-        rate[p] = a
-        out[p] = stretch(max(gaps[p], 0.0), speed[p], a, rise[p])
+def corner_growth(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray) -> np.ndarray:
+    """(dof + 1, n_bodies) B' above for each first joint s, per motion."""
+    dof, n_bodies = radii.shape
+    out = np.zeros((dof + 1, n_bodies))
+    for b in range(n_bodies):
+        k = joint_of[b]
+        for s in range(k + 1):
+            total, turning = 0.0, 0.0
+            for j in range(s, k + 1):
+                onward = 0.0
+                for i in range(j, k + 1):
+                    onward += abs_delta[i] * radii[i, b]
+                total += abs_delta[j] * (radii[j, b] * turning + onward)
+                turning += abs_delta[j]
+            out[s, b] = total
+    return out
 
 
 @numba.njit(cache=True)
-def stretch(d, speed, rate, rise):
-    """The largest tau with min(speed tau, rate tau + rise tau^2 / 2) <= d, for d >= 0: how far
-    on either side of a state a pair at distance d is certified."""
+def corner_speeds(pos, rot, centre, half, axes, joint_of, delta, out):
+    """out[s, b] = A' above: the largest speed, relative to the frame before joint s, of a corner
+    of body b's box (centre, rot[b], half, grown by SHAPE_MARGIN) at the state whose frames are
+    pos, rot, along the motion with joint changes delta (signed)."""
+    dof = axes.shape[0]
+    for b in range(centre.shape[0]):
+        for s in range(dof + 1):
+            out[s, b] = 0.0
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                for sz in (-1.0, 1.0):
+                    hx, hy, hz = sx * (half[b, 0] + SHAPE_MARGIN), sy * (half[b, 1] + SHAPE_MARGIN), sz * (half[b, 2] + SHAPE_MARGIN)
+                    c0 = centre[b, 0] + rot[b, 0, 0] * hx + rot[b, 0, 1] * hy + rot[b, 0, 2] * hz
+                    c1 = centre[b, 1] + rot[b, 1, 0] * hx + rot[b, 1, 1] * hy + rot[b, 1, 2] * hz
+                    c2 = centre[b, 2] + rot[b, 2, 0] * hx + rot[b, 2, 1] * hy + rot[b, 2, 2] * hz
+                    vx = vy = vz = 0.0
+                    for j in range(joint_of[b], -1, -1):
+                        u0 = rot[j, 0, 0] * axes[j, 0] + rot[j, 0, 1] * axes[j, 1] + rot[j, 0, 2] * axes[j, 2]
+                        u1 = rot[j, 1, 0] * axes[j, 0] + rot[j, 1, 1] * axes[j, 1] + rot[j, 1, 2] * axes[j, 2]
+                        u2 = rot[j, 2, 0] * axes[j, 0] + rot[j, 2, 1] * axes[j, 1] + rot[j, 2, 2] * axes[j, 2]
+                        r0, r1, r2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
+                        vx += delta[j] * (u1 * r2 - u2 * r1)
+                        vy += delta[j] * (u2 * r0 - u0 * r2)
+                        vz += delta[j] * (u0 * r1 - u1 * r0)
+                        out[j, b] = max(out[j, b], math.sqrt(vx * vx + vy * vy + vz * vz))
+
+
+@numba.njit(cache=True)
+def certified_stretches(gaps, speed, rise, corner_rise, rates, corner_rates, starts, moving, rate, corner_rate, out):
+    """Per pair: rate[p] = A and corner_rate[p] = A' (from local_rates' and corner_speeds'
+    tables) and out[p] = pair_stretch at max(gaps[p], 0)."""
+    for p in range(gaps.shape[0]):
+        rate[p] = rates[starts[p], moving[p]]
+        corner_rate[p] = corner_rates[starts[p], moving[p]]
+        out[p] = pair_stretch(max(gaps[p], 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
+
+
+@numba.njit(cache=True)
+def _quadratic_stretch(d, rate, rise):
+    """The largest tau with rate tau + rise tau^2 / 2 <= d, for d >= 0."""
     quadratic = rate + math.sqrt(rate * rate + 2.0 * rise * d)
-    return max(d / speed, 2.0 * d / quadratic if quadratic > 0.0 else math.inf)
+    return 2.0 * d / quadratic if quadratic > 0.0 else math.inf
+
+
+@numba.njit(cache=True)
+def pair_stretch(d, speed, rate, rise, corner_rate, corner_rise):
+    """How far on either side of a state a pair at distance d >= 0 is certified: the largest tau
+    at which one of the bounds (speed tau, A tau + B tau^2 / 2, A' tau + B' tau^2 / 2) still
+    keeps the bodies' travel within d."""
+    return max(d / speed, _quadratic_stretch(d, rate, rise), _quadratic_stretch(d, corner_rate, corner_rise))
+
+
+@numba.njit(cache=True)
+def pair_travel(tau, speed, rate, rise, corner_rate, corner_rise):
+    """The smallest of the bounds on how far a pair's bodies move within tau: a pair at least
+    this far apart is certified for tau (pair_stretch's inverse)."""
+    return min(speed * tau, rate * tau + 0.5 * rise * tau * tau, corner_rate * tau + 0.5 * corner_rise * tau * tau)

@@ -9,6 +9,13 @@ MotionBenchMaker scenes) is taken as colliding. The search is therefore conserva
 free for pybullet too. What it cannot see, the stretches between the states it checks, is the
 exact gate's to certify (planners.plan).
 
+A certified search (ConnectSearch(certified=True)) checks each motion continuously instead, with
+the exact gate's walk (armfilter.exact.certifier.certify_walk) on the bounds alone: a motion is
+taken only when every state on it is proven free, so its paths pass the gate by construction
+(again conservatively: a pair is taken at its hull bound, and one the bounds cannot keep apart
+blocks the motion, where the gate would ask pybullet). It costs several discrete checks per
+motion, and is what the gate's repairs search with.
+
 The search resumes: ConnectSearch.run(iterations) goes on from where the last call stopped, so
 the caller (an OMPL planner's solve) can ask its termination condition between calls.
 """
@@ -20,6 +27,7 @@ import numba
 import numpy as np
 
 from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps
+from armfilter.exact.certifier import END, NO_RESUME, VALID, certify_walk, motion_terms
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
 from armfilter.exact.self_tables import table_bound
 
@@ -59,7 +67,7 @@ def state_free(q, bounds, hint, tmp) -> bool:
     do not clear. hint[0], the pair that ended the last such check, is tried first: consecutive
     states of a motion, and of a search, mostly collide on the same pair. tmp: state_scratch()."""
     boxes, hulls, poses, tables, work = bounds
-    gaps, _, _, _, _, _, pos, rot, centre = work
+    gaps, _, _, _, _, _, pos, rot, centre, _, _ = work
     frame, cs, rs = poses
     place_bodies(q, boxes, pos, rot, centre)
     sphere_gaps(boxes, centre, gaps)
@@ -122,7 +130,24 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
 
 
 @numba.njit(cache=True)
-def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q):
+def motion_certified(a, b, counters, certify) -> bool:
+    """Whether the bounds prove every state of the motion a -> b free (certify:
+    ExactChecker.certify_bounds); a pair the bounds cannot keep apart (the walk would hand it to
+    pybullet), or a walk that outgrows its queue, blocks the motion. counters: as motion_free's
+    (STATES counts the certified states)."""
+    resolution, exact_within, boxes, motion_bound, hulls, poses, tables, terms, work, queue, cursor, info = certify
+    counters[MOTIONS] += 1
+    span = motion_terms(a, b, motion_bound, *terms)
+    queue[0, 0], queue[0, 1], queue[0, 2] = 0.0, 1.0, END
+    cursor[0], cursor[1], cursor[2], cursor[3] = 0, 1, 0, 0
+    status = certify_walk(a, span, resolution, exact_within, NO_RESUME, boxes, motion_bound, hulls, poses, tables,
+                          terms, work, queue, cursor, info)
+    counters[STATES] += cursor[2]
+    return status == VALID
+
+
+@numba.njit(cache=True)
+def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q, certify, certified):
     """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
     (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not."""
     best, nearest = np.inf, 0
@@ -143,7 +168,11 @@ def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bound
     else:
         new[:] = target
         status = REACHED
-    if not motion_free(nodes[t, nearest], new, segment, counters, bounds, hint, tmp, q):
+    if certified:
+        free = motion_certified(nodes[t, nearest], new, counters, certify)
+    else:
+        free = motion_free(nodes[t, nearest], new, segment, counters, bounds, hint, tmp, q)
+    if not free:
         return TRAPPED, -1
     parent[t, k] = nearest
     size[t] = k + 1
@@ -152,12 +181,13 @@ def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bound
 
 @numba.njit(cache=True)
 def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
-            bounds, hint) -> int:
+            bounds, hint, certify, certified) -> int:
     """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
     start tree, 1 the goal tree): sample, extend one tree towards the sample, then the other
-    towards the new node for as long as it advances. SOLVED: link[0], link[1] are the nodes
-    where the trees met (the same state); FULL: fewer than `room` free slots are left in a tree
-    (an iteration adds at most that many nodes)."""
+    towards the new node for as long as it advances. Motions are checked at discrete states
+    (motion_free, with bounds) or, if certified, continuously (motion_certified, with certify).
+    SOLVED: link[0], link[1] are the nodes where the trees met (the same state); FULL: fewer
+    than `room` free slots are left in a tree (an iteration adds at most that many nodes)."""
     dof = lower.shape[0]
     target, q, tmp = np.empty(dof), np.empty(dof), state_scratch()
     for _ in range(iterations):
@@ -168,14 +198,15 @@ def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance
         counters[ITERATIONS] += 1
         for j in range(dof):
             target[j] = lower[j] + _uniform(rng) * (upper[j] - lower[j])
-        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q)
+        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q,
+                              certify, certified)
         if status == TRAPPED:
             continue
         target[:] = nodes[t, added]
         status, last = ADVANCED, -1
         while status == ADVANCED:
             status, last = _grow(1 - t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint,
-                                 tmp, q)
+                                 tmp, q, certify, certified)
         if status == REACHED:
             link[t], link[1 - t] = added, last
             return SOLVED
@@ -188,11 +219,13 @@ class ConnectSearch:
     max_distance: the range of an extension (radians of joint-space distance); segment: the
     longest joint-space distance between two checked states of a motion (OMPL's
     getLongestValidSegmentLength); seed (an int or a sequence of ints): the search's own random
-    numbers. The start and goal are taken as valid (the caller checks them).
+    numbers; certified: check motions continuously (motion_certified) instead of at discrete
+    states segment apart. The start and goal are taken as valid (the caller checks them).
     """
 
     def __init__(self, start, goal, lower, upper, max_distance: float, segment: float, seed,
-                 capacity: int = 1024):
+                 capacity: int = 1024, certified: bool = False):
+        self.certified = bool(certified)
         self.lower, self.upper = (np.ascontiguousarray(v, dtype=np.float64) for v in (lower, upper))
         dof = len(self.lower)
         self.max_distance, self.segment = float(max_distance), float(segment)
@@ -224,12 +257,13 @@ class ConnectSearch:
     def vertices(self) -> int:
         return int(self.size.sum())
 
-    def run(self, iterations: int, bounds: tuple) -> bool:
-        """Up to `iterations` more iterations with the state check's compiled arguments `bounds`
-        (ExactChecker.state_bounds); True once the trees have met."""
+    def run(self, iterations: int, checker) -> bool:
+        """Up to `iterations` more iterations, checking with `checker`'s bounds (an ExactChecker
+        in the scene of the problem); True once the trees have met."""
         while not self.solved:
             status = connect(self.nodes, self.parent, self.size, self.counters, self.rng, self.link, self.lower,
-                             self.upper, self.max_distance, self.segment, self.room, iterations, bounds, self.hint)
+                             self.upper, self.max_distance, self.segment, self.room, iterations, checker.state_bounds,
+                             self.hint, checker.certify_bounds, self.certified)
             if status == FULL:
                 self._grow_capacity()
                 continue
