@@ -34,7 +34,7 @@ def xarm7() -> Robot:
     return load_robot("xarm7")
 
 
-@pytest.fixture(scope="session", params=["panda", "xarm7"])
+@pytest.fixture(scope="session", params=["panda", "xarm7", "kuka_iiwa"])
 def any_robot(request) -> Robot:
     return load_robot(request.param)
 

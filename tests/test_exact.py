@@ -32,7 +32,7 @@ def test_depths_equal_pairwise_closest_points(any_robot, seed):
     with ExactChecker(robot, scene) as checker:
         ours = checker.depths(q)
         reference = closest_point_depths(checker.world, robot, q)
-    assert ours.dtype == np.float32 and ours.shape == (len(q), 8)
+    assert ours.dtype == np.float32 and ours.shape == (len(q), len(robot.bodies))
     assert np.abs(ours - reference).max() < DEPTH_TOLERANCE
     near_miss = (reference > FREE_DEPTH) & (reference <= 0)
     assert near_miss.sum() >= 5, "the sample must exercise the near-miss band"

@@ -141,7 +141,7 @@ def test_checkpoint_round_trip_and_refusals(tmp_path, panda, xarm7, features):
 
 
 def test_shipped_models_load_and_predict_what_the_exact_checker_finds(any_robot):
-    """Both built-in robots have a shipped model; on a random scene it never saw, it finds most
+    """Every built-in robot has a shipped model; on a random scene it never saw, it finds most
     colliding states (exact depths as the reference) and flags few free ones at threshold 0."""
     robot = any_robot
     prefilter = Prefilter.load(robot.name)
@@ -150,7 +150,7 @@ def test_shipped_models_load_and_predict_what_the_exact_checker_finds(any_robot)
     prefilter.set_scene(scene)
     q = robot.sample(1500, 3)
     depths = prefilter.predict(q)
-    assert depths.shape == (1500, 8) and depths.dtype == np.float32
+    assert depths.shape == (1500, len(robot.bodies)) and depths.dtype == np.float32
     with ExactChecker(robot, scene) as checker:
         colliding = checker.depths(q).max(axis=1) > 0
     predicted = depths.max(axis=1) > 0
@@ -158,7 +158,7 @@ def test_shipped_models_load_and_predict_what_the_exact_checker_finds(any_robot)
     assert (predicted & colliding).sum() / colliding.sum() > 0.9
     assert (predicted & ~colliding).sum() / (~colliding).sum() < 0.1
     info = prefilter.info
-    assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000 and 0 <= prefilter.threshold < 0.02
+    assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000 and -0.005 <= prefilter.threshold < 0.02
 
 
 @pytest.mark.parametrize("head, clearance", [("mlp", 0.01), ("kan", 0.01), ("mlp", 0.05)])

@@ -99,14 +99,19 @@ def test_analytic_grid_agrees_with_pybullet_probes(panda, scene):
     assert np.abs(VoxelGrid(panda, scene).values(index) - VoxelGrid(panda, scene, method="pybullet").values(index)).max() < 1e-3
 
 
-def test_layout_is_1854_for_both_robots(any_robot):
+def test_layout_per_body_and_the_papers_1854_for_arms_with_a_tool(any_robot):
+    """Per body its pose (7), its patch's origin (3) and the patch's values; the paper's 1854
+    inputs for the 8-body arms (7 links and a tool), 1501 for the 7-body KUKA iiwa."""
     grid = VoxelGrid(any_robot, Scene(()))
     layout = FeatureBuilder(any_robot, grid).layout
-    assert layout.dim == 1854
-    assert sorted(layout.patch_sizes) == [3, 5, 5, 5, 7, 7, 7, 7]
+    assert len(layout.patch_sizes) == len(any_robot.bodies)
+    assert layout.dim == sum(10 + s ** 3 for s in layout.patch_sizes)
+    assert layout.dim == {"panda": 1854, "xarm7": 1854, "kuka_iiwa": 1501}[any_robot.name]
+    if len(any_robot.bodies) == 8:
+        assert sorted(layout.patch_sizes) == [3, 5, 5, 5, 7, 7, 7, 7]
     assert layout.offsets[0] == 0
     assert all(b - a == d for a, b, d in zip(layout.offsets, layout.offsets[1:], layout.body_dims))
-    assert layout.offsets[-1] + layout.body_dims[-1] == 1854
+    assert layout.offsets[-1] + layout.body_dims[-1] == layout.dim
 
 
 def test_features_pose_origin_and_x_major_patch(panda):

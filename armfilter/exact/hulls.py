@@ -13,7 +13,7 @@ GJK's iterate only chooses good directions n; the bound is the best such plane s
 pybullet inflates each convex hull it makes of a URDF mesh by a collision margin
 (`URDF_MESH_MARGIN`) and reports distances between the inflated shapes (its primitives are not
 inflated); the bound takes each hull's margin off, and `HULL_TOLERANCE` more for the rounding
-of both computations. Tested against pybullet's closest points on both robots.
+of both computations. Tested against pybullet's closest points on every built-in robot.
 """
 from __future__ import annotations
 

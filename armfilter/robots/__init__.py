@@ -1,5 +1,5 @@
 """Robots: the model (joints, collision bodies, batched FK, identity), the URDF parser that builds
-it, and the built-in Panda and xArm7 (registered when this package is imported)."""
+it, and the built-in Panda, KUKA iiwa and xArm7 (registered when this package is imported)."""
 from armfilter.robots import builtin  # noqa: F401  (registers the built-in robots with Robot.load)
 from armfilter.robots.model import Body, InvalidStateError, Robot, UnknownRobotError
 from armfilter.robots.spec import RobotSpec

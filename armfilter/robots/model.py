@@ -137,7 +137,7 @@ class Robot:
 
     @classmethod
     def load(cls, name: str = "panda") -> Robot:
-        """A built-in robot by name ('panda', 'xarm7'; armfilter.robots.builtin registers them)."""
+        """A built-in robot by name ('panda', 'kuka_iiwa', 'xarm7'; armfilter.robots.builtin registers them)."""
         if name not in BUILTIN_ROBOTS:
             raise UnknownRobotError(
                 f"unknown robot {name!r}; built-in robots: {', '.join(sorted(BUILTIN_ROBOTS))}"
