@@ -26,9 +26,11 @@ class CompiledRRTConnect(ob.Planner):
     The random numbers are the planner's own, from `seed` and the number of searches started
     before (so the runs of an ompl.tools.Benchmark, which clears the planner between them,
     differ, and repeat as a whole); `clock` counts its motion and state checks
-    (planners.clock). certified: every motion certified continuously by the bounds instead
-    (ConnectSearch's certified search: its paths pass the continuous gate). solve() resumes the
-    search until the trees meet; clear() starts over."""
+    (planners.clock). When the trees meet, the path's motions are certified continuously on the
+    bounds and the search goes on without those that fail (ConnectSearch's prove_path), so the
+    path it returns passes the continuous gate as it is, from the checker's cache of certified
+    motions. certified: every motion certified instead (ConnectSearch's certified search).
+    solve() resumes the search until the trees meet on a certified path; clear() starts over."""
 
     def __init__(self, si, checker: ExactChecker, range: float = DEFAULT_RANGE, seed: int = 0,
                  clock: SearchClock | None = None, certified: bool = False):
@@ -60,7 +62,7 @@ class CompiledRRTConnect(ob.Planner):
         self.searches += 1
         return ConnectSearch(read_state(start, self._dof), read_state(goal.getState(), self._dof), lower, upper,
                              self.range, space.getLongestValidSegmentLength(), (self.seed, self.searches - 1),
-                             certified=self.certified)
+                             certified=self.certified, prove_path=not self.certified)
 
     def solve(self, ptc):
         if self.search is None:
@@ -80,10 +82,14 @@ class CompiledRRTConnect(ob.Planner):
         si = self.getSpaceInformation()
         path = og.PathGeometric(si)
         state = si.allocState()
-        for q in search.path():
+        waypoints = search.path()
+        for q in waypoints:
             write_state(state, q)
             path.append(state)
         si.freeState(state)
+        if search.prove_path or search.certified:  # every motion of the path was certified
+            for a, b in zip(waypoints[:-1], waypoints[1:]):
+                self.checker.note_certified(a, b)
         self.getProblemDefinition().addSolutionPath(path, False, 0.0, self.getName())
         return ob.PlannerStatus(ob.PlannerStatus.EXACT_SOLUTION)
 

@@ -449,6 +449,14 @@ class ExactChecker:
             return MotionCertificate(False, float(work.info[0]), states)
         return MotionCertificate(status == VALID, None, states)
 
+    def note_certified(self, a, b) -> None:
+        """Remember the motion a -> b (float64 states) as certified in this scene, for a caller
+        that certified it itself on this checker's bounds (a compiled search's path_proven:
+        armfilter.planning), so that certify_motion answers it from the cache."""
+        if len(self._certified) >= CERTIFIED_CACHE:
+            self._certified.clear()
+        self._certified.add(_motion_key(a, b))
+
     def forget(self) -> None:
         """Drop what earlier checks left behind: the remembered certified motions and the hull
         searches' warm starts (a benchmark does this between runs, so no run is answered from
