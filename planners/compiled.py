@@ -3,9 +3,12 @@
 Python callback per state, motion or sample."""
 from __future__ import annotations
 
+import numpy as np
+
 from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
 from armfilter.planning import ConnectSearch
+from armfilter.planning.rrt_connect import motions_proven
 
 from .clock import SearchClock
 from .config import DEFAULT_RANGE
@@ -26,11 +29,11 @@ class CompiledRRTConnect(ob.Planner):
     The random numbers are the planner's own, from `seed` and the number of searches started
     before (so the runs of an ompl.tools.Benchmark, which clears the planner between them,
     differ, and repeat as a whole); `clock` counts its motion and state checks
-    (planners.clock). When the trees meet, the path's motions are certified continuously on the
-    bounds and the search goes on without those that fail (ConnectSearch's prove_path), so the
-    path it returns passes the continuous gate as it is, from the checker's cache of certified
-    motions. certified: every motion certified instead (ConnectSearch's certified search).
-    solve() resumes the search until the trees meet on a certified path; clear() starts over."""
+    (planners.clock). The path it finds has its motions certified continuously on the bounds in
+    one compiled call (motions_proven), and those proven go to the checker's cache of certified
+    motions, where the gate finds them; the gate certifies (or repairs) the others. certified:
+    every motion certified during the search instead (ConnectSearch's certified search). solve()
+    resumes the search until the trees meet; clear() starts over."""
 
     def __init__(self, si, checker: ExactChecker, range: float = DEFAULT_RANGE, seed: int = 0,
                  clock: SearchClock | None = None, certified: bool = False):
@@ -62,7 +65,7 @@ class CompiledRRTConnect(ob.Planner):
         self.searches += 1
         return ConnectSearch(read_state(start, self._dof), read_state(goal.getState(), self._dof), lower, upper,
                              self.range, space.getLongestValidSegmentLength(), (self.seed, self.searches - 1),
-                             certified=self.certified, prove_path=not self.certified)
+                             certified=self.certified)
 
     def solve(self, ptc):
         if self.search is None:
@@ -87,8 +90,11 @@ class CompiledRRTConnect(ob.Planner):
             write_state(state, q)
             path.append(state)
         si.freeState(state)
-        if search.prove_path or search.certified:  # every motion of the path was certified
-            for a, b in zip(waypoints[:-1], waypoints[1:]):
+        proven = np.ones(len(waypoints) - 1, dtype=bool)
+        if not self.certified:
+            motions_proven(waypoints, self.checker.certify_bounds, proven)
+        for a, b, ok in zip(waypoints[:-1], waypoints[1:], proven):
+            if ok:
                 self.checker.note_certified(a, b)
         self.getProblemDefinition().addSolutionPath(path, False, 0.0, self.getName())
         return ob.PlannerStatus(ob.PlannerStatus.EXACT_SOLUTION)

@@ -131,8 +131,9 @@ class SearchConfig:
     (armfilter.exact.paths.GUARANTEES). search_check: how the exact modes check motions during
     the search: "compiled" (RRT-Connect run compiled whole, planners.compiled.CompiledRRTConnect:
     OMPL's states at the space's default resolution, each decided by the exact checker's bounds
-    alone, conservatively), "compiled-certified" (the same search with every motion certified
-    continuously by the bounds, conservatively: its paths pass the continuous gate), "batch" (the states OMPL's DiscreteMotionValidator checks at the
+    alone, conservatively, then its path's motions certified on the bounds for the gate's cache),
+    "compiled-certified" (the same search with every motion certified continuously by the bounds,
+    conservatively: its paths pass the continuous gate), "batch" (the states OMPL's DiscreteMotionValidator checks at the
     space's default resolution, as plain OMPL does, in one compiled call per motion), "ompl" (OMPL's own
     validator, one Python callback per state), "step" (states max_step apart per joint) or
     "certified" (every motion passes the continuous gate by construction); None: "compiled"

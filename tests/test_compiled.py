@@ -163,6 +163,42 @@ def test_a_certified_search_needs_no_gate_repair(panda, family):
     assert sum(proven) >= 0.9 * sum(gate) and sum(took) > sum(proven)
 
 
+def test_the_paths_motions_are_proven_on_the_bounds_and_the_gate_finds_them(panda):
+    """motions_proven (what CompiledRRTConnect does with the path it found): a motion it proves
+    is one the gate certifies afresh (pybullet near contact); where the discrete search's path
+    grazes an obstacle between its checked states (seed 7 on the demo problem) it proves the
+    other motions, and plan() repairs that one; where the path passes (seed 1), plan() finds the
+    proven motions in the checker's cache and the gate certifies the rest (pybullet near
+    contact), for less than half the states a fresh gate spends."""
+    from armfilter.exact.paths import check_path
+    from armfilter.planning.rrt_connect import motions_proven
+
+    checker = ExactChecker(panda, DEMO_SCENE)
+    space = oc.make_space(panda.lower, panda.upper)
+    space.setup()
+    for seed, grazes in ((7, True), (1, False)):  # (seed, 0): the planner's first search of that seed
+        s = ConnectSearch(DEMO_START, DEMO_GOAL, panda.lower, panda.upper, 1.0, space.getLongestValidSegmentLength(),
+                          (seed, 0))
+        while not s.run(64, checker):
+            pass
+        path = s.path()
+        proven = np.zeros(len(path) - 1, dtype=bool)
+        assert motions_proven(path, checker.certify_bounds, proven) > len(path) - 1
+        checker.forget()
+        gate = [checker.certify_motion(a, b, check_limits=False).valid for a, b in zip(path[:-1], path[1:])]
+        assert not any(p and not g for p, g in zip(proven, gate))
+        assert (not all(gate)) == grazes and proven.sum() >= len(path) - 2  # near contact the bounds may not prove
+        checker.forget()
+        result = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker,
+                      search=SearchConfig(seed=seed))
+        assert result.solved and result.dense_check.valid and (result.repaired_segments > 0) == grazes
+        checker.forget()
+        fresh = check_path(checker, result.path)
+        assert fresh.valid
+        if not grazes:  # the gate certified only what the bounds could not prove
+            assert result.dense_check.states_checked < fresh.states_checked / 2
+
+
 def test_a_cleared_planner_searches_anew_and_the_sequence_repeats(panda):
     """OMPL's Benchmark clears the planner between runs: each run is another search, and a new
     setup with the same seed repeats the same runs."""

@@ -451,7 +451,7 @@ class ExactChecker:
 
     def note_certified(self, a, b) -> None:
         """Remember the motion a -> b (float64 states) as certified in this scene, for a caller
-        that certified it itself on this checker's bounds (a compiled search's path_proven:
+        that certified it itself on this checker's bounds (armfilter.planning.rrt_connect.motions_proven:
         armfilter.planning), so that certify_motion answers it from the cache."""
         if len(self._certified) >= CERTIFIED_CACHE:
             self._certified.clear()

@@ -6,8 +6,10 @@ A state is taken as free only when the box, self-table and convex-hull bounds pr
 apart (armfilter.exact.certifier.touching finds no pair to measure); a state they cannot clear (a
 pair within a fraction of a millimetre of contact: about 0.2% of the free uniform states on
 MotionBenchMaker scenes) is taken as colliding. The search is therefore conservative: every state it accepts is
-free for pybullet too. What it cannot see, the stretches between the states it checks, is the
-exact gate's to certify (planners.plan).
+free for pybullet too. What it cannot see, the stretches between the states it checks, is
+certified afterwards: the path's motions continuously on the bounds (motions_proven), in one
+compiled call, and what they cannot prove by the exact gate (planners.plan), which repairs what
+fails.
 
 A certified search (ConnectSearch(certified=True)) checks each motion continuously instead, with
 the exact gate's walk (armfilter.exact.certifier.certify_walk) on the bounds alone: a motion is
@@ -37,9 +39,9 @@ TRAPPED, ADVANCED, REACHED = 0, 1, 2
 RUNNING, SOLVED, FULL = 0, 1, 2
 """connect's answers: the iterations ran out, the trees met, or a tree needs more room."""
 
-ITERATIONS, MOTIONS, STATES, NEXT_TREE, PROVEN_MOTIONS, PROVEN_STATES = range(6)
+ITERATIONS, MOTIONS, STATES, NEXT_TREE = range(4)
 """The counters' entries: iterations run, motions and states checked, the tree extended next
-(0: the start tree), and the path motions certified when the trees met, with their states."""
+(0: the start tree)."""
 
 
 @numba.njit(cache=True)
@@ -154,45 +156,23 @@ def motion_certified(a, b, counters, certify) -> bool:
 
 
 @numba.njit(cache=True)
-def path_proven(nodes, parent, size, link, dead, proven, counters, certify) -> bool:
-    """Whether every motion of the path through link (where the trees met) is certified by the
-    bounds (motion_certified; proven[t, k]: the motion into node k of tree t was, earlier). Each
-    tree's chain is walked from its root; a motion that fails kills its node and the node's
-    subtree (dead: no longer a nearest neighbour), and the walk ends there."""
-    chain = np.empty(size.max(), dtype=np.int64)
-    for t in range(2):
-        n, k = 0, link[t]
-        while k >= 0:
-            chain[n] = k
-            n += 1
-            k = parent[t, k]
-        for i in range(n - 2, -1, -1):  # from the root's child down to the meeting node
-            k = chain[i]
-            if proven[t, k]:
-                continue
-            free, states = _proven(nodes[t, parent[t, k]], nodes[t, k], certify)
-            counters[PROVEN_MOTIONS] += 1
-            counters[PROVEN_STATES] += states
-            if free:
-                proven[t, k] = True
-                continue
-            dead[t, k] = True
-            for j in range(k + 1, size[t]):  # a child is added after its parent
-                if dead[t, parent[t, j]]:
-                    dead[t, j] = True
-            return False
-    return True
+def motions_proven(path, certify, out) -> int:
+    """out[i]: whether the bounds prove every state of the motion path[i] -> path[i + 1] free
+    (as motion_certified; certify: ExactChecker.certify_bounds), for a path (K, dof); returns the
+    states certified."""
+    states = 0
+    for i in range(path.shape[0] - 1):
+        out[i], n = _proven(path[i], path[i + 1], certify)
+        states += n
+    return states
 
 
 @numba.njit(cache=True)
-def _grow(t, target, nodes, parent, size, dead, max_distance, segment, counters, bounds, hint, tmp, q, certify,
-          certified):
-    """Extend tree t from its live node nearest to target by at most max_distance (OMPL's growTree):
+def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q, certify, certified):
+    """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
     (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not."""
     best, nearest = np.inf, 0
     for i in range(size[t]):
-        if dead[t, i]:
-            continue
         d = 0.0
         for j in range(target.shape[0]):
             d += (nodes[t, i, j] - target[j]) ** 2
@@ -221,16 +201,14 @@ def _grow(t, target, nodes, parent, size, dead, max_distance, segment, counters,
 
 
 @numba.njit(cache=True)
-def connect(nodes, parent, size, dead, proven, counters, rng, link, lower, upper, max_distance, segment, room,
-            iterations, bounds, hint, certify, certified, prove_path) -> int:
+def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
+            bounds, hint, certify, certified) -> int:
     """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
     start tree, 1 the goal tree): sample, extend one tree towards the sample, then the other
     towards the new node for as long as it advances. Motions are checked at discrete states
-    (motion_free, with bounds) or, if certified, continuously (motion_certified, with certify);
-    with prove_path, when the trees meet the path's motions are certified (path_proven) and the
-    search goes on without what fails. SOLVED: link[0], link[1] are the nodes where the trees
-    met (the same state); FULL: fewer than `room` free slots are left in a tree (an iteration
-    adds at most that many nodes)."""
+    (motion_free, with bounds) or, if certified, continuously (motion_certified, with certify).
+    SOLVED: link[0], link[1] are the nodes where the trees met (the same state); FULL: fewer
+    than `room` free slots are left in a tree (an iteration adds at most that many nodes)."""
     dof = lower.shape[0]
     target, q, tmp = np.empty(dof), np.empty(dof), state_scratch()
     for _ in range(iterations):
@@ -241,19 +219,18 @@ def connect(nodes, parent, size, dead, proven, counters, rng, link, lower, upper
         counters[ITERATIONS] += 1
         for j in range(dof):
             target[j] = lower[j] + _uniform(rng) * (upper[j] - lower[j])
-        status, added = _grow(t, target, nodes, parent, size, dead, max_distance, segment, counters, bounds, hint, tmp,
-                              q, certify, certified)
+        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q,
+                              certify, certified)
         if status == TRAPPED:
             continue
         target[:] = nodes[t, added]
         status, last = ADVANCED, -1
         while status == ADVANCED:
-            status, last = _grow(1 - t, target, nodes, parent, size, dead, max_distance, segment, counters, bounds,
-                                 hint, tmp, q, certify, certified)
+            status, last = _grow(1 - t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint,
+                                 tmp, q, certify, certified)
         if status == REACHED:
             link[t], link[1 - t] = added, last
-            if not prove_path or path_proven(nodes, parent, size, link, dead, proven, counters, certify):
-                return SOLVED
+            return SOLVED
     return RUNNING
 
 
@@ -264,14 +241,12 @@ class ConnectSearch:
     longest joint-space distance between two checked states of a motion (OMPL's
     getLongestValidSegmentLength); seed (an int or a sequence of ints): the search's own random
     numbers; certified: check motions continuously (motion_certified) instead of at discrete
-    states segment apart; prove_path: certify the path's motions when the trees meet and search
-    on without what fails (path_proven: the path it returns then passes the continuous gate; the
-    exact mode's default). The start and goal are taken as valid (the caller checks them).
+    states segment apart. The start and goal are taken as valid (the caller checks them).
     """
 
     def __init__(self, start, goal, lower, upper, max_distance: float, segment: float, seed,
-                 capacity: int = 1024, certified: bool = False, prove_path: bool = False):
-        self.certified, self.prove_path = bool(certified), bool(prove_path)
+                 capacity: int = 1024, certified: bool = False):
+        self.certified = bool(certified)
         self.lower, self.upper = (np.ascontiguousarray(v, dtype=np.float64) for v in (lower, upper))
         dof = len(self.lower)
         self.max_distance, self.segment = float(max_distance), float(segment)
@@ -279,9 +254,8 @@ class ConnectSearch:
         self.nodes = np.empty((2, max(capacity, 2 * self.room), dof))
         self.nodes[0, 0], self.nodes[1, 0] = start, goal
         self.parent = np.full((2, self.nodes.shape[1]), -1, dtype=np.int64)
-        self.dead, self.proven = np.zeros((2, self.nodes.shape[1]), dtype=np.bool_), np.zeros((2, self.nodes.shape[1]), dtype=np.bool_)
         self.size = np.ones(2, dtype=np.int64)
-        self.counters = np.zeros(6, dtype=np.int64)
+        self.counters = np.zeros(4, dtype=np.int64)
         entropy = [int(seed)] if np.ndim(seed) == 0 else [int(v) for v in seed]
         self.rng = np.random.SeedSequence(entropy + [0x5eed]).generate_state(1, np.uint64) | np.uint64(1)
         self.link = np.full(2, -1, dtype=np.int64)
@@ -297,15 +271,6 @@ class ConnectSearch:
         return int(self.counters[STATES])
 
     @property
-    def proven_motions(self) -> int:
-        """Path motions certified when the trees met (prove_path), failed ones included."""
-        return int(self.counters[PROVEN_MOTIONS])
-
-    @property
-    def proven_states(self) -> int:
-        return int(self.counters[PROVEN_STATES])
-
-    @property
     def iterations(self) -> int:
         return int(self.counters[ITERATIONS])
 
@@ -317,9 +282,9 @@ class ConnectSearch:
         """Up to `iterations` more iterations, checking with `checker`'s bounds (an ExactChecker
         in the scene of the problem); True once the trees have met."""
         while not self.solved:
-            status = connect(self.nodes, self.parent, self.size, self.dead, self.proven, self.counters, self.rng,
-                             self.link, self.lower, self.upper, self.max_distance, self.segment, self.room, iterations,
-                             checker.state_bounds, self.hint, checker.certify_bounds, self.certified, self.prove_path)
+            status = connect(self.nodes, self.parent, self.size, self.counters, self.rng, self.link, self.lower,
+                             self.upper, self.max_distance, self.segment, self.room, iterations, checker.state_bounds,
+                             self.hint, checker.certify_bounds, self.certified)
             if status == FULL:
                 self._grow_capacity()
                 continue
@@ -333,9 +298,7 @@ class ConnectSearch:
         nodes[:, :n] = self.nodes
         parent = np.full((2, 2 * n), -1, dtype=np.int64)
         parent[:, :n] = self.parent
-        dead, proven = np.zeros((2, 2 * n), dtype=np.bool_), np.zeros((2, 2 * n), dtype=np.bool_)
-        dead[:, :n], proven[:, :n] = self.dead, self.proven
-        self.nodes, self.parent, self.dead, self.proven = nodes, parent, dead, proven
+        self.nodes, self.parent = nodes, parent
 
     def path(self) -> np.ndarray:
         """(K, dof) waypoints from start to goal through the nodes where the trees met."""
