@@ -21,6 +21,14 @@ MBM = mbm_dir()
 FAMILIES = sorted(p.name for p in MBM.iterdir() if p.is_dir()) if MBM else []
 
 
+def family_problem(robot, family, number):
+    """A MotionBenchMaker problem's scene, start and goal ("random": the demo problem)."""
+    if family == "random":
+        return DEMO_SCENE, DEMO_START, DEMO_GOAL
+    request = read_request(MBM / family / f"request{number:04d}.yaml", robot.joint_names)
+    return read_scene(MBM / family / f"scene{number:04d}.yaml"), request.start, request.goal
+
+
 def scenes(robot):
     out = [Scene.random(3)]
     if MBM is not None:
@@ -103,12 +111,7 @@ def test_compiled_plans_pass_ompls_validator_the_gate_and_a_dense_recheck(panda,
     apart penetrates (depths: pybullet's closest points)."""
     from ompl import base as ob
 
-    if family == "random":
-        scene, start, goal = DEMO_SCENE, DEMO_START, DEMO_GOAL
-    else:
-        scene = read_scene(MBM / family / "scene0003.yaml")
-        request = read_request(MBM / family / "request0003.yaml", panda.joint_names)
-        start, goal = request.start, request.goal
+    scene, start, goal = family_problem(panda, family, 3)
     checker = ExactChecker(panda, scene)
     setup = make_setup(panda, scene, start, goal, "exact", checker=checker, search=SearchConfig(seed=2))
     assert isinstance(setup.armfilter.planner, CompiledRRTConnect)
@@ -132,12 +135,7 @@ def test_a_certified_search_needs_no_gate_repair(panda, family):
     its path passes the continuous gate as it is, and no state 0.001 rad apart on it penetrates
     (depths: pybullet's closest points); the motions it rejects include ones the discrete
     search takes."""
-    if family == "random":
-        scene, start, goal = DEMO_SCENE, DEMO_START, DEMO_GOAL
-    else:
-        scene = read_scene(MBM / family / "scene0004.yaml")
-        request = read_request(MBM / family / "request0004.yaml", panda.joint_names)
-        start, goal = request.start, request.goal
+    scene, start, goal = family_problem(panda, family, 4)
     checker = ExactChecker(panda, scene)
     setup = make_setup(panda, scene, start, goal, "exact", checker=checker,
                        search=SearchConfig(seed=1, search_check="compiled-certified"))
