@@ -407,8 +407,9 @@ class ExactChecker:
         certified, breadth first (armfilter.exact.certifier). At each checked state t the pairs'
         distances d_p (box and hull bounds, measured by pybullet only where they come within
         EXACT_WITHIN) certify every t' within the stretch motion_bound.pair_stretch gives for the
-        closest of them (at most min_p d_p / (W_p . |b - a|) and the corner-speed bound's). A penetration found at a checked state makes
-        the motion invalid; so does a checked state that certifies less than
+        closest of them (the larger of min_p d_p / (W_p . |b - a|) and the configuration and
+        corner-speed bounds' stretches). A penetration found at a checked state makes the
+        motion invalid; so does a checked state that certifies less than
         CERTIFY_RESOLUTION radians around itself (a graze closer than the bound resolves).
         Motions certified before in the same scene (either direction) are answered from a cache.
         Both ends are validated first (InvalidStateError; outside the joint limits too, unless
@@ -451,8 +452,8 @@ class ExactChecker:
 
     def note_certified(self, a, b) -> None:
         """Remember the motion a -> b (float64 states) as certified in this scene, for a caller
-        that certified it itself on this checker's bounds (armfilter.planning.rrt_connect.motions_proven:
-        armfilter.planning), so that certify_motion answers it from the cache."""
+        that certified it itself on this checker's bounds (armfilter.planning.rrt_connect.
+        motions_proven), so that certify_motion answers it from the cache."""
         if len(self._certified) >= CERTIFIED_CACHE:
             self._certified.clear()
         self._certified.add(_motion_key(a, b))
