@@ -43,7 +43,7 @@ def register(subparsers) -> None:
     from armfilter.cli import add_robot_arguments, positive_float, positive_int
 
     add_robot_arguments(p)
-    p.add_argument("--model", help="the network for another robot than the Panda (a checkpoint); without one, "
+    p.add_argument("--model", help="the network (a checkpoint) for a robot without a shipped model; without one, "
                                    "only the exact modes run")
     p.add_argument("--seeds", type=positive_int, default=3, help="plans per mode (the table shows medians)")
     p.add_argument("--timeout", type=positive_float, default=20.0)
@@ -56,15 +56,17 @@ def run(args) -> int:
     from armfilter.exact import ExactChecker, densify
     from armfilter.figures import scene_with_paths
     from armfilter.network import Prefilter
+    from armfilter.network.prefilter import shipped_models
     from armfilter.util.machine import this_machine
 
     from .config import MODES, SearchConfig
     from .setup import plan
 
     robot = robot_from_args(args)
-    panda = args.urdf is None and args.robot == "panda"  # the built-in problem and model
+    panda = args.urdf is None and args.robot == "panda"  # the built-in problem
+    shipped = args.urdf is None and robot.name in shipped_models()
     prefilter = (Prefilter.load(args.model, robot=robot) if args.model
-                 else Prefilter.load("panda", robot=robot) if panda else None)
+                 else Prefilter.load(robot.name, robot=robot) if shipped else None)
     checker = ExactChecker(robot, DEMO_SCENE)
     start, goal = (DEMO_START, DEMO_GOAL) if panda else demo_problem(robot, DEMO_SCENE, checker)
     modes = DEMO_MODES if prefilter else tuple(m for m in DEMO_MODES if not MODES[m].network)

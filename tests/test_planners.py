@@ -325,6 +325,20 @@ def test_the_demo_finds_a_problem_for_your_own_arm(tmp_path):
     assert (tmp_path / "k.png").stat().st_size > 20_000
 
 
+def test_the_demo_of_a_built_in_robot_runs_every_mode_with_its_shipped_model(tmp_path):
+    """`armfilter demo --robot kuka_iiwa`: the KUKA's shipped model drives the network modes,
+    on a problem found for it in the demo scene; every path certified."""
+    from planners.demo import DEMO_MODES
+
+    out = subprocess.run([sys.executable, "-m", "armfilter.cli", "demo", "--robot", "kuka_iiwa", "--seeds", "1",
+                          "--out", str(tmp_path / "k.png")], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "kuka_iiwa, scene 'demo-shelf'" in out.stdout and "no model" not in out.stdout
+    for mode in DEMO_MODES:
+        assert "1/1 valid" in out.stdout.split(f"\n{mode} ")[1].splitlines()[0], mode
+    assert f"({len(DEMO_MODES)} modes)" in out.stdout
+
+
 @needs_mbm
 def test_runs_are_paired_and_independent_of_what_ran_before(panda):
     """A seed fixes the search's samples whatever ran earlier in the process (OMPL's own
