@@ -39,6 +39,13 @@ def sweep_row(report: dict, threshold: float) -> dict:
     return rows[0]
 
 
+def portable(folder: str) -> str:
+    """A data folder as the shipped model records it: relative to where ship_model runs when it
+    lies below it, else its name (a user's machine has none of this machine's paths)."""
+    path = Path(folder).resolve()
+    return str(path.relative_to(Path.cwd())) if path.is_relative_to(Path.cwd()) else path.name
+
+
 def dataset_seed(folder: str) -> int:
     from armfilter.data import Dataset
 
@@ -69,9 +76,11 @@ def main(argv=None) -> int:
     robot = robot_for(payload["robot"], None, f"model {path}")
     layout = FeatureLayout.from_dict(payload["layout"])
     net, payload = load_model(path, robot, layout, payload)
-    info = {**payload["info"], "threshold": chosen["threshold"], "precision": args.precision,
+    info = {**payload["info"], "dataset": portable(payload["info"]["dataset"]), "threshold": chosen["threshold"],
+            "precision": args.precision,
             "threshold_rule": f"lowest threshold with at most {FREE_FLAG_LIMIT:.0%} of free validation states flagged",
-            "validation": {"folder": validation["folder"], "states": validation["states"], "at_threshold": chosen},
+            "validation": {"folder": portable(validation["folder"]), "states": validation["states"],
+                           "at_threshold": chosen},
             "evaluation_precision": evaluation["precision"], "test": headline(evaluation["dataset"]),
             "test_at_threshold": sweep_row(evaluation["dataset"], chosen["threshold"])}
     if "scenes" in evaluation:

@@ -161,6 +161,27 @@ def test_shipped_models_load_and_predict_what_the_exact_checker_finds(any_robot)
     assert info["test_mse"] < 1.48e-4 and info["train_states"] >= 800_000 and -0.005 <= prefilter.threshold < 0.02
 
 
+def test_shipped_models_record_no_path_of_the_machine_that_made_them():
+    """A user's machine has none of the maker's folders: no string in a shipped checkpoint (its
+    robot record, layout and info) is an absolute path."""
+    from armfilter.network.prefilter import shipped_models
+
+    def strings(value):
+        if isinstance(value, dict):
+            for v in value.values():
+                yield from strings(v)
+        elif isinstance(value, (list, tuple)):
+            for v in value:
+                yield from strings(v)
+        elif isinstance(value, str):
+            yield value
+
+    for name, path in shipped_models().items():
+        payload = read_checkpoint(path)
+        found = [s for s in strings({k: v for k, v in payload.items() if k != "state_dict"}) if s.startswith("/")]
+        assert not found, (name, found)
+
+
 @pytest.mark.parametrize("head, clearance", [("mlp", 0.01), ("kan", 0.01), ("mlp", 0.05)])
 def test_sparse_training_inputs_give_the_dense_networks_outputs_and_gradients(panda, tmp_path, head, clearance):
     """Dataset.batches(sparse=True) through SparseForward: the same inputs as the dense batches
