@@ -170,12 +170,12 @@ def box_points(robot, q, rng_points):
 
 
 def test_configuration_bound_covers_brute_force_displacements(any_robot):
-    """The bounds at a checked state (motion_bound.local_rates, growth_terms; corner_speeds,
+    """The bounds at a checked state (motion_bound.local_rates' two tables, growth_terms and
     corner_growth) against brute force: no point of a body's box moves farther from its place
     at q(t0), within |t - t0| <= tau, than A tau + B tau^2 / 2, nor than A' tau + B' tau^2 / 2;
     for two bodies a < b, relative to a's frame, with the joints after a's. (That the boxes hold
     the collision geometry is the box-bound test.)"""
-    from armfilter.exact.motion_bound import corner_growth, corner_speeds, growth_terms, local_rates
+    from armfilter.exact.motion_bound import corner_growth, growth_terms, local_rates
 
     robot = any_robot
     rng = np.random.default_rng(2)
@@ -195,10 +195,10 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
             t0 = rng.uniform(0, 1)
             bp.gaps(a + t0 * (b - a), np.empty(len(bp.pairs)))  # leaves the frames at q(t0) in bp
             rates = np.empty((robot.dof + 1, n))
-            local_rates(*bp.frames, bp.half, axes, radii, joint_of, abs_delta, rates)
+            corner = np.empty((robot.dof + 1, n))
+            local_rates(*bp.frames, bp.half, axes, radii, joint_of, b - a, rates, corner)
             growth = growth_terms(radii, joint_of, abs_delta)
-            corner, corner_rise = np.empty((robot.dof + 1, n)), corner_growth(radii, joint_of, abs_delta)
-            corner_speeds(*bp.frames, bp.half, axes, joint_of, b - a, corner)
+            corner_rise = corner_growth(radii, joint_of, abs_delta)
             start, pos0, rot0 = box_points(robot, a + t0 * (b - a), points)
             for tau in (0.01, 0.05, 0.2, 0.5):
                 for t in (t0 - tau, t0 + tau):

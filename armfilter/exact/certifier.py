@@ -18,7 +18,6 @@ from armfilter.exact.hulls import pair_bound, place_shapes, scratch
 from armfilter.exact.motion_bound import (
     certified_stretches,
     corner_growth,
-    corner_speeds,
     growth_terms,
     local_rates,
     pair_stretch,
@@ -207,13 +206,12 @@ def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses,
     pair whose hull bound is below exact_within does not shorten the stretch here but is
     listed in `close`, for the caller to measure. work's `bound` keeps each pair's stretch
     from its sphere or box bound and `rate`, `corner_rate` its A and A', for that measurement."""
-    delta, abs_delta, speed, rise, corner_rise = terms
+    delta, _, speed, rise, corner_rise = terms
     gaps, _, rate, bound, close, rates, pos, rot, centre, corner_rate, corner_rates = work
     axes, radii, joint_of, starts, moving, _ = motion_bound
     frame, cs, rs = poses
     place_bodies(q, boxes, pos, rot, centre)
-    local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, abs_delta, rates)
-    corner_speeds(pos, rot, centre, boxes[4], axes, joint_of, delta, corner_rates)
+    local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, delta, rates, corner_rates)
     sphere_gaps(boxes, centre, gaps)
     certified_stretches(gaps, speed, rise, corner_rise, rates, corner_rates, starts, moving, rate, corner_rate, bound)
     short = np.nonzero(bound < need)[0]

@@ -23,7 +23,7 @@ c_j = sum_{j<i<=k} radii[i, b] |dq_i| per unit of t. Over a stretch of length ta
 no point moves farther than A tau + B tau^2 / 2, with A = sum_j |dq_j| min(d_j, radii[j, b]) and
 B = sum_j |dq_j| c_j, nor farther than the configuration-independent bound.
 
-A tighter first term (`corner_speeds`, `corner_growth`): a point x moves with velocity
+A tighter first term (`local_rates`' corner_rates, `corner_growth`): a point x moves with velocity
 v = sum_j dq_j u_j, u_j = w_j x (x - p_j) (w_j the unit axis, p_j a point on it), which is affine
 in x, so over a box its largest length is at a corner: A' = max over corners |v| at the state,
 with no triangle inequality over the joints (about half of A on MotionBenchMaker paths). Its
@@ -115,13 +115,17 @@ def growth_terms(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray)
 
 
 @numba.njit(cache=True)
-def local_rates(pos, rot, centre, half, axes, radii, joint_of, abs_delta, out):
-    """out[s, b] = sum over joints s <= j <= joint_of[b] of |dq_j| min(d_j, radii[j, b]) (A
-    above), with d_j the largest distance of a corner of body b's box (centre, rot[b], half,
-    grown by SHAPE_MARGIN) from joint j's axis at the state whose frames are pos, rot; the
-    distance from a line is convex, so no point of the box is farther than its farthest corner."""
+def local_rates(pos, rot, centre, half, axes, radii, joint_of, delta, rates, corner_rates):
+    """Both bounds' first terms at the state whose frames are pos, rot, for the motion with joint
+    changes delta, from the corners of each body's box (centre, rot[b], half, grown by
+    SHAPE_MARGIN), in one pass over corners and joints:
+    rates[s, b] = sum over joints s <= j <= joint_of[b] of |dq_j| min(d_j, radii[j, b]) (A above),
+    d_j the largest distance of a corner from joint j's axis (the distance from a line is convex,
+    so no point of the box is farther than its farthest corner); corner_rates[s, b] = A' above,
+    the largest speed of a corner relative to the frame before joint s (the velocity is affine in
+    the point, so its length is largest at a corner)."""
     dof = axes.shape[0]
-    corners = np.empty((8, 3))
+    corners, velocity = np.empty((8, 3)), np.empty((8, 3))
     for b in range(centre.shape[0]):
         k = 0
         for sx in (-1.0, 1.0):
@@ -130,10 +134,12 @@ def local_rates(pos, rot, centre, half, axes, radii, joint_of, abs_delta, out):
                     hx, hy, hz = sx * (half[b, 0] + SHAPE_MARGIN), sy * (half[b, 1] + SHAPE_MARGIN), sz * (half[b, 2] + SHAPE_MARGIN)
                     for a in range(3):
                         corners[k, a] = centre[b, a] + rot[b, a, 0] * hx + rot[b, a, 1] * hy + rot[b, a, 2] * hz
+                        velocity[k, a] = 0.0
                     k += 1
         acc = 0.0
-        out[dof, b] = 0.0
+        rates[dof, b] = corner_rates[dof, b] = 0.0
         for j in range(dof - 1, -1, -1):
+            fastest = 0.0
             if j <= joint_of[b]:
                 u0 = rot[j, 0, 0] * axes[j, 0] + rot[j, 0, 1] * axes[j, 1] + rot[j, 0, 2] * axes[j, 2]
                 u1 = rot[j, 1, 0] * axes[j, 0] + rot[j, 1, 1] * axes[j, 1] + rot[j, 1, 2] * axes[j, 2]
@@ -143,8 +149,13 @@ def local_rates(pos, rot, centre, half, axes, radii, joint_of, abs_delta, out):
                     v0, v1, v2 = corners[c, 0] - pos[j, 0], corners[c, 1] - pos[j, 1], corners[c, 2] - pos[j, 2]
                     along = v0 * u0 + v1 * u1 + v2 * u2
                     far = max(far, v0 * v0 + v1 * v1 + v2 * v2 - along * along)
-                acc += abs_delta[j] * min(math.sqrt(far), radii[j, b])
-            out[j, b] = acc
+                    velocity[c, 0] += delta[j] * (u1 * v2 - u2 * v1)
+                    velocity[c, 1] += delta[j] * (u2 * v0 - u0 * v2)
+                    velocity[c, 2] += delta[j] * (u0 * v1 - u1 * v0)
+                    fastest = max(fastest, velocity[c, 0] ** 2 + velocity[c, 1] ** 2 + velocity[c, 2] ** 2)
+                acc += abs(delta[j]) * min(math.sqrt(far), radii[j, b])
+            rates[j, b] = acc
+            corner_rates[j, b] = math.sqrt(fastest)
 
 
 @numba.njit(cache=True)
@@ -167,36 +178,8 @@ def corner_growth(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray
 
 
 @numba.njit(cache=True)
-def corner_speeds(pos, rot, centre, half, axes, joint_of, delta, out):
-    """out[s, b] = A' above: the largest speed, relative to the frame before joint s, of a corner
-    of body b's box (centre, rot[b], half, grown by SHAPE_MARGIN) at the state whose frames are
-    pos, rot, along the motion with joint changes delta (signed)."""
-    dof = axes.shape[0]
-    for b in range(centre.shape[0]):
-        for s in range(dof + 1):
-            out[s, b] = 0.0
-        for sx in (-1.0, 1.0):
-            for sy in (-1.0, 1.0):
-                for sz in (-1.0, 1.0):
-                    hx, hy, hz = sx * (half[b, 0] + SHAPE_MARGIN), sy * (half[b, 1] + SHAPE_MARGIN), sz * (half[b, 2] + SHAPE_MARGIN)
-                    c0 = centre[b, 0] + rot[b, 0, 0] * hx + rot[b, 0, 1] * hy + rot[b, 0, 2] * hz
-                    c1 = centre[b, 1] + rot[b, 1, 0] * hx + rot[b, 1, 1] * hy + rot[b, 1, 2] * hz
-                    c2 = centre[b, 2] + rot[b, 2, 0] * hx + rot[b, 2, 1] * hy + rot[b, 2, 2] * hz
-                    vx = vy = vz = 0.0
-                    for j in range(joint_of[b], -1, -1):
-                        u0 = rot[j, 0, 0] * axes[j, 0] + rot[j, 0, 1] * axes[j, 1] + rot[j, 0, 2] * axes[j, 2]
-                        u1 = rot[j, 1, 0] * axes[j, 0] + rot[j, 1, 1] * axes[j, 1] + rot[j, 1, 2] * axes[j, 2]
-                        u2 = rot[j, 2, 0] * axes[j, 0] + rot[j, 2, 1] * axes[j, 1] + rot[j, 2, 2] * axes[j, 2]
-                        r0, r1, r2 = c0 - pos[j, 0], c1 - pos[j, 1], c2 - pos[j, 2]
-                        vx += delta[j] * (u1 * r2 - u2 * r1)
-                        vy += delta[j] * (u2 * r0 - u0 * r2)
-                        vz += delta[j] * (u0 * r1 - u1 * r0)
-                        out[j, b] = max(out[j, b], math.sqrt(vx * vx + vy * vy + vz * vz))
-
-
-@numba.njit(cache=True)
 def certified_stretches(gaps, speed, rise, corner_rise, rates, corner_rates, starts, moving, rate, corner_rate, out):
-    """Per pair: rate[p] = A and corner_rate[p] = A' (from local_rates' and corner_speeds'
+    """Per pair: rate[p] = A and corner_rate[p] = A' (from local_rates' two
     tables) and out[p] = pair_stretch at max(gaps[p], 0)."""
     for p in range(gaps.shape[0]):
         rate[p] = rates[starts[p], moving[p]]
