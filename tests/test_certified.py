@@ -61,6 +61,26 @@ def test_box_bounds_never_exceed_pybullet_distances(panda):
             assert measured > 100
 
 
+def test_sphere_bounds_never_exceed_pybullet_distances(any_robot):
+    """The cheapest level alone (each body's bounding sphere to the other body's sphere, or to
+    an obstacle's or the base's box) against pybullet's closest points, in random scenes and a
+    MotionBenchMaker one: never farther apart than pybullet measures."""
+    robot = any_robot
+    for scene in scenes(robot):
+        with ExactChecker(robot, scene) as checker:
+            n_pairs = len(checker.broadphase.pairs)
+            spheres_only, gaps = np.full(n_pairs, -np.inf), np.empty(n_pairs)
+            measured = 0
+            for state in robot.sample(80, 4):
+                checker.broadphase.gaps(state, gaps, enough=spheres_only)
+                checker.world.set_state(state.tolist())
+                for p in np.flatnonzero((gaps > 0) & (gaps < 0.3)):
+                    d = checker._distance(p, 0.3)
+                    assert d >= gaps[p] - 1e-9, (checker.broadphase.pairs[p], d, gaps[p])
+                    measured += 1
+            assert measured > 50
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_hull_bounds_never_exceed_pybullet_distances_and_are_tight(any_robot, seed):
     """The convex-hull bound of every pair (armfilter.exact.hulls), refined fully, against pybullet's

@@ -5,9 +5,11 @@ Each body's collision geometry lies in its bounding box (`Body.extent` around
 kinematics places these oriented boxes; the distance between two boxes bounds the distance
 between what they contain from below. The bound is the largest gap along the 15 axes of the
 separating-axis test (Ericson, Real-Time Collision Detection, 4.4.1), or the exact point-to-box
-distance for spheres. `SHAPE_MARGIN` is subtracted so the bound also holds for the distances
-pybullet reports (its convex shapes carry a small collision margin). A pair whose bound is
-positive cannot collide; only the others need pybullet.
+distance for spheres. Cheaper still, and tried first: each box's bounding sphere against the other
+body's sphere, or against an obstacle's or the base's box (point-to-box distance less the
+radius). `SHAPE_MARGIN` is subtracted so the bound also holds for the distances pybullet reports
+(its convex shapes carry a small collision margin). A pair whose bound is positive cannot
+collide; only the others need pybullet.
 
 Pairs: every (body, obstacle), every body near the robot's base (as one box), and every pair of
 bodies with links that may collide (not allowed by the robot or the scene).
@@ -109,19 +111,24 @@ def place_bodies(q, geometry, pos, rot, centre):
 
 @numba.njit(cache=True)
 def sphere_gaps(geometry, centre, out):
-    """out[k]: pair k's bounding-sphere bound (cheapest, loosest) with the bodies placed.
-    One loop with scalars: a compiled call per pair costs more than the bound itself."""
-    _, _, _, _, _, radius, kinds, first, second, ob_c, _, _, ob_radius, base_c, _, _, base_radius, margin = geometry
+    """out[k]: pair k's bound from the body's bounding sphere (cheapest, loosest) with the bodies
+    placed: to the other body's bounding sphere, and to an obstacle's or the base's box itself
+    (the exact point-to-box distance less the radius: a table's bounding sphere would reach
+    every link). One loop with scalars: a compiled call per pair costs more than the bound."""
+    radius, kinds, first, second, ob_c, ob_r, ob_h, ob_radius = geometry[5:13]
+    base_c, base_r, base_h, margin = geometry[13], geometry[14], geometry[15], geometry[17]
     for k in range(out.shape[0]):
         b, m, kind = first[k], second[k], kinds[k]
-        if kind == BASE:
-            x, y, z, r = base_c[0], base_c[1], base_c[2], base_radius
-        elif kind == SELF:
-            x, y, z, r = centre[m, 0], centre[m, 1], centre[m, 2], radius[m]
-        else:
-            x, y, z, r = ob_c[m, 0], ob_c[m, 1], ob_c[m, 2], ob_radius[m]
-        out[k] = (math.sqrt((centre[b, 0] - x) ** 2 + (centre[b, 1] - y) ** 2 + (centre[b, 2] - z) ** 2)
-                  - radius[b] - r - margin)
+        if kind == SELF:
+            out[k] = (math.sqrt((centre[b, 0] - centre[m, 0]) ** 2 + (centre[b, 1] - centre[m, 1]) ** 2
+                                + (centre[b, 2] - centre[m, 2]) ** 2) - radius[b] - radius[m] - margin)
+        elif kind == OBSTACLE:
+            out[k] = _point_box_distance(centre[b], ob_c[m], ob_r[m], ob_h[m]) - radius[b] - margin
+        elif kind == BASE:
+            out[k] = _point_box_distance(centre[b], base_c, base_r, base_h) - radius[b] - margin
+        else:  # a sphere obstacle
+            out[k] = (math.sqrt((centre[b, 0] - ob_c[m, 0]) ** 2 + (centre[b, 1] - ob_c[m, 1]) ** 2
+                                + (centre[b, 2] - ob_c[m, 2]) ** 2) - radius[b] - ob_radius[m] - margin)
 
 
 @numba.njit(cache=True)
@@ -142,13 +149,13 @@ def box_gap(k, geometry, rot, centre, rel, absr, t):
 @numba.njit(cache=True)
 def state_gaps(q, geometry, enough, pos, rot, centre, out):
     """out[k]: a lower bound on pair k's distance; the cheap bounding-sphere bound where it
-    already reaches enough[k], else the tighter box bound."""
+    already reaches enough[k], else the larger of it and the box bound."""
     rel, absr, t = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
     place_bodies(q, geometry, pos, rot, centre)
     sphere_gaps(geometry, centre, out)
     for k in range(out.shape[0]):
         if out[k] < enough[k]:
-            out[k] = box_gap(k, geometry, rot, centre, rel, absr, t)
+            out[k] = max(out[k], box_gap(k, geometry, rot, centre, rel, absr, t))
 
 
 @numba.njit(cache=True)

@@ -33,6 +33,11 @@ from armfilter.exact.certifier import END, NO_RESUME, VALID, certify_walk, motio
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
 from armfilter.exact.self_tables import table_bound
 
+INLINE = "always"
+"""state_free and motion_free are inlined into their callers at numba's level: a compiled call
+that passes the bounds' tuples (some 50 arrays) cost ~1.3 us per state, a third of the check
+(measured on the 86,296 states of a long MotionBenchMaker search, 2-core EPYC)."""
+
 TRAPPED, ADVANCED, REACHED = 0, 1, 2
 """What one extension of a tree did (OMPL's RRTConnect::GrowState)."""
 
@@ -61,7 +66,7 @@ def state_scratch():
     return np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline=INLINE)
 def state_free(q, bounds, hint, tmp) -> bool:
     """Whether the bounds alone prove state q free (bounds: ExactChecker.state_bounds): the
     answer of armfilter.exact.certifier.touching(...) == 0, pair by pair, each pair's bounds
@@ -93,7 +98,7 @@ def state_free(q, bounds, hint, tmp) -> bool:
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline=INLINE)
 def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
     """Whether the motion a -> b is free at the states OMPL's DiscreteMotionValidator checks: the
     end b, then the interior a + i / n (b - a), i = 1..n-1, n = ceil(|b - a| / segment), in its
@@ -168,17 +173,34 @@ def motions_proven(path, certify, out) -> int:
 
 
 @numba.njit(cache=True)
-def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q, certify, certified):
-    """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
-    (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not."""
+def _nearest(columns, t, n, target, dist) -> int:
+    """The node of tree t nearest to target (Euclidean), from the trees' columns (2, dof, cap):
+    one pass per joint over contiguous values, which the compiler vectorizes (3.5x faster than
+    node by node at 2,000 nodes, 2-core EPYC; the scan sets long searches' cost). dist: scratch."""
+    for i in range(n):
+        dist[i] = 0.0
+    for j in range(target.shape[0]):
+        x, column = target[j], columns[t, j]
+        for i in range(n):
+            dist[i] += (column[i] - x) ** 2
     best, nearest = np.inf, 0
-    for i in range(size[t]):
-        d = 0.0
-        for j in range(target.shape[0]):
-            d += (nodes[t, i, j] - target[j]) ** 2
-        if d < best:
-            best, nearest = d, i
-    d = math.sqrt(best)
+    for i in range(n):
+        if dist[i] < best:
+            best, nearest = dist[i], i
+    return nearest
+
+
+@numba.njit(cache=True)
+def _grow(t, target, nodes, columns, dist, parent, size, max_distance, segment, counters, bounds, hint, tmp, q, certify,
+          certified):
+    """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
+    (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not.
+    columns mirrors nodes joint by joint, for _nearest."""
+    nearest = _nearest(columns, t, size[t], target, dist)
+    d = 0.0
+    for j in range(target.shape[0]):
+        d += (nodes[t, nearest, j] - target[j]) ** 2
+    d = math.sqrt(d)
     k = size[t]
     new = nodes[t, k]
     if d > max_distance:
@@ -195,22 +217,24 @@ def _grow(t, target, nodes, parent, size, max_distance, segment, counters, bound
         free = motion_free(nodes[t, nearest], new, segment, counters, bounds, hint, tmp, q)
     if not free:
         return TRAPPED, -1
+    columns[t, :, k] = new
     parent[t, k] = nearest
     size[t] = k + 1
     return status, k
 
 
 @numba.njit(cache=True)
-def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
+def connect(nodes, columns, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
             bounds, hint, certify, certified) -> int:
     """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
-    start tree, 1 the goal tree): sample, extend one tree towards the sample, then the other
-    towards the new node for as long as it advances. Motions are checked at discrete states
+    start tree, 1 the goal tree; columns: the nodes joint by joint, (2, dof, capacity)): sample,
+    extend one tree towards the sample, then the other towards the new node for as long as it
+    advances. Motions are checked at discrete states
     (motion_free, with bounds) or, if certified, continuously (motion_certified, with certify).
     SOLVED: link[0], link[1] are the nodes where the trees met (the same state); FULL: fewer
     than `room` free slots are left in a tree (an iteration adds at most that many nodes)."""
     dof = lower.shape[0]
-    target, q, tmp = np.empty(dof), np.empty(dof), state_scratch()
+    target, q, tmp, dist = np.empty(dof), np.empty(dof), state_scratch(), np.empty(nodes.shape[1])
     for _ in range(iterations):
         if max(size[0], size[1]) + room > nodes.shape[1]:
             return FULL
@@ -219,15 +243,15 @@ def connect(nodes, parent, size, counters, rng, link, lower, upper, max_distance
         counters[ITERATIONS] += 1
         for j in range(dof):
             target[j] = lower[j] + _uniform(rng) * (upper[j] - lower[j])
-        status, added = _grow(t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint, tmp, q,
-                              certify, certified)
+        status, added = _grow(t, target, nodes, columns, dist, parent, size, max_distance, segment, counters, bounds,
+                              hint, tmp, q, certify, certified)
         if status == TRAPPED:
             continue
         target[:] = nodes[t, added]
         status, last = ADVANCED, -1
         while status == ADVANCED:
-            status, last = _grow(1 - t, target, nodes, parent, size, max_distance, segment, counters, bounds, hint,
-                                 tmp, q, certify, certified)
+            status, last = _grow(1 - t, target, nodes, columns, dist, parent, size, max_distance, segment, counters,
+                                 bounds, hint, tmp, q, certify, certified)
         if status == REACHED:
             link[t], link[1 - t] = added, last
             return SOLVED
@@ -253,6 +277,7 @@ class ConnectSearch:
         self.room = int(math.ceil(float(np.linalg.norm(self.upper - self.lower)) / self.max_distance)) + 2
         self.nodes = np.empty((2, max(capacity, 2 * self.room), dof))
         self.nodes[0, 0], self.nodes[1, 0] = start, goal
+        self.columns = np.ascontiguousarray(self.nodes.transpose(0, 2, 1))
         self.parent = np.full((2, self.nodes.shape[1]), -1, dtype=np.int64)
         self.size = np.ones(2, dtype=np.int64)
         self.counters = np.zeros(4, dtype=np.int64)
@@ -282,9 +307,9 @@ class ConnectSearch:
         """Up to `iterations` more iterations, checking with `checker`'s bounds (an ExactChecker
         in the scene of the problem); True once the trees have met."""
         while not self.solved:
-            status = connect(self.nodes, self.parent, self.size, self.counters, self.rng, self.link, self.lower,
-                             self.upper, self.max_distance, self.segment, self.room, iterations, checker.state_bounds,
-                             self.hint, checker.certify_bounds, self.certified)
+            status = connect(self.nodes, self.columns, self.parent, self.size, self.counters, self.rng, self.link,
+                             self.lower, self.upper, self.max_distance, self.segment, self.room, iterations,
+                             checker.state_bounds, self.hint, checker.certify_bounds, self.certified)
             if status == FULL:
                 self._grow_capacity()
                 continue
@@ -299,6 +324,7 @@ class ConnectSearch:
         parent = np.full((2, 2 * n), -1, dtype=np.int64)
         parent[:, :n] = self.parent
         self.nodes, self.parent = nodes, parent
+        self.columns = np.ascontiguousarray(nodes.transpose(0, 2, 1))
 
     def path(self) -> np.ndarray:
         """(K, dof) waypoints from start to goal through the nodes where the trees met."""
