@@ -131,7 +131,7 @@ def sphere_gaps(geometry, centre, out):
                                 + (centre[b, 2] - ob_c[m, 2]) ** 2) - radius[b] - ob_radius[m] - margin)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def box_gap(k, geometry, rot, centre, rel, absr, t):
     """Pair k's box bound (box-box or sphere-box) with the bodies placed; rel, absr (3, 3) and
     t (3,) are scratch."""

@@ -253,7 +253,7 @@ def scratch():
             np.empty(4, dtype=np.int64))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     """A lower bound (pybullet's margins taken off) on pair p's distance, the smallest over its
     shape pairs; refined only until it reaches stop_at, and only while the distance may be

@@ -52,7 +52,7 @@ def _tabulate(base, joints, lo, width, n, pair, geometry, kinematics, frame, pos
             out[i, k] = pair_bound(pair, np.inf, -np.inf, geometry, cs, rs, work)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def table_bound(p, q, tables) -> float:
     """The tabulated lower bound on broadphase pair p's distance at state q, or -inf (no table
     for the pair, or q outside its grid)."""
