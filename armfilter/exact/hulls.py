@@ -42,17 +42,19 @@ the distance) of its lower bound."""
 
 
 @numba.njit(cache=True, inline="always")
-def _support(s, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, dx, dy, dz, out):
+def _support(s, kinds, verts, starts, ends, nbr_start, nbr, warm, slot, params, cs, rs, dx, dy, dz, out):
     """out: the point of shape s (world pose cs[s], rs[s]) farthest along direction d. A hull is
-    searched by hill climbing on its edge graph from warm[s], the last answer (on a convex
-    polytope a vertex no neighbour improves on is the farthest), or scanned when it has none.
+    searched by hill climbing on its edge graph from warm[slot], the last answer for the same
+    shape pair and side (on a convex polytope a vertex no neighbour improves on is the farthest),
+    or scanned when it has none. A slot per shape pair, not per shape: the directions one pair
+    asks for change little from state to state, those of the pairs sharing a shape do not.
     (Whole arrays and an index, not row views: a view per call costs more than the search.)"""
     kind, start, end = kinds[s], starts[s], ends[s]
     lx = rs[s, 0, 0] * dx + rs[s, 1, 0] * dy + rs[s, 2, 0] * dz
     ly = rs[s, 0, 1] * dx + rs[s, 1, 1] * dy + rs[s, 2, 1] * dz
     lz = rs[s, 0, 2] * dx + rs[s, 1, 2] * dy + rs[s, 2, 2] * dz
     if kind == HULL:
-        k = warm[s]
+        k = warm[slot]
         best = verts[k, 0] * lx + verts[k, 1] * ly + verts[k, 2] * lz
         if nbr_start[start] == nbr_start[end]:  # no edge graph: every vertex
             for i in range(start, end):
@@ -68,7 +70,7 @@ def _support(s, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs
                     v = verts[i, 0] * lx + verts[i, 1] * ly + verts[i, 2] * lz
                     if v > best:
                         best, k, moved = v, i, True
-        warm[s] = k
+        warm[slot] = k
         x, y, z = verts[k, 0], verts[k, 1], verts[k, 2]
     elif kind == BOX:
         x = params[s, 0] if lx >= 0 else -params[s, 0]
@@ -194,12 +196,13 @@ def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
 
 
 @numba.njit(cache=True)
-def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, stop_at, floor, direction, w, v,
-                 pa, pb_, g, rhs, lam, idx):
+def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, slot, params, cs, rs, stop_at, floor, direction,
+                 w, v, pa, pb_, g, rhs, lam, idx):
     """A lower bound on the distance between shapes a and b at poses cs, rs, -inf when GJK proves
     that they intersect; GJK stops as soon as the bound reaches stop_at, or the distance is
     known to be below floor (the caller then measures it otherwise). It starts from `direction` (this shape pair's last iterate, zero at
-    first: then the centres' difference) and leaves its last iterate there. w (4, 3), v, pa,
+    first: then the centres' difference) and leaves its last iterate there; slot: the shape pair's
+    index (its supports start from warm[2 slot], warm[2 slot + 1]). w (4, 3), v, pa,
     pb_ (3,) and the rest are scratch."""
     for i in range(3):
         v[i] = direction[i]
@@ -213,8 +216,8 @@ def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, params,
             bound = -math.inf
             break
         vn = math.sqrt(vv)
-        _support(a, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, -v[0], -v[1], -v[2], pa)
-        _support(b, kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs, v[0], v[1], v[2], pb_)
+        _support(a, kinds, verts, starts, ends, nbr_start, nbr, warm, 2 * slot, params, cs, rs, -v[0], -v[1], -v[2], pa)
+        _support(b, kinds, verts, starts, ends, nbr_start, nbr, warm, 2 * slot + 1, params, cs, rs, v[0], v[1], v[2], pb_)
         plane = (v[0] * (pa[0] - pb_[0]) + v[1] * (pa[1] - pb_[1]) + v[2] * (pa[2] - pb_[2])) / vn
         bound = max(bound, plane)
         if bound >= stop_at:
@@ -264,7 +267,7 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     best = 1e300
     for k in range(sub_start[p], sub_start[p + 1]):
         m = sub_margin[k] + HULL_TOLERANCE
-        d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, params, cs, rs,
+        d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, k, params, cs, rs,
                          stop_at + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
         best = min(best, d)
         if best == -np.inf:  # intersecting hulls: the other shape pairs cannot change the answer
@@ -362,12 +365,12 @@ class HullBounds:
     def set_pairs(self, pairs: list[list[tuple[int, int]]]) -> None:
         """pairs[p]: the shape pairs (a, b) of pair p; its distance is their smallest."""
         self.starts, self.ends = np.array(self._starts, dtype=np.int64), np.array(self._ends, dtype=np.int64)
-        self._warm = self.starts.copy()
         self.kinds = np.array(self._kinds, dtype=np.int64)
         self.params = np.array(self._params, dtype=np.float64).reshape(-1, 3)
         self.frame = np.array(self._frame, dtype=np.int64)
         self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in pairs])]).astype(np.int64)
         self.subs = np.array([ab for s in pairs for ab in s], dtype=np.int64).reshape(-1, 2)
+        self._warm = np.ascontiguousarray(self.starts[self.subs].ravel())  # per shape pair: each side's last support
         margin = np.where(self.kinds == HULL, URDF_MESH_MARGIN, 0.0)
         self.sub_margin = margin[self.subs].sum(axis=1) if len(self.subs) else np.zeros(0)
         self._pos, self._rot = np.empty((self.n_bodies, 3)), np.empty((self.n_bodies, 3, 3))
@@ -378,7 +381,7 @@ class HullBounds:
     def forget_warm_starts(self) -> None:
         """Start every support search and GJK iteration afresh (in place: the compiled calls'
         cached argument tuples hold these arrays)."""
-        self._warm[:] = self.starts
+        self._warm[:] = self.starts[self.subs].ravel()
         self._dirs[:] = 0.0
 
     @property
