@@ -279,3 +279,52 @@ def test_state_is_valid_ignores_other_clients_contact_threshold(panda):
             assert [checker.state_is_valid(s) for s in q.tolist()] == reference.tolist()
         finally:
             pb.disconnect(other)
+
+
+def _nearest_point_by_faces(points, newest=False):
+    """The point of conv(points) nearest the origin, by trying the affine hull of every face
+    (numpy least squares) and keeping the nearest projection that lies in its face; newest: of
+    the faces that hold the last point only."""
+    from itertools import combinations
+    best = None
+    for m in range(1, len(points) + 1):
+        for face in combinations(range(len(points)), m):
+            if newest and len(points) - 1 not in face:
+                continue
+            face = np.array([points[i] for i in face])
+            if m == 1:
+                x = face[0]
+            else:
+                e = (face[1:] - face[0]).T
+                lam, *_ = np.linalg.lstsq(e, -face[0], rcond=None)
+                if (lam < -1e-12).any() or lam.sum() > 1 + 1e-12:
+                    continue
+                x = face[0] + e @ lam
+            if best is None or x @ x < best @ best:
+                best = x
+    return best
+
+
+def test_closest_point_on_a_simplex_matches_the_faces_brute_force():
+    """GJK's sub-step (armfilter.exact.hulls._closest_on_simplex: closed forms for segments and
+    triangles) against every face's projection, on random simplices near and around the origin
+    (for a tetrahedron, of the faces that hold the newest point, as its contract says); the
+    simplex it keeps holds its point."""
+    from armfilter.exact.hulls import _closest_on_simplex, scratch
+    rng = np.random.default_rng(3)
+    w_, v, _, _, g, rhs, lam, idx = scratch()
+    checked = 0
+    for trial in range(3000):
+        n = 2 + trial % 3
+        pts = rng.normal(size=(n, 3)) * rng.choice([1e-3, 1.0]) + rng.normal(size=3) * rng.choice([0.0, 0.5, 2.0])
+        w_[:n] = pts
+        k = _closest_on_simplex(w_, n, v, g, rhs, lam, idx)
+        if k == 4:  # the origin inside the tetrahedron
+            assert np.linalg.norm(_nearest_point_by_faces(pts)) < 1e-9
+            continue
+        ref = _nearest_point_by_faces(pts, newest=n == 4)
+        assert abs(np.linalg.norm(v) - np.linalg.norm(ref)) <= 1e-9 * max(1.0, np.linalg.norm(ref)), (pts, v, ref)
+        assert np.linalg.norm(_nearest_point_by_faces(w_[:k]) - v) <= 1e-9 * max(1.0, np.linalg.norm(ref))
+        assert all(any(np.array_equal(row, p) for p in pts) for row in w_[:k])
+        checked += 1
+    assert checked > 2500

@@ -132,14 +132,96 @@ def _holds_origin(w) -> bool:
     return l1 >= 0.0 and l2 >= 0.0 and l3 >= 0.0 and l1 + l2 + l3 <= 1.0
 
 
+@numba.njit(cache=True, inline="always")
+def _keep(w, i, j, m) -> int:
+    """Reduces the simplex to its rows i (and j, if m == 2; i < j): they become w[:m]."""
+    for a in range(3):
+        w[0, a] = w[i, a]
+        if m == 2:
+            w[1, a] = w[j, a]
+    return m
+
+
+@numba.njit(cache=True, inline="always")
+def _closest_on_segment(w, v) -> int:
+    """_closest_on_simplex for n = 2, in closed form."""
+    ex, ey, ez = w[1, 0] - w[0, 0], w[1, 1] - w[0, 1], w[1, 2] - w[0, 2]
+    ee = ex * ex + ey * ey + ez * ez
+    t = -(w[0, 0] * ex + w[0, 1] * ey + w[0, 2] * ez) / ee if ee > 0.0 else 1.0
+    if t >= 1.0:
+        v[0], v[1], v[2] = w[1, 0], w[1, 1], w[1, 2]
+        return _keep(w, 1, 1, 1)
+    if t <= 0.0:
+        v[0], v[1], v[2] = w[0, 0], w[0, 1], w[0, 2]
+        return 1
+    v[0], v[1], v[2] = w[0, 0] + t * ex, w[0, 1] + t * ey, w[0, 2] + t * ez
+    return 2
+
+
+@numba.njit(cache=True, inline="always")
+def _closest_on_triangle(w, v) -> int:
+    """_closest_on_simplex for n = 3, in closed form: the Voronoi regions of the triangle's
+    vertices, edges and face (Ericson, Real-Time Collision Detection, 5.1.5), for the origin."""
+    ax, ay, az = w[0, 0], w[0, 1], w[0, 2]
+    bx, by, bz = w[1, 0], w[1, 1], w[1, 2]
+    cx, cy, cz = w[2, 0], w[2, 1], w[2, 2]
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    d1 = -(abx * ax + aby * ay + abz * az)
+    d2 = -(acx * ax + acy * ay + acz * az)
+    if d1 <= 0.0 and d2 <= 0.0:
+        v[0], v[1], v[2] = ax, ay, az
+        return 1
+    d3 = -(abx * bx + aby * by + abz * bz)
+    d4 = -(acx * bx + acy * by + acz * bz)
+    if d3 >= 0.0 and d4 <= d3:
+        v[0], v[1], v[2] = bx, by, bz
+        return _keep(w, 1, 1, 1)
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        t = d1 / (d1 - d3)
+        v[0], v[1], v[2] = ax + t * abx, ay + t * aby, az + t * abz
+        return 2
+    d5 = -(abx * cx + aby * cy + abz * cz)
+    d6 = -(acx * cx + acy * cy + acz * cz)
+    if d6 >= 0.0 and d5 <= d6:
+        v[0], v[1], v[2] = cx, cy, cz
+        return _keep(w, 2, 2, 1)
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        t = d2 / (d2 - d6)
+        v[0], v[1], v[2] = ax + t * acx, ay + t * acy, az + t * acz
+        return _keep(w, 0, 2, 2)
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        v[0], v[1], v[2] = bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
+        return _keep(w, 1, 2, 2)
+    total = va + vb + vc
+    if total <= 0.0:  # a degenerate (flat) triangle: the newest point
+        v[0], v[1], v[2] = cx, cy, cz
+        return _keep(w, 2, 2, 1)
+    s, t = vb / total, vc / total
+    v[0], v[1], v[2] = ax + s * abx + t * acx, ay + s * aby + t * acy, az + s * abz + t * acz
+    return 3
+
+
 @numba.njit(cache=True)
 def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
     """The point v of the simplex w[:n] (n <= 4) nearest the origin; w is reduced to the
-    smallest face that holds it (Johnson's sub-algorithm). Only the faces that hold the newest
+    smallest face that holds it: in closed form for a segment or a triangle (Voronoi regions),
+    for a tetrahedron by Johnson's sub-algorithm, where only the faces that hold the newest
     point w[n - 1] are tried: the previous simplex's nearest point was nearest among the others,
     so the new nearest face holds the new point (van den Bergen, 4.3.3). Returns the new n.
     g (3, 3), rhs (3,), lam (4,) and idx (4,) int are scratch."""
-    if n == 4 and _holds_origin(w):
+    if n == 1:
+        v[0], v[1], v[2] = w[0, 0], w[0, 1], w[0, 2]
+        return 1
+    if n == 2:
+        return _closest_on_segment(w, v)
+    if n == 3:
+        return _closest_on_triangle(w, v)
+    if _holds_origin(w):
         v[0] = v[1] = v[2] = 0.0
         return 4
     best, best_mask = 1e300, 0
