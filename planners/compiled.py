@@ -56,16 +56,28 @@ class CompiledRRTConnect(ob.Planner):
         goal = self.getProblemDefinition().getGoal()
         if not hasattr(goal, "getState"):
             return ob.PlannerStatus.UNRECOGNIZED_GOAL_TYPE
-        start = self.getPlannerInputStates().nextStart()
+        bounds = space.getBounds()
+        low, high = bounds.low, bounds.high
+        lower = np.array([low[i] for i in range(self._dof)])
+        upper = np.array([high[i] for i in range(self._dof)])
+        start = self._first_valid_start(lower, upper)
         if start is None:
             return ob.PlannerStatus.INVALID_START
-        bounds = space.getBounds()
-        lower = [bounds.low[i] for i in range(self._dof)]
-        upper = [bounds.high[i] for i in range(self._dof)]
         self.searches += 1
-        return ConnectSearch(read_state(start, self._dof), read_state(goal.getState(), self._dof), lower, upper,
+        return ConnectSearch(start, read_state(goal.getState(), self._dof), lower, upper,
                              self.range, space.getLongestValidSegmentLength(), (self.seed, self.searches - 1),
                              certified=self.certified)
+
+    def _first_valid_start(self, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
+        """The problem's first start state within the space's bounds that the checker finds free
+        (as OMPL's PlannerInputStates.nextStart, with the compiled exact check instead of a
+        Python validity callback: ~12 us, not ~50), or None."""
+        pdef = self.getProblemDefinition()
+        for i in range(pdef.getStartStateCount()):
+            q = np.array(read_state(pdef.getStartState(i), self._dof))
+            if (lower <= q).all() and (q <= upper).all() and self.checker.first_collision(q[None], False) < 0:
+                return q
+        return None
 
     def solve(self, ptc):
         if self.search is None:

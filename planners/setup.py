@@ -278,6 +278,9 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     number of segments re-planned and the last check.
     """
     repaired = 0
+    dense = check_path(checker, path, guarantee)
+    if dense.valid:  # the usual case: the path stands as found
+        return path, repaired, dense
     # Waypoints that collide (possible after network-checked search or shortcuts) are dropped,
     # so every repair runs between two valid states; start and goal were checked on input.
     interior = path[1:-1]

@@ -357,8 +357,7 @@ def test_runs_are_paired_and_independent_of_what_ran_before(panda):
                 search=SearchConfig(seed=4, search_check="batch"))
     assert safe.repaired_segments == 0 and safe.dense_check.states_checked > 0
     assert np.array_equal(safe.path, first.path)
-    gate = safe.dense_check.states_checked + len(safe.path) - 2  # the gate, and the waypoints once
-    assert safe.exact_checks - first.exact_checks == gate
+    assert safe.exact_checks - first.exact_checks == safe.dense_check.states_checked  # the gate's, nothing else
 
 
 def test_search_bounds_are_validated_and_honoured(panda):
