@@ -246,9 +246,21 @@ def _passing_search_check(guarantee: str, planner: str = "RRTConnect") -> str:
     return "compiled-certified" if planner in COMPILED_PLANNERS else "certified"
 
 
+def _repair_search_check(guarantee: str, first_pass: bool) -> str:
+    """The search check of a repair: on the first pass over a path with the continuous guarantee,
+    the exact mode's own compiled search (discrete checks; its path's motions proven on the
+    bounds after it, as in the search), whose detour the next pass checks like any path; on
+    later passes, and for the other guarantees, _passing_search_check's, which passes by
+    construction. The discrete first pass certifies only the detour it keeps, not every motion
+    it tried: on MBM problems 1-25 x 2 seeds (47 runs repaired, 2-core EPYC, one session) the
+    repaired runs' gate time fell 8.3 -> 7.3 ms and the p95 of all runs 37 -> 31 ms, for one
+    segment repaired twice in 51."""
+    return "compiled" if first_pass and guarantee == "continuous" else _passing_search_check(guarantee)
+
+
 def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float, seed: int,
-                    guarantee: str) -> np.ndarray | None:
-    """A path from a to b whose motions pass check_path(guarantee) by construction, or None.
+                    guarantee: str, search_check: str) -> np.ndarray | None:
+    """A path from a to b searched with `search_check` (_repair_search_check), or None.
 
     The search first samples a box around the segment (REPAIR_MARGINS), where a detour around
     what the segment grazed is usually found at once, and the whole joint space last; each
@@ -260,7 +272,7 @@ def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, dea
         bounds = None
         if margin is not None:
             bounds = (np.maximum(np.minimum(a, b) - margin, robot.lower), np.minimum(np.maximum(a, b) + margin, robot.upper))
-        search = SearchConfig(seed=seed, bounds=bounds, guarantee=guarantee, search_check=_passing_search_check(guarantee),
+        search = SearchConfig(seed=seed, bounds=bounds, guarantee=guarantee, search_check=search_check,
                               max_step=DENSE_STEP)
         setup = make_setup(robot, scene, a, b, mode="exact", search=search, checker=checker)
         last = n == len(REPAIR_MARGINS) - 1
@@ -271,8 +283,9 @@ def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, dea
 
 def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float,
            seed: int, guarantee: str = "continuous") -> tuple[np.ndarray | None, int, PathCheck]:
-    """Re-plan every segment of `path` that fails check_path(guarantee), with motions that pass
-    it by construction (certified, or dense at DENSE_STEP).
+    """Re-plan every segment of `path` that fails check_path(guarantee), and check the result
+    again: the first pass searches as the exact mode does, later ones with motions that pass by
+    construction (certified, or dense at DENSE_STEP): _repair_search_check.
 
     Returns the repaired path (None when a segment cannot be re-planned before `deadline`), the
     number of segments re-planned and the last check.
@@ -286,7 +299,7 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     interior = path[1:-1]
     if len(interior):
         path = np.concatenate([path[:1], interior[checker.is_valid(interior, check_limits=False)], path[-1:]])
-    for _ in range(10):
+    for attempt in range(10):
         dense = check_path(checker, path, guarantee)
         if dense.valid:
             return path, repaired, dense
@@ -301,7 +314,8 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
                 lo -= 1
             while near[hi]:
                 hi += 1
-            detour = _replan_segment(path[lo], path[hi], robot, scene, checker, deadline, seed, guarantee)
+            detour = _replan_segment(path[lo], path[hi], robot, scene, checker, deadline, seed, guarantee,
+                                     _repair_search_check(guarantee, attempt == 0))
             if detour is None:
                 return None, repaired, dense
             path = np.concatenate([path[:lo], detour, path[hi + 1:]])

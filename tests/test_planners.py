@@ -411,6 +411,28 @@ def test_repair_replaces_colliding_segments_with_certified_detours(panda):
         assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
 
 
+def test_a_repair_that_fails_the_gate_is_searched_again_certified(panda, monkeypatch):
+    """The first pass re-plans with the exact mode's discrete search; a detour that still fails
+    the gate is re-planned with motions certified during the search, whose path passes."""
+    import planners.setup as setup_module
+
+    scene = Scene.random(5)
+    checker = ExactChecker(panda, scene)
+    a, b = random_motions(panda, 200, np.random.default_rng(2), checker)
+    x, y = next((x, y) for x, y in zip(a, b) if checker.first_collision(y[None]) < 0
+                and not checker.certify_motion(x, y).valid)
+    replan, checks = setup_module._replan_segment, []
+
+    def first_detour_still_blocked(a, b, *args):
+        checks.append(args[-1])
+        return np.stack([a, b]) if len(checks) == 1 else replan(a, b, *args)
+
+    monkeypatch.setattr(setup_module, "_replan_segment", first_detour_still_blocked)
+    path, repaired, check = repair(np.stack([x, y]), panda, scene, checker, time.perf_counter() + 20, seed=0)
+    assert checks[:2] == ["compiled", "compiled-certified"] and repaired == len(checks)
+    assert path is not None and check.valid and checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
+
+
 def test_repair_bridges_a_waypoint_at_contact(panda):
     """RRT-Connect's extensions stop on obstacles' surfaces: a waypoint a hair from contact,
     from which no motion certifies, is bridged over (re-planned from the waypoint before it), so
