@@ -75,7 +75,8 @@ class CompiledRRTConnect(ob.Planner):
         pdef = self.getProblemDefinition()
         for i in range(pdef.getStartStateCount()):
             q = np.array(read_state(pdef.getStartState(i), self._dof))
-            if (lower <= q).all() and (q <= upper).all() and self.checker.first_collision(q[None], False) < 0:
+            within = (lower <= q).all() and (q <= upper).all()
+            if within and self.checker.first_collision(q[None], check_limits=False) < 0:
                 return q
         return None
 

@@ -176,7 +176,8 @@ def motions_proven(path, certify, out) -> int:
 def _nearest(columns, t, n, target, dist) -> int:
     """The node of tree t nearest to target (Euclidean), from the trees' columns (2, dof, cap):
     one pass per joint over contiguous values, which the compiler vectorizes (3.5x faster than
-    node by node at 2,000 nodes, 2-core EPYC; the scan sets long searches' cost). dist: scratch."""
+    node by node at 2,000 nodes, 2-core EPYC; the scan sets long searches' cost). dist[:n]: the
+    squared distances, on return."""
     for i in range(n):
         dist[i] = 0.0
     for j in range(target.shape[0]):
@@ -197,10 +198,7 @@ def _grow(t, target, nodes, columns, dist, parent, size, max_distance, segment, 
     (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not.
     columns mirrors nodes joint by joint, for _nearest."""
     nearest = _nearest(columns, t, size[t], target, dist)
-    d = 0.0
-    for j in range(target.shape[0]):
-        d += (nodes[t, nearest, j] - target[j]) ** 2
-    d = math.sqrt(d)
+    d = math.sqrt(dist[nearest])
     k = size[t]
     new = nodes[t, k]
     if d > max_distance:
