@@ -13,7 +13,9 @@ from armfilter.exact import GUARANTEES
 SEARCH_CHECKS = ("compiled", "compiled-certified", "batch", "ompl", "step", "certified")
 """How the exact search checks a motion; see SearchConfig.search_check."""
 COMPILED_PLANNERS = ("RRTConnect",)
-"""Planners search_check "compiled" and "compiled-certified" run compiled whole (planners.compiled)."""
+"""Planners the COMPILED_CHECKS run compiled whole (planners.compiled)."""
+COMPILED_CHECKS = ("compiled", "compiled-certified")
+"""The search checks that run the search compiled: discrete, or every motion certified."""
 DEFAULT_RANGE = 1.0
 """RRT-Connect's range (radians of joint-space distance); OMPL's default for the Panda, 2.68,
 plans about 4x slower on MotionBenchMaker problems. For the compiled search too (MBM 1-25, two
@@ -133,7 +135,8 @@ class SearchConfig:
     OMPL's states at the space's default resolution, each decided by the exact checker's bounds
     alone, conservatively, then its path's motions certified on the bounds for the gate's cache),
     "compiled-certified" (the same search with every motion certified continuously by the bounds,
-    conservatively: its paths pass the continuous gate), "batch" (the states OMPL's DiscreteMotionValidator checks at the
+    conservatively: its paths pass the continuous gate), "batch" (the states OMPL's
+    DiscreteMotionValidator checks at the
     space's default resolution, as plain OMPL does, in one compiled call per motion), "ompl" (OMPL's own
     validator, one Python callback per state), "step" (states max_step apart per joint) or
     "certified" (every motion passes the continuous gate by construction); None: "compiled"

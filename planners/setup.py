@@ -17,7 +17,7 @@ from armfilter.scenes import Scene
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
 from .compiled import CompiledRRTConnect
-from .config import COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig
+from .config import COMPILED_CHECKS, COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler, Switch, UniformSampler
@@ -121,7 +121,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     if not isinstance(search, SearchConfig):
         raise ArmfilterError(f"search must be a planners.SearchConfig, got {search!r}")
     check, max_step = search.motion_check(kind), search.max_step
-    compiled = check in ("compiled", "compiled-certified")
+    compiled = check in COMPILED_CHECKS
     if compiled and (kind.network or not kind.gate or search.planner not in COMPILED_PLANNERS):
         raise ArmfilterError(f"search_check {check!r} runs {' or '.join(COMPILED_PLANNERS)} in the exact mode only, "
                              f"not planner {search.planner!r} in mode {mode!r}")
@@ -297,10 +297,13 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     # Waypoints that collide (possible after network-checked search or shortcuts) are dropped,
     # so every repair runs between two valid states; start and goal were checked on input.
     interior = path[1:-1]
-    if len(interior):
-        path = np.concatenate([path[:1], interior[checker.is_valid(interior, check_limits=False)], path[-1:]])
-    for attempt in range(10):
+    keep = checker.is_valid(interior, check_limits=False) if len(interior) else np.ones(0, dtype=bool)
+    if not keep.all():
+        path = np.concatenate([path[:1], interior[keep], path[-1:]])
         dense = check_path(checker, path, guarantee)
+    for attempt in range(10):
+        if attempt > 0:  # the path a pass of repairs left
+            dense = check_path(checker, path, guarantee)
         if dense.valid:
             return path, repaired, dense
         near = checker.depths(path, check_limits=False).max(axis=1) > -REPAIR_CLEARANCE

@@ -254,9 +254,18 @@ def _checked_state(lo, hi, phase):
 
 
 @numba.njit(cache=True)
+def start_walk(queue, cursor) -> None:
+    """Sets up certify_walk's queue and cursor for a new motion: the whole of it, [0, 1], its end
+    checked first."""
+    queue[0, 0], queue[0, 1], queue[0, 2] = 0.0, 1.0, END
+    cursor[0], cursor[1], cursor[2], cursor[3] = 0, 1, 0, 0
+
+
+@numba.njit(cache=True)
 def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound, hulls, poses, tables, terms, work,
                  queue, cursor, info) -> int:
-    """Walks the stretches of the motion from a (terms: motion_terms'; span) that are not yet certified, breadth first: the end, then the start, then
+    """Walks the stretches of the motion from a (terms: motion_terms'; span) that are not yet
+    certified (start_walk sets up a new motion), breadth first: the end, then the start, then
     midpoints. cursor: queue head, tail, states checked, close pairs handed back. resume: the
     stretch the caller measured for the state handed back (NO_RESUME: none)."""
     delta = terms[0]

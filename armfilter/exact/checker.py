@@ -14,7 +14,6 @@ from armfilter.errors import ArmfilterError
 from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from armfilter.exact.bullet import PybulletWorld, pb
 from armfilter.exact.certifier import (
-    END,
     FULL,
     INVALID,
     LEVELS,
@@ -28,6 +27,7 @@ from armfilter.exact.certifier import (
     ends_within,
     first_touching,
     motion_terms,
+    start_walk,
     state_reach,
     touching,
 )
@@ -431,8 +431,7 @@ class ExactChecker:
         """armfilter.exact.certifier.certify_walk on the started motion, with the close pairs it hands
         back measured here."""
         work = self._work
-        work.queue[0] = (0.0, 1.0, END)
-        work.cursor[:] = (0, 1, 0, 0)
+        start_walk(work.queue, work.cursor)
         resume = NO_RESUME
         while True:
             status = certify_walk(a, span, CERTIFY_RESOLUTION, EXACT_WITHIN, resume, *self._reach_args, work.terms,

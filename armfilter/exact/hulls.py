@@ -133,13 +133,14 @@ def _holds_origin(w) -> bool:
 
 
 @numba.njit(cache=True, inline="always")
-def _keep(w, i, j, m) -> int:
-    """Reduces the simplex to its rows i (and j, if m == 2; i < j): they become w[:m]."""
+def _keep(w, i, j) -> int:
+    """Reduces the simplex to its row i, and j after it if j > i (j < 0: row i alone); returns
+    how many rows it keeps."""
     for a in range(3):
         w[0, a] = w[i, a]
-        if m == 2:
+        if j > i:
             w[1, a] = w[j, a]
-    return m
+    return 2 if j > i else 1
 
 
 @numba.njit(cache=True, inline="always")
@@ -150,7 +151,7 @@ def _closest_on_segment(w, v) -> int:
     t = -(w[0, 0] * ex + w[0, 1] * ey + w[0, 2] * ez) / ee if ee > 0.0 else 1.0
     if t >= 1.0:
         v[0], v[1], v[2] = w[1, 0], w[1, 1], w[1, 2]
-        return _keep(w, 1, 1, 1)
+        return _keep(w, 1, -1)
     if t <= 0.0:
         v[0], v[1], v[2] = w[0, 0], w[0, 1], w[0, 2]
         return 1
@@ -176,7 +177,7 @@ def _closest_on_triangle(w, v) -> int:
     d4 = -(acx * bx + acy * by + acz * bz)
     if d3 >= 0.0 and d4 <= d3:
         v[0], v[1], v[2] = bx, by, bz
-        return _keep(w, 1, 1, 1)
+        return _keep(w, 1, -1)
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         t = d1 / (d1 - d3)
@@ -186,21 +187,21 @@ def _closest_on_triangle(w, v) -> int:
     d6 = -(acx * cx + acy * cy + acz * cz)
     if d6 >= 0.0 and d5 <= d6:
         v[0], v[1], v[2] = cx, cy, cz
-        return _keep(w, 2, 2, 1)
+        return _keep(w, 2, -1)
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
         t = d2 / (d2 - d6)
         v[0], v[1], v[2] = ax + t * acx, ay + t * acy, az + t * acz
-        return _keep(w, 0, 2, 2)
+        return _keep(w, 0, 2)
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:
         t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         v[0], v[1], v[2] = bx + t * (cx - bx), by + t * (cy - by), bz + t * (cz - bz)
-        return _keep(w, 1, 2, 2)
+        return _keep(w, 1, 2)
     total = va + vb + vc
     if total <= 0.0:  # a degenerate (flat) triangle: the newest point
         v[0], v[1], v[2] = cx, cy, cz
-        return _keep(w, 2, 2, 1)
+        return _keep(w, 2, -1)
     s, t = vb / total, vc / total
     v[0], v[1], v[2] = ax + s * abx + t * acx, ay + s * aby + t * acy, az + s * abz + t * acz
     return 3
@@ -278,8 +279,8 @@ def _closest_on_simplex(w, n, v, g, rhs, lam, idx):
 
 
 @numba.njit(cache=True)
-def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, slot, params, cs, rs, stop_at, floor, direction,
-                 w, v, pa, pb_, g, rhs, lam, idx):
+def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, slot, params, cs, rs, stop_at, floor,
+                 direction, w, v, pa, pb_, g, rhs, lam, idx):
     """A lower bound on the distance between shapes a and b at poses cs, rs, -inf when GJK proves
     that they intersect; GJK stops as soon as the bound reaches stop_at, or the distance is
     known to be below floor (the caller then measures it otherwise). It starts from `direction` (this shape pair's last iterate, zero at
@@ -298,8 +299,10 @@ def _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, slot, p
             bound = -math.inf
             break
         vn = math.sqrt(vv)
-        _support(a, kinds, verts, starts, ends, nbr_start, nbr, warm, 2 * slot, params, cs, rs, -v[0], -v[1], -v[2], pa)
-        _support(b, kinds, verts, starts, ends, nbr_start, nbr, warm, 2 * slot + 1, params, cs, rs, v[0], v[1], v[2], pb_)
+        _support(a, kinds, verts, starts, ends, nbr_start, nbr, warm, 2 * slot, params, cs, rs, -v[0], -v[1], -v[2],
+                 pa)
+        _support(b, kinds, verts, starts, ends, nbr_start, nbr, warm, 2 * slot + 1, params, cs, rs, v[0], v[1], v[2],
+                 pb_)
         plane = (v[0] * (pa[0] - pb_[0]) + v[1] * (pa[1] - pb_[1]) + v[2] * (pa[2] - pb_[2])) / vn
         bound = max(bound, plane)
         if bound >= stop_at:

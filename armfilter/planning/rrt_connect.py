@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps
-from armfilter.exact.certifier import END, NO_RESUME, VALID, certify_walk, motion_terms
+from armfilter.exact.certifier import NO_RESUME, VALID, certify_walk, motion_terms, start_walk
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
 from armfilter.exact.self_tables import table_bound
 
@@ -141,8 +141,7 @@ def _proven(a, b, certify):
     """(whether the bounds prove every state of the motion a -> b free, the states it took)."""
     resolution, exact_within, boxes, motion_bound, hulls, poses, tables, terms, work, queue, cursor, info = certify
     span = motion_terms(a, b, motion_bound, *terms)
-    queue[0, 0], queue[0, 1], queue[0, 2] = 0.0, 1.0, END
-    cursor[0], cursor[1], cursor[2], cursor[3] = 0, 1, 0, 0
+    start_walk(queue, cursor)
     status = certify_walk(a, span, resolution, exact_within, NO_RESUME, boxes, motion_bound, hulls, poses, tables,
                           terms, work, queue, cursor, info)
     return status == VALID, cursor[2]
