@@ -213,10 +213,17 @@ def cmd_train(args) -> int:
     from armfilter.network.model import NetConfig
     from armfilter.training.train import TrainConfig, train
 
-    net = NetConfig(head=args.arch, grid_size=args.grid_size, spline_order=args.spline_order,
-                    projection=args.widths[0], widths=tuple(args.widths))
-    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device)
-    info = train(args.data, args.out, net, config, resume=args.resume, robot=robot_from_args(args))
+    flags = {"--arch": args.arch, "--widths": args.widths, "--grid-size": args.grid_size,
+             "--spline-order": args.spline_order}
+    if args.init and any(v is not None for v in flags.values()):
+        raise ArmfilterError(f"--init {args.init} brings its own architecture: leave out "
+                             f"{', '.join(k for k, v in flags.items() if v is not None)}")
+    shape = {"head": args.arch, "grid_size": args.grid_size, "spline_order": args.spline_order,
+             **({"projection": args.widths[0], "widths": tuple(args.widths)} if args.widths else {})}
+    net = NetConfig(**{k: v for k, v in shape.items() if v is not None})  # NetConfig's defaults for the rest
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
+                         miss_weight=args.miss_weight)
+    info = train(args.data, args.out, net, config, resume=args.resume, robot=robot_from_args(args), init=args.init)
     print(f"test MSE {info['test_mse']:.3e} after {len(info['log'])} epochs ({info['train_seconds']:.0f} s); "
           f"model in {Path(args.out) / 'model.pt'}")
     return 0
@@ -334,12 +341,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=positive_int, default=1024)
     p.add_argument("--lr", type=positive_float, default=0.002)
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
-    p.add_argument("--arch", choices=["kan", "mlp"], default="mlp",
-                   help="the head after Linear-LayerNorm-GELU: mlp (what the shipped models use) or the paper's kan")
-    p.add_argument("--widths", type=positive_int, nargs="+", default=[256, 128, 64, 8],
-                   help="the projection and head widths; the last is set to the dataset robot's body count")
-    p.add_argument("--grid-size", type=positive_int, default=4)
-    p.add_argument("--spline-order", type=positive_int, default=2)
+    p.add_argument("--arch", choices=["kan", "mlp"],
+                   help="the head after Linear-LayerNorm-GELU: mlp (default; what the shipped models use) or the "
+                        "paper's kan")
+    p.add_argument("--widths", type=positive_int, nargs="+",
+                   help="the projection and head widths (default 256 128 64 8); the last is set to the dataset "
+                        "robot's body count")
+    p.add_argument("--grid-size", type=positive_int, help="KAN grid size (default 4)")
+    p.add_argument("--spline-order", type=positive_int, help="KAN spline order (default 2)")
+    p.add_argument("--miss-weight", type=float, default=1.0,
+                   help="the squared error of a colliding link predicted too shallow counts this many times "
+                        "(default 1: the paper's MSE)")
+    p.add_argument("--init", metavar="MODEL",
+                   help="start from this model's weights (a checkpoint or a shipped model's name) instead of "
+                        "random ones: fine-tuning; its architecture is used")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
     add_robot_arguments(p, builtin=False)

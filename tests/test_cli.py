@@ -132,6 +132,7 @@ def test_a_tiny_model_for_a_six_joint_arm_from_the_command_line_plans(tmp_path, 
     from armfilter.errors import ArmfilterError
     from armfilter.exact import ExactChecker
     from armfilter.network import Prefilter
+    from armfilter.network.checkpoint import read_checkpoint
     from armfilter.robots import RobotSpec
     from armfilter.scenes import Scene
     from planners.config import SearchConfig
@@ -146,6 +147,19 @@ def test_a_tiny_model_for_a_six_joint_arm_from_the_command_line_plans(tmp_path, 
     assert main(["train", "--data", str(data), "--out", str(run), "--epochs", "1", "--batch-size", "64"]) == 0
     assert main(["evaluate", "--model", str(run / "model.pt"), "--data", str(data), "--split", "all"]) == 0
     assert "per link: recall" in capsys.readouterr().out
+    tuned = tmp_path / "tuned"  # fine-tuning: the model's own weights and architecture go on
+    assert main(["train", "--data", str(data), "--out", str(tuned), "--epochs", "1", "--batch-size", "64",
+                 "--init", str(run / "model.pt"), "--miss-weight", "4"]) == 0
+    record = read_checkpoint(tuned / "model.pt")["info"]
+    assert record["init"]["sha256"] == read_checkpoint(run / "model.pt")["sha256"]
+    assert record["train_config"]["miss_weight"] == 4
+    capsys.readouterr()
+    assert main(["train", "--data", str(data), "--out", str(tmp_path / "t2"), "--init", "panda"]) == 2
+    assert "made for robot 'panda'" in capsys.readouterr().err  # the shipped Panda model, not this arm's
+    assert main(["train", "--data", str(data), "--out", str(tmp_path / "t3"), "--init", str(run / "model.pt"),
+                 "--widths", "64", "6"]) == 2
+    assert "brings its own architecture: leave out --widths" in capsys.readouterr().err
+    assert not (tmp_path / "t2").exists() and not (tmp_path / "t3").exists()
     prefilter = Prefilter.load(run / "model.pt")
     robot = prefilter.robot
     scene = Scene.random(1)

@@ -11,6 +11,7 @@ from armfilter.network.model import CollisionDepthNet, FastNet, KANLinear, NetCo
 from armfilter.scenes import Scene
 from armfilter.training import TrainConfig, train
 from armfilter.training.evaluate import by_depth, choose_threshold, confusion, metrics, sweep
+from armfilter.training.train import weighted_mse
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +114,49 @@ def test_tiny_training_run_decreases_the_loss_and_resumes(tiny_dataset, tmp_path
     assert len(again["log"]) == 3  # already complete: nothing more to do
     with pytest.raises(ValueError, match="other settings"):
         train(tiny_dataset, tmp_path / "run", NetConfig(head="kan"), longer, resume=True, progress=False)
+
+
+def test_weighted_mse_counts_a_colliding_links_shortfall_miss_weight_times():
+    """Against the sum written out element by element: only a colliding link (true depth > 0)
+    predicted below its depth is weighted; weight 1 is torch's MSE."""
+    pred = torch.tensor([[0.01, -0.02], [0.003, 0.0], [-0.01, 0.05]])
+    true = torch.tensor([[0.02, -0.01], [0.001, 0.0], [-0.03, 0.04]])
+    terms = []
+    for p, t in zip(pred.flatten().tolist(), true.flatten().tolist()):
+        terms.append((3.0 if t > 0 and p < t else 1.0) * (p - t) ** 2)
+    assert weighted_mse(pred, true, 3.0).item() == pytest.approx(sum(terms) / len(terms), rel=1e-6)
+    assert weighted_mse(pred, true, 1.0).item() == pytest.approx(torch.nn.functional.mse_loss(pred, true).item())
+    with pytest.raises(ValueError, match="miss_weight must be at least 1"):
+        TrainConfig(miss_weight=0.5)
+
+
+def test_fine_tuning_starts_from_the_model_and_a_miss_weight_raises_colliding_predictions(tiny_dataset, tmp_path):
+    """--init: the run starts where the model ended (its first epoch's loss is far below a fresh
+    run's); the same epoch with misses weighted 10x predicts colliding links deeper than with
+    plain MSE; a model that held out other environments of this dataset is refused."""
+    from armfilter.data import Dataset
+
+    base = train(tiny_dataset, tmp_path / "base", NetConfig(head="mlp"), TrainConfig(epochs=4, batch_size=128),
+                 progress=False)
+    data = Dataset(tiny_dataset)
+    x, y = (np.concatenate(a) for a in zip(*(data.load(k)[:2] for k in data.envs)))
+    colliding = y > 0
+    shortfall = {}
+    for weight in (1.0, 10.0):
+        run = tmp_path / f"w{weight:g}"
+        info = train(tiny_dataset, run, config=TrainConfig(epochs=1, batch_size=128, lr=0.001, miss_weight=weight),
+                     init=tmp_path / "base" / "model.pt", progress=False)
+        assert info["init"]["sha256"] == read_checkpoint(tmp_path / "base" / "model.pt")["sha256"]
+        net, _ = load_model(run / "model.pt", data.robot, data.layout)
+        with torch.no_grad():
+            pred = net(torch.from_numpy(x)).numpy()
+        shortfall[weight] = float(np.mean((y - pred)[colliding]))
+        if weight == 1.0:
+            assert info["log"][0]["train_mse"] < 0.5 * base["log"][0]["train_mse"]
+    assert shortfall[10.0] < shortfall[1.0]
+    with pytest.raises(ValueError, match="its training environments would be in this run's test split"):
+        train(tiny_dataset, tmp_path / "split", config=TrainConfig(epochs=1, split_seed=1),
+              init=tmp_path / "base" / "model.pt", progress=False)
 
 
 def test_checkpoint_round_trip_and_refusals(tmp_path, panda, xarm7, features):

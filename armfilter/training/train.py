@@ -1,5 +1,6 @@
 """Training (the paper's recipe): Adam, MSE over the 8 outputs, StepLR, batch 1024, 20 epochs,
-an environment-level 80/20 split. Logs every epoch, checkpoints every epoch, resumes."""
+an environment-level 80/20 split; optionally misses weighted up (`miss_weight`) and started from
+a trained model (`init`). Logs every epoch, checkpoints every epoch, resumes."""
 from __future__ import annotations
 
 import csv
@@ -15,9 +16,10 @@ import torch.nn.functional as F
 
 from armfilter.data.dataset import Dataset
 from armfilter.errors import ArmfilterError
-from armfilter.network.checkpoint import read_checkpoint, save_model
+from armfilter.network.checkpoint import load_model, read_checkpoint, save_model
 from armfilter.network.fastpath import SparseInputs, layout_columns
 from armfilter.network.model import CollisionDepthNet, NetConfig
+from armfilter.network.prefilter import shipped_models
 from armfilter.util.io import check_output, write_atomic, write_json
 from armfilter.util.progress import Progress
 
@@ -37,16 +39,22 @@ class TrainConfig:
     test_fraction: float = 0.2
     split_seed: int = 0
     device: str = "auto"
+    miss_weight: float = 1.0
+    """How many times the squared error of a colliding link (true depth > 0) predicted shallower
+    than it is counts; 1 is the paper's plain MSE. Plain MSE leaves a link just in collision
+    predicted just below 0 as often as just above it, which is a miss at threshold 0."""
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "lr_step"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
                 raise ArmfilterError(f"train {name} must be a positive integer, got {value!r}")
-        for name in ("lr", "lr_gamma"):
+        for name in ("lr", "lr_gamma", "miss_weight"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value < float("inf")):
                 raise ArmfilterError(f"train {name} must be a positive number, got {value!r}")
+        if self.miss_weight < 1:
+            raise ArmfilterError(f"train miss_weight must be at least 1 (1: plain MSE), got {self.miss_weight!r}")
         if not 0 < self.test_fraction < 1:
             raise ArmfilterError(f"train test_fraction must be in (0, 1), got {self.test_fraction!r}")
         if self.device not in DEVICES:
@@ -86,6 +94,15 @@ class SparseForward:
         return x
 
 
+def weighted_mse(pred: torch.Tensor, true: torch.Tensor, miss_weight: float) -> torch.Tensor:
+    """Mean squared error, each colliding link predicted too shallow counted `miss_weight` times."""
+    err = pred - true
+    if miss_weight == 1:
+        return torch.mean(err * err)
+    weight = torch.where((true > 0) & (err < 0), miss_weight, 1.0)
+    return torch.mean(weight * err * err)
+
+
 @torch.no_grad()
 def dataset_mse(forward: SparseForward, data: Dataset, envs: list[int]) -> float:
     forward.net.eval()
@@ -98,9 +115,11 @@ def dataset_mse(forward: SparseForward, data: Dataset, envs: list[int]) -> float
 
 def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: NetConfig = NetConfig(),
           config: TrainConfig = TrainConfig(), resume: bool = False, progress: bool = True,
-          robot=None) -> dict:
+          robot=None, init: str | os.PathLike | None = None) -> dict:
     """Train a CollisionDepthNet on a dataset; writes RUN/model.pt, checkpoint.pt, log.csv/json,
-    loss.png. robot: the dataset's robot, where the URDF its manifest records has moved."""
+    loss.png. robot: the dataset's robot, where the URDF its manifest records has moved.
+    init: a checkpoint (or a shipped model's name) to start from instead of random weights; it
+    must be of the dataset's robot and feature layout, and its architecture replaces net_config."""
     run = Path(run_dir)
     check_output(run, folder=True)
     data = Dataset(data_dir, robot=robot)  # every shard the manifest lists is checked to be there
@@ -108,10 +127,11 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     checkpoint = run / "checkpoint.pt"
     if resume and not checkpoint.is_file():
         raise ArmfilterError(f"--resume: {checkpoint} does not exist (nothing to resume; leave out --resume to start)")
-    net_config = net_config.for_layout(data.layout)  # the dataset's robot: its inputs and bodies
+    start_from = initial_model(init, data, config) if init is not None else None
+    net_config = start_from[0].config if start_from else net_config.for_layout(data.layout)  # the dataset's robot
     device = pick_device(config.device)
     torch.manual_seed(config.seed)
-    net = CollisionDepthNet(net_config).to(device)
+    net = (start_from[0] if start_from else CollisionDepthNet(net_config)).to(device)
     forward = SparseForward(net, data.layout, device)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
@@ -119,7 +139,8 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     log, first_epoch = [], 0
     if resume:
         state = read_checkpoint(checkpoint)
-        if state["info"]["train_config"] != asdict(config) or state["net"] != net_config.to_dict():
+        if (state["info"]["train_config"] != asdict(config) or state["net"] != net_config.to_dict()
+                or state["info"].get("init") != (start_from[1] if start_from else None)):
             raise ArmfilterError(f"{checkpoint} was made with other settings; resume with the same ones or a new --out")
         net.load_state_dict(state["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
@@ -128,7 +149,8 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     info = {"dataset": str(data_dir), "train_config": asdict(config), "device": str(device),
             "train_envs": len(train_envs), "test_envs": len(test_envs),
             "train_states": sum(data.manifest["shards"][str(k)]["states"] for k in train_envs),
-            "test_states": sum(data.manifest["shards"][str(k)]["states"] for k in test_envs)}
+            "test_states": sum(data.manifest["shards"][str(k)]["states"] for k in test_envs),
+            **({"init": start_from[1]} if start_from else {})}
     run.mkdir(parents=True, exist_ok=True)
     for epoch in range(first_epoch, config.epochs):
         net.train()
@@ -138,7 +160,7 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
         for inputs, y in data.batches(train_envs, config.batch_size, shuffle=True, seed=config.seed * 1000 + epoch,
                                       sparse=True):
             y = y.to(device)
-            loss = F.mse_loss(forward(inputs), y)
+            loss = weighted_mse(forward(inputs), y, config.miss_weight)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -161,6 +183,23 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     info.update(log=log, test_mse=log[-1]["test_mse"], train_seconds=sum(e["seconds"] for e in log))
     save_model(run / "model.pt", net, data.layout, data.robot, info)
     return info
+
+
+def initial_model(init, data: Dataset, config: TrainConfig) -> tuple[CollisionDepthNet, dict]:
+    """The network `init` names (a path or a shipped model), refused unless it is of the dataset's
+    robot and layout, and what the run records of it. A model trained on this dataset (by name)
+    must have held out the same environments, else the run's test split would be trained on."""
+    shipped = shipped_models()
+    path = shipped[init] if isinstance(init, str) and init in shipped else Path(init)
+    net, payload = load_model(path, data.robot, data.layout)
+    made = payload["info"]
+    split = {k: made.get("train_config", {}).get(k) for k in ("test_fraction", "split_seed")}
+    if (Path(str(made.get("dataset"))).name == Path(data.folder).name
+            and split != {"test_fraction": config.test_fraction, "split_seed": config.split_seed}):
+        raise ArmfilterError(f"--init {init}: trained on {made['dataset']} with split {split}, not this run's "
+                             f"test_fraction {config.test_fraction} / split_seed {config.split_seed}: "
+                             f"its training environments would be in this run's test split")
+    return net.train(), {"model": path.name, "sha256": payload["sha256"], "dataset": made.get("dataset")}
 
 
 def write_log(run: Path, log: list[dict]) -> None:
