@@ -159,7 +159,9 @@ def test_a_tiny_model_for_a_six_joint_arm_from_the_command_line_plans(tmp_path, 
     assert main(["train", "--data", str(data), "--out", str(tmp_path / "t3"), "--init", str(run / "model.pt"),
                  "--widths", "64", "6"]) == 2
     assert "brings its own architecture: leave out --widths" in capsys.readouterr().err
-    assert not (tmp_path / "t2").exists() and not (tmp_path / "t3").exists()
+    assert main(["train", "--data", str(data), "--out", str(tmp_path / "t4"), "--init", "nowhere"]) == 2
+    assert "no model 'nowhere': not a file, and the shipped models are" in capsys.readouterr().err
+    assert not any((tmp_path / name).exists() for name in ("t2", "t3", "t4"))
     prefilter = Prefilter.load(run / "model.pt")
     robot = prefilter.robot
     scene = Scene.random(1)

@@ -30,6 +30,16 @@ def shipped_models() -> dict[str, Path]:
     return {p.name[:-3]: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".pt")} if folder.is_dir() else {}
 
 
+def model_file(model: str | os.PathLike) -> Path:
+    """The checkpoint `model` names: a shipped model's robot name, or a path; CheckpointError if
+    it is neither."""
+    shipped = shipped_models()
+    path = shipped[model] if isinstance(model, str) and model in shipped else Path(model)
+    if not path.is_file():
+        raise CheckpointError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
+    return path
+
+
 class Prefilter:
     """Predicts the 8 per-body depths of joint states; > threshold means predicted collision.
 
@@ -66,10 +76,7 @@ class Prefilter:
     @classmethod
     def load(cls, model: str | os.PathLike = "panda", robot: Robot | None = None,
              precision: str | None = None, threads: int = 1) -> Prefilter:
-        shipped = shipped_models()
-        path = shipped[model] if isinstance(model, str) and model in shipped else Path(model)
-        if not path.is_file():
-            raise CheckpointError(f"no model {model!r}: not a file, and the shipped models are {sorted(shipped)}")
+        path = model_file(model)
         payload = read_checkpoint(path)
         robot = robot_for(payload["robot"], robot, f"model {path}")
         net, payload = load_model(path, robot, payload=payload)

@@ -19,7 +19,7 @@ from armfilter.errors import ArmfilterError
 from armfilter.network.checkpoint import load_model, read_checkpoint, save_model
 from armfilter.network.fastpath import SparseInputs, layout_columns
 from armfilter.network.model import CollisionDepthNet, NetConfig
-from armfilter.network.prefilter import shipped_models
+from armfilter.network.prefilter import model_file
 from armfilter.util.io import check_output, write_atomic, write_json
 from armfilter.util.progress import Progress
 
@@ -189,8 +189,7 @@ def initial_model(init, data: Dataset, config: TrainConfig) -> tuple[CollisionDe
     """The network `init` names (a path or a shipped model), refused unless it is of the dataset's
     robot and layout, and what the run records of it. A model trained on this dataset (by name)
     must have held out the same environments, else the run's test split would be trained on."""
-    shipped = shipped_models()
-    path = shipped[init] if isinstance(init, str) and init in shipped else Path(init)
+    path = model_file(init)
     net, payload = load_model(path, data.robot, data.layout)
     made = payload["info"]
     split = {k: made.get("train_config", {}).get(k) for k in ("test_fraction", "split_seed")}
