@@ -76,7 +76,9 @@ def main(argv=None) -> int:
     robot = robot_for(payload["robot"], None, f"model {path}")
     layout = FeatureLayout.from_dict(payload["layout"])
     net, payload = load_model(path, robot, layout, payload)
-    info = {**payload["info"], "dataset": portable(payload["info"]["dataset"]), "threshold": chosen["threshold"],
+    made = payload["info"]
+    init = {"init": {**made["init"], "dataset": portable(str(made["init"]["dataset"]))}} if "init" in made else {}
+    info = {**made, **init, "dataset": portable(made["dataset"]), "threshold": chosen["threshold"],
             "precision": args.precision,
             "threshold_rule": f"lowest threshold with at most {FREE_FLAG_LIMIT:.0%} of free validation states flagged",
             "validation": {"folder": portable(validation["folder"]), "states": validation["states"],
