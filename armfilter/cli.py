@@ -209,9 +209,10 @@ def cmd_export_raw(args) -> int:
     return 0
 
 
-def cmd_train(args) -> int:
+def train_net_config(args):
+    """The NetConfig that train's options name (NetConfig's defaults for those not given);
+    refused with --init, whose model brings its own."""
     from armfilter.network.model import NetConfig
-    from armfilter.training.train import TrainConfig, train
 
     flags = {"--arch": args.arch, "--widths": args.widths, "--grid-size": args.grid_size,
              "--spline-order": args.spline_order}
@@ -220,7 +221,13 @@ def cmd_train(args) -> int:
                              f"{', '.join(k for k, v in flags.items() if v is not None)}")
     shape = {"head": args.arch, "grid_size": args.grid_size, "spline_order": args.spline_order,
              **({"projection": args.widths[0], "widths": tuple(args.widths)} if args.widths else {})}
-    net = NetConfig(**{k: v for k, v in shape.items() if v is not None})  # NetConfig's defaults for the rest
+    return NetConfig(**{k: v for k, v in shape.items() if v is not None})
+
+
+def cmd_train(args) -> int:
+    from armfilter.training.train import TrainConfig, train
+
+    net = train_net_config(args)
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                          miss_weight=args.miss_weight)
     info = train(args.data, args.out, net, config, resume=args.resume, robot=robot_from_args(args), init=args.init)
@@ -351,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spline-order", type=positive_int, help="KAN spline order (default 2)")
     p.add_argument("--miss-weight", type=float, default=1.0,
                    help="the squared error of a colliding link predicted too shallow counts this many times "
-                        "(default 1: the paper's MSE)")
+                        "(default: %(default)s, the paper's MSE)")
     p.add_argument("--init", metavar="MODEL",
                    help="start from this model's weights (a checkpoint or a shipped model's name) instead of "
                         "random ones: fine-tuning; its architecture is used")

@@ -497,7 +497,7 @@ def test_check_times_warm_calls(monkeypatch, tmp_path, capsys):
 def test_every_command_line_default_is_shown_and_train_defaults_to_the_shipped_head():
     import argparse
 
-    from armfilter.cli import build_parser
+    from armfilter.cli import build_parser, train_net_config
 
     commands = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices
     for name, command in commands.items():
@@ -506,7 +506,7 @@ def test_every_command_line_default_is_shown_and_train_defaults_to_the_shipped_h
             if action.option_strings and action.default not in (None, False, argparse.SUPPRESS):
                 shown = " ".join(map(str, action.default)) if isinstance(action.default, list) else str(action.default)
                 assert f"default: {action.default}" in " ".join(text.split()) or shown in text, (name, action.dest)
-    assert commands["train"].parse_args(["--data", "d", "--out", "o"]).arch == "mlp"
+    assert train_net_config(commands["train"].parse_args(["--data", "d", "--out", "o"])).head == "mlp"
     shipped = {read_checkpoint(p)["net"]["head"] for p in (REPO / "armfilter" / "network" / "models").glob("*.pt")}
     assert shipped == {"mlp"}
 
