@@ -136,8 +136,8 @@ class SearchConfig:
     alone, conservatively, then its path's motions certified on the bounds for the gate's cache),
     "compiled-certified" (the same search with every motion certified continuously by the bounds,
     conservatively: its paths pass the continuous gate), "batch" (the states OMPL's
-    DiscreteMotionValidator checks at the
-    space's default resolution, as plain OMPL does, in one compiled call per motion), "ompl" (OMPL's own
+    DiscreteMotionValidator checks at the space's default resolution, as plain OMPL does, in one
+    compiled call per motion), "ompl" (OMPL's own
     validator, one Python callback per state), "step" (states max_step apart per joint) or
     "certified" (every motion passes the continuous gate by construction); None: "compiled"
     where it applies (the exact mode with RRTConnect), else "batch". lazy_threshold: in the

@@ -160,6 +160,12 @@ def _closest_on_segment(w, v) -> int:
 
 
 @numba.njit(cache=True, inline="always")
+def _toward_origin(abx, aby, abz, acx, acy, acz, px, py, pz):
+    """The edges AB and AC dotted with the vector from P to the origin: (-AB.P, -AC.P)."""
+    return -(abx * px + aby * py + abz * pz), -(acx * px + acy * py + acz * pz)
+
+
+@numba.njit(cache=True, inline="always")
 def _closest_on_triangle(w, v) -> int:
     """_closest_on_simplex for n = 3, in closed form: the Voronoi regions of the triangle's
     vertices, edges and face (Ericson, Real-Time Collision Detection, 5.1.5), for the origin."""
@@ -168,13 +174,11 @@ def _closest_on_triangle(w, v) -> int:
     cx, cy, cz = w[2, 0], w[2, 1], w[2, 2]
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
-    d1 = -(abx * ax + aby * ay + abz * az)
-    d2 = -(acx * ax + acy * ay + acz * az)
+    d1, d2 = _toward_origin(abx, aby, abz, acx, acy, acz, ax, ay, az)
     if d1 <= 0.0 and d2 <= 0.0:
         v[0], v[1], v[2] = ax, ay, az
         return 1
-    d3 = -(abx * bx + aby * by + abz * bz)
-    d4 = -(acx * bx + acy * by + acz * bz)
+    d3, d4 = _toward_origin(abx, aby, abz, acx, acy, acz, bx, by, bz)
     if d3 >= 0.0 and d4 <= d3:
         v[0], v[1], v[2] = bx, by, bz
         return _keep(w, 1, -1)
@@ -183,8 +187,7 @@ def _closest_on_triangle(w, v) -> int:
         t = d1 / (d1 - d3)
         v[0], v[1], v[2] = ax + t * abx, ay + t * aby, az + t * abz
         return 2
-    d5 = -(abx * cx + aby * cy + abz * cz)
-    d6 = -(acx * cx + acy * cy + acz * cz)
+    d5, d6 = _toward_origin(abx, aby, abz, acx, acy, acz, cx, cy, cz)
     if d6 >= 0.0 and d5 <= d6:
         v[0], v[1], v[2] = cx, cy, cz
         return _keep(w, 2, -1)

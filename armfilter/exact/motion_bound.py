@@ -128,11 +128,11 @@ def local_rates(pos, rot, centre, half, axes, radii, joint_of, delta, rates, cor
     corners, velocity = np.empty((8, 3)), np.empty((8, 3))
     for b in range(centre.shape[0]):
         k = 0
+        ex, ey, ez = half[b, 0] + SHAPE_MARGIN, half[b, 1] + SHAPE_MARGIN, half[b, 2] + SHAPE_MARGIN
         for sx in (-1.0, 1.0):
             for sy in (-1.0, 1.0):
                 for sz in (-1.0, 1.0):
-                    hx = sx * (half[b, 0] + SHAPE_MARGIN)
-                    hy, hz = sy * (half[b, 1] + SHAPE_MARGIN), sz * (half[b, 2] + SHAPE_MARGIN)
+                    hx, hy, hz = sx * ex, sy * ey, sz * ez
                     for a in range(3):
                         corners[k, a] = centre[b, a] + rot[b, a, 0] * hx + rot[b, a, 1] * hy + rot[b, a, 2] * hz
                         velocity[k, a] = 0.0

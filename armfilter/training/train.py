@@ -127,11 +127,11 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     checkpoint = run / "checkpoint.pt"
     if resume and not checkpoint.is_file():
         raise ArmfilterError(f"--resume: {checkpoint} does not exist (nothing to resume; leave out --resume to start)")
-    start_from = initial_model(init, data, config) if init is not None else None
-    net_config = start_from[0].config if start_from else net_config.for_layout(data.layout)  # the dataset's robot
+    start, init_record = initial_model(init, data, config) if init is not None else (None, None)
+    net_config = start.config if start is not None else net_config.for_layout(data.layout)  # the dataset's robot
     device = pick_device(config.device)
     torch.manual_seed(config.seed)
-    net = (start_from[0] if start_from else CollisionDepthNet(net_config)).to(device)
+    net = (start if start is not None else CollisionDepthNet(net_config)).to(device)
     forward = SparseForward(net, data.layout, device)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
@@ -140,7 +140,7 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
     if resume:
         state = read_checkpoint(checkpoint)
         if (state["info"]["train_config"] != asdict(config) or state["net"] != net_config.to_dict()
-                or state["info"].get("init") != (start_from[1] if start_from else None)):
+                or state["info"].get("init") != init_record):
             raise ArmfilterError(f"{checkpoint} was made with other settings; resume with the same ones or a new --out")
         net.load_state_dict(state["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
@@ -150,7 +150,7 @@ def train(data_dir: str | os.PathLike, run_dir: str | os.PathLike, net_config: N
             "train_envs": len(train_envs), "test_envs": len(test_envs),
             "train_states": sum(data.manifest["shards"][str(k)]["states"] for k in train_envs),
             "test_states": sum(data.manifest["shards"][str(k)]["states"] for k in test_envs),
-            **({"init": start_from[1]} if start_from else {})}
+            **({"init": init_record} if init_record else {})}
     run.mkdir(parents=True, exist_ok=True)
     for epoch in range(first_epoch, config.epochs):
         net.train()
