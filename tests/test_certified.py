@@ -190,8 +190,8 @@ def box_points(robot, q, rng_points):
 
 
 def test_configuration_bound_covers_brute_force_displacements(any_robot):
-    """The bounds at a checked state (motion_bound.local_rates' two tables, growth_terms and
-    corner_growth) against brute force: no point of a body's box moves farther from its place
+    """The bounds at a checked state (motion_bound.local_rates' two tables, for the bodies asked
+    only, growth_terms and corner_growth) against brute force: no point of a body's box moves farther from its place
     at q(t0), within |t - t0| <= tau, than A tau + B tau^2 / 2, nor than A' tau + B' tau^2 / 2;
     for two bodies a < b, relative to a's frame, with the joints after a's. (That the boxes hold
     the collision geometry is the box-bound test.)"""
@@ -214,9 +214,11 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
             abs_delta = np.abs(b - a)
             t0 = rng.uniform(0, 1)
             bp.gaps(a + t0 * (b - a), np.empty(len(bp.pairs)))  # leaves the frames at q(t0) in bp
-            rates = np.empty((robot.dof + 1, n))
-            corner = np.empty((robot.dof + 1, n))
-            local_rates(*bp.frames, bp.half, axes, radii, joint_of, b - a, rates, corner)
+            rates = np.full((robot.dof + 1, n), np.nan)
+            corner = np.full((robot.dof + 1, n), np.nan)
+            bodies = rng.uniform(size=n) < 0.7  # the rates of only these bodies are asked for
+            local_rates(*bp.frames, bp.half, axes, radii, joint_of, b - a, bodies, rates, corner)
+            assert np.isnan(rates[:, ~bodies]).all() and np.isnan(corner[:, ~bodies]).all()
             growth = growth_terms(radii, joint_of, abs_delta)
             corner_rise = corner_growth(radii, joint_of, abs_delta)
             start, pos0, rot0 = box_points(robot, a + t0 * (b - a), points)
@@ -225,7 +227,7 @@ def test_configuration_bound_covers_brute_force_displacements(any_robot):
                     if not 0 <= t <= 1:
                         continue
                     now, pos, rot = box_points(robot, a + t * (b - a), points)
-                    for body in range(n):
+                    for body in np.flatnonzero(bodies):
                         moved = np.linalg.norm(now[body] - start[body], axis=1).max()
                         static = radii[:, body] @ abs_delta * tau
                         bound = min(rates[0, body] * tau + growth[0, body] * tau ** 2 / 2, static)

@@ -15,14 +15,7 @@ import numpy as np
 
 from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps, state_gaps
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
-from armfilter.exact.motion_bound import (
-    certified_stretches,
-    corner_growth,
-    growth_terms,
-    local_rates,
-    pair_stretch,
-    pair_travel,
-)
+from armfilter.exact.motion_bound import corner_growth, growth_terms, local_rates, pair_stretch, pair_travel
 from armfilter.exact.self_tables import table_bound
 
 VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
@@ -37,8 +30,9 @@ NO_RESUME = -2.0
 
 class Workspace:
     """Buffers of one checker's compiled calls (per pair and per body): the current motion's
-    terms (motion_terms), and the last state's box-bound stretches and rates, readable for the
-    exact measurement that follows."""
+    terms (motion_terms), the last state's box-bound stretches and rates, readable for the
+    exact measurement that follows, and the scratch space of the box and hull bounds (made once
+    here: allocating it per certified state cost ~1 us of ~12)."""
 
     def __init__(self, n_pairs: int, n_bodies: int, dof: int):
         self.delta, self.abs_delta = np.empty(dof), np.empty(dof)
@@ -48,6 +42,8 @@ class Workspace:
         self.close = np.empty(n_pairs, dtype=np.int64)
         self.rates, self.corner_rates = np.empty((dof + 1, n_bodies)), np.empty((dof + 1, n_bodies))
         self.corner_rate = np.empty(n_pairs)
+        self.order, self.needed = np.empty(n_pairs, dtype=np.int64), np.empty(n_bodies, dtype=np.bool_)
+        self.box_scratch, self.hull_scratch = (np.empty((3, 3)), np.empty((3, 3)), np.empty(3)), scratch()
         self.pos, self.rot, self.centre = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3)), np.empty((n_bodies, 3))
         self.queue = np.empty((1024, 3))
         self.cursor = np.zeros(4, dtype=np.int64)
@@ -60,7 +56,7 @@ class Workspace:
     @property
     def arrays(self) -> tuple:
         return (self.gaps, self.zeros, self.rate, self.bound, self.close, self.rates, self.pos, self.rot, self.centre,
-                self.corner_rate, self.corner_rates)
+                self.corner_rate, self.corner_rates, self.order, self.needed, self.box_scratch, self.hull_scratch)
 
     def grow_queue(self) -> None:
         """Twice the queue, with the pending stretches moved to its start."""
@@ -109,7 +105,7 @@ def touching(q, boxes, hulls, poses, tables, work) -> int:
     """The pairs at state q that neither their boxes, nor their self tables, nor their hulls
     keep apart, written to work's `close`, smallest hull bound first. Returns how many, or -1
     when two hulls are found to intersect (the state collides)."""
-    gaps, zeros, rate, bound, close, rates, pos, rot, centre, _, _ = work
+    gaps, zeros, rate, bound, close, rates, pos, rot, centre, _, _, _, _, _, _ = work
     frame, cs, rs = poses
     state_gaps(q, boxes, zeros, pos, rot, centre, gaps)
     suspects = np.nonzero(gaps <= 0.0)[0]
@@ -143,7 +139,7 @@ def deciding_levels(qs, boxes, hulls, poses, tables, work, out):
     bounding spheres apart, every pair's boxes apart, every pair's box or self table apart, the
     hull bounds (touching finds no pair to measure, or intersecting hulls), or pybullet
     (touching leaves pairs to measure)."""
-    gaps, zeros, _, _, _, _, pos, rot, centre, _, _ = work
+    gaps, zeros, _, _, _, _, pos, rot, centre, _, _, _, _, _, _ = work
     spheres_only = np.full(gaps.shape[0], -np.inf)  # no pair reaches it: the box bound is never taken
     for n in range(qs.shape[0]):
         state_gaps(qs[n], boxes, spheres_only, pos, rot, centre, gaps)
@@ -204,24 +200,48 @@ def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses,
     its box bound (or its self table's, where larger) and, if still short, its hull bound
     (computed only as far as it matters). A
     pair whose hull bound is below exact_within does not shorten the stretch here but is
-    listed in `close`, for the caller to measure. work's `bound` keeps each pair's stretch
-    from its sphere or box bound and `rate`, `corner_rate` its A and A', for that measurement."""
+    listed in `close`, for the caller to measure. work's `bound` keeps, for each pair left short,
+    the stretch its sphere or box bound gives, and `rate`, `corner_rate` its A and A', for that
+    measurement.
+
+    A pair's stretch is at least its gap over its configuration-independent speed (W |delta|), so
+    only the pairs that one leaves short of `need` get the local bounds, and only their bodies'
+    rates are computed (on MotionBenchMaker paths ~19 of ~94 pairs, ~4 of 8 bodies)."""
     delta, _, speed, rise, corner_rise = terms
-    gaps, _, rate, bound, close, rates, pos, rot, centre, corner_rate, corner_rates = work
+    gaps, _, rate, bound, close, rates, pos, rot, centre, corner_rate, corner_rates, order, needed, box_tmp, tmp = work
     axes, radii, joint_of, starts, moving, _ = motion_bound
     frame, cs, rs = poses
     place_bodies(q, boxes, pos, rot, centre)
-    local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, delta, rates, corner_rates)
     sphere_gaps(boxes, centre, gaps)
-    certified_stretches(gaps, speed, rise, corner_rise, rates, corner_rates, starts, moving, rate, corner_rate, bound)
-    short = np.nonzero(bound < need)[0]
-    if len(short) == 0:
+    n = 0
+    needed[:] = False
+    for p in range(gaps.shape[0]):
+        if max(gaps[p], 0.0) / speed[p] < need:
+            order[n] = p
+            n += 1
+            needed[moving[p]] = True
+    if n == 0:
         return need, 0
-    order = short[np.argsort(bound[short])]
+    local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, delta, needed, rates, corner_rates)
+    short = 0  # order[:short]: the pairs still short, by their stretch (insertion: a few dozen at most)
+    for k in range(n):
+        p = order[k]
+        rate[p], corner_rate[p] = rates[starts[p], moving[p]], corner_rates[starts[p], moving[p]]
+        bound[p] = pair_stretch(max(gaps[p], 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
+        if bound[p] < need:
+            i = short
+            while i > 0 and bound[order[i - 1]] > bound[p]:
+                order[i] = order[i - 1]
+                i -= 1
+            order[i] = p
+            short += 1
+    if short == 0:
+        return need, 0
     place_shapes(frame, pos, rot, cs, rs)
-    rel, absr, t, tmp = np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch()
+    rel, absr, t = box_tmp
     reach, n_close = need, 0
-    for p in order:
+    for k in range(short):
+        p = order[k]
         if bound[p] >= reach:  # so does every later pair: all certify `reach`
             break
         g = max(box_gap(p, boxes, rot, centre, rel, absr, t), table_bound(p, q, tables))

@@ -115,10 +115,11 @@ def growth_terms(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray)
 
 
 @numba.njit(cache=True)
-def local_rates(pos, rot, centre, half, axes, radii, joint_of, delta, rates, corner_rates):
+def local_rates(pos, rot, centre, half, axes, radii, joint_of, delta, bodies, rates, corner_rates):
     """Both bounds' first terms at the state whose frames are pos, rot, for the motion with joint
     changes delta, from the corners of each body's box (centre, rot[b], half, grown by
-    SHAPE_MARGIN), in one pass over corners and joints:
+    SHAPE_MARGIN), in one pass over corners and joints, for the bodies b with bodies[b] true
+    (the others' columns are left as they were):
     rates[s, b] = sum over joints s <= j <= joint_of[b] of |dq_j| min(d_j, radii[j, b]) (A above),
     d_j the largest distance of a corner from joint j's axis (the distance from a line is convex,
     so no point of the box is farther than its farthest corner); corner_rates[s, b] = A' above,
@@ -127,6 +128,8 @@ def local_rates(pos, rot, centre, half, axes, radii, joint_of, delta, rates, cor
     dof = axes.shape[0]
     corners, velocity = np.empty((8, 3)), np.empty((8, 3))
     for b in range(centre.shape[0]):
+        if not bodies[b]:
+            continue
         k = 0
         ex, ey, ez = half[b, 0] + SHAPE_MARGIN, half[b, 1] + SHAPE_MARGIN, half[b, 2] + SHAPE_MARGIN
         for sx in (-1.0, 1.0):
@@ -176,16 +179,6 @@ def corner_growth(radii: np.ndarray, joint_of: np.ndarray, abs_delta: np.ndarray
                 turning += abs_delta[j]
             out[s, b] = total
     return out
-
-
-@numba.njit(cache=True)
-def certified_stretches(gaps, speed, rise, corner_rise, rates, corner_rates, starts, moving, rate, corner_rate, out):
-    """Per pair: rate[p] = A and corner_rate[p] = A' (from local_rates' two
-    tables) and out[p] = pair_stretch at max(gaps[p], 0)."""
-    for p in range(gaps.shape[0]):
-        rate[p] = rates[starts[p], moving[p]]
-        corner_rate[p] = corner_rates[starts[p], moving[p]]
-        out[p] = pair_stretch(max(gaps[p], 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
 
 
 @numba.njit(cache=True)

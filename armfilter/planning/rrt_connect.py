@@ -74,7 +74,7 @@ def state_free(q, bounds, hint, tmp) -> bool:
     do not clear. hint[0], the pair that ended the last such check, is tried first: consecutive
     states of a motion, and of a search, mostly collide on the same pair. tmp: state_scratch()."""
     boxes, hulls, poses, tables, work = bounds
-    gaps, _, _, _, _, _, pos, rot, centre, _, _ = work
+    gaps, _, _, _, _, _, pos, rot, centre, _, _, _, _, _, _ = work
     frame, cs, rs = poses
     place_bodies(q, boxes, pos, rot, centre)
     sphere_gaps(boxes, centre, gaps)
