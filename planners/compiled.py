@@ -1,7 +1,11 @@
 """CompiledRRTConnect: an OMPL planner whose whole RRT-Connect loop runs compiled
 (armfilter.planning.ConnectSearch), checking states with the exact checker's bounds and no
-Python callback per state, motion or sample."""
+Python callback per state, motion or sample; and search_path, the same search run without
+OMPL's objects (for planners.plan, where making them cost a fifth of a median plan)."""
 from __future__ import annotations
+
+import math
+import time
 
 import numpy as np
 
@@ -18,6 +22,52 @@ ITERATIONS_PER_CALL = 16
 """RRT-Connect iterations per compiled call between two looks at the termination condition
 (about 0.1-1 ms of search on MotionBenchMaker problems, 2-core EPYC): a timeout or a Python stop
 condition ends the search within that."""
+SEGMENT_FRACTION = 0.01
+"""OMPL's default longest valid segment, as a fraction of the space's maximum extent."""
+
+
+def longest_valid_segment(lower: np.ndarray, upper: np.ndarray) -> float:
+    """What a RealVectorStateSpace with these bounds answers to getLongestValidSegmentLength at
+    OMPL's default fraction, computed as OMPL does (the bounds' diagonal times the fraction: the
+    same floating-point operations, so the same motion-check states; tested)."""
+    extent = 0.0
+    for lo, hi in zip(lower, upper):
+        extent += (float(hi) - float(lo)) ** 2
+    return math.sqrt(extent) * SEGMENT_FRACTION
+
+
+def note_proven(checker: ExactChecker, waypoints: np.ndarray, certified: bool) -> None:
+    """The path's motions certified on the bounds in one compiled call (motions_proven; all of
+    them when the search certified every motion), and those proven noted in the checker's cache
+    of certified motions, where the gate finds them."""
+    proven = np.ones(len(waypoints) - 1, dtype=bool)
+    if not certified:
+        motions_proven(waypoints, checker.certify_bounds, proven)
+    for a, b, ok in zip(waypoints[:-1], waypoints[1:], proven):
+        if ok:
+            checker.note_certified(a, b)
+
+
+def search_path(checker: ExactChecker, start: np.ndarray, goal: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                range: float, seed: int, deadline: float, certified: bool = False
+                ) -> tuple[np.ndarray | None, ConnectSearch | None]:
+    """The search a fresh CompiledRRTConnect runs in a SimpleSetup of these bounds from start
+    to goal (checked by the caller, as make_setup checks them), without OMPL's objects: the same
+    random numbers, motion-check states and path (tested). Returns the path's waypoints, or None
+    when the start lies outside the bounds (OMPL's INVALID_START) or time.perf_counter() passes
+    `deadline` first, and the search (None for an invalid start). The path's motions are proven
+    and noted (note_proven)."""
+    if not ((lower <= start).all() and (start <= upper).all()):
+        return None, None
+    search = ConnectSearch(start, goal, lower, upper, range, longest_valid_segment(lower, upper), (seed, 0),
+                           certified=certified)
+    while not search.solved:
+        if time.perf_counter() >= deadline:
+            return None, search
+        search.run(ITERATIONS_PER_CALL, checker)
+    waypoints = search.path()
+    note_proven(checker, waypoints, certified)
+    return waypoints, search
 
 
 class CompiledRRTConnect(ob.Planner):
@@ -30,8 +80,8 @@ class CompiledRRTConnect(ob.Planner):
     before (so the runs of an ompl.tools.Benchmark, which clears the planner between them,
     differ, and repeat as a whole); `clock` counts its motion and state checks
     (planners.clock). The path it finds has its motions certified continuously on the bounds in
-    one compiled call (motions_proven), and those proven go to the checker's cache of certified
-    motions, where the gate finds them; the gate certifies (or repairs) the others. certified:
+    one compiled call, and those proven go to the checker's cache of certified motions, where
+    the gate finds them (note_proven); the gate certifies (or repairs) the others. certified:
     every motion certified during the search instead (ConnectSearch's certified search). solve()
     resumes the search until the trees meet; clear() starts over."""
 
@@ -103,12 +153,7 @@ class CompiledRRTConnect(ob.Planner):
             write_state(state, q)
             path.append(state)
         si.freeState(state)
-        proven = np.ones(len(waypoints) - 1, dtype=bool)
-        if not self.certified:
-            motions_proven(waypoints, self.checker.certify_bounds, proven)
-        for a, b, ok in zip(waypoints[:-1], waypoints[1:], proven):
-            if ok:
-                self.checker.note_certified(a, b)
+        note_proven(self.checker, waypoints, self.certified)
         self.getProblemDefinition().addSolutionPath(path, False, 0.0, self.getName())
         return ob.PlannerStatus(ob.PlannerStatus.EXACT_SOLUTION)
 

@@ -16,7 +16,7 @@ from armfilter.scenes import Scene
 
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
-from .compiled import CompiledRRTConnect
+from .compiled import CompiledRRTConnect, search_path
 from .config import COMPILED_CHECKS, COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
@@ -107,22 +107,29 @@ def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
-def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
-               prefilter: Prefilter | None = None, checker: ExactChecker | None = None,
-               clock: SearchClock | None = None):
-    """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
-    the checker, validators, sampler and prefilter. `mode`: a name in planners.config.MODES;
-    `search`: the search's options (planners.config.SearchConfig, which says what each does).
-    `clock`: where the validators, samplers and planner count their calls (default a new
-    one; two setups of one query share one). Raises PlanningInputError before planning for a
-    bad start or goal, ArmfilterError for options the mode cannot use.
-    """
+@dataclass(frozen=True)
+class _Problem:
+    """A query checked by _prepare: what make_setup and plan's direct search start from."""
+
+    kind: Mode
+    check: str
+    """The search check (SearchConfig.motion_check)."""
+    checker: ExactChecker
+    start: np.ndarray
+    goal: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    prefilter: Prefilter | None
+
+
+def _prepare(robot: Robot, scene: Scene, start, goal, mode: str, search: SearchConfig, prefilter: Prefilter | None,
+             checker: ExactChecker | None) -> _Problem:
+    """make_setup's checks of the mode, the options and the endpoints, before any search."""
     kind = find_mode(mode)
     if not isinstance(search, SearchConfig):
         raise ArmfilterError(f"search must be a planners.SearchConfig, got {search!r}")
-    check, max_step = search.motion_check(kind), search.max_step
-    compiled = check in COMPILED_CHECKS
-    if compiled and (kind.network or not kind.gate or search.planner not in COMPILED_PLANNERS):
+    check = search.motion_check(kind)
+    if check in COMPILED_CHECKS and (kind.network or not kind.gate or search.planner not in COMPILED_PLANNERS):
         raise ArmfilterError(f"search_check {check!r} runs {' or '.join(COMPILED_PLANNERS)} in the exact mode only, "
                              f"not planner {search.planner!r} in mode {mode!r}")
     if check == "ompl" and kind.sampler and not kind.lazy:
@@ -142,9 +149,30 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
         require_robot(robot, prefilter.robot, "the prefilter")
         prefilter.set_scene(scene)
+    lower, upper = (robot.lower, robot.upper) if search.bounds is None else _check_bounds(search.bounds, robot)
+    return _Problem(kind, check, checker, start, goal, lower, upper, prefilter if kind.network else None)
+
+
+def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
+               prefilter: Prefilter | None = None, checker: ExactChecker | None = None,
+               clock: SearchClock | None = None):
+    """An og.SimpleSetup for `robot` in `scene` from start to goal, with `setup.armfilter` holding
+    the checker, validators, sampler and prefilter. `mode`: a name in planners.config.MODES;
+    `search`: the search's options (planners.config.SearchConfig, which says what each does).
+    `clock`: where the validators, samplers and planner count their calls (default a new
+    one; two setups of one query share one). Raises PlanningInputError before planning for a
+    bad start or goal, ArmfilterError for options the mode cannot use.
+    """
+    return _ompl_setup(robot, scene, _prepare(robot, scene, start, goal, mode, search, prefilter, checker), search, clock)
+
+
+def _ompl_setup(robot: Robot, scene: Scene, problem: _Problem, search: SearchConfig, clock: SearchClock | None):
+    """make_setup's SimpleSetup for a checked query."""
+    kind, check, checker, prefilter = problem.kind, problem.check, problem.checker, problem.prefilter
+    start, goal, lower, upper = problem.start, problem.goal, problem.lower, problem.upper
+    compiled, max_step = check in COMPILED_CHECKS, search.max_step
     seed = search.seed
     oc.seed(seed + 1)  # OMPL takes 0 as "no seed"; our own samplers are seeded per setup below
-    lower, upper = (robot.lower, robot.upper) if search.bounds is None else _check_bounds(search.bounds, robot)
     space = oc.make_space(lower, upper)
     setup = oc.og.SimpleSetup(space)
     si = setup.getSpaceInformation()
@@ -162,8 +190,8 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
                   else StepMotionValidator(si, checker, clock=clock))
     if motion is not None:
         si.setMotionValidator(motion)
-    context = PlanningContext(robot, scene, kind, search, checker, validity, motion,
-                              prefilter if kind.network else None, switch=switch, start=start, goal=goal, clock=clock)
+    context = PlanningContext(robot, scene, kind, search, checker, validity, motion, prefilter, switch=switch,
+                              start=start, goal=goal, clock=clock)
     si.setup()  # before the Python samplers: OMPL's setup draws 100 states for its sanity checks (~1 ms from Python)
     if kind.sampler:
         context.samplers = oc.install_sampler(space, lambda s, n: PrefilterSampler(
@@ -258,6 +286,26 @@ def _repair_search_check(guarantee: str, first_pass: bool) -> str:
     return "compiled" if first_pass and guarantee == "continuous" else _passing_search_check(guarantee)
 
 
+def _compiled_search(problem: _Problem, search: SearchConfig, deadline: float):
+    """planners.compiled.search_path for a checked query whose search check is compiled: the
+    search CompiledRRTConnect runs in make_setup's SimpleSetup, without OMPL's objects (making
+    them, ~0.4 ms, and the planner's glue, ~0.3 ms, were a fifth of a median MotionBenchMaker
+    plan, 2-core EPYC)."""
+    return search_path(problem.checker, problem.start, problem.goal, problem.lower, problem.upper, search.range,
+                       search.seed, deadline, certified=problem.check == "compiled-certified")
+
+
+def _exact_search(robot: Robot, scene: Scene, a, b, search: SearchConfig, checker: ExactChecker,
+                  seconds: float) -> np.ndarray | None:
+    """An exact-mode search from a to b for at most `seconds` (compiled ones without OMPL's
+    objects), its path's waypoints or None."""
+    problem = _prepare(robot, scene, a, b, "exact", search, None, checker)
+    if problem.check in COMPILED_CHECKS:
+        return _compiled_search(problem, search, time.perf_counter() + seconds)[0]
+    setup = _ompl_setup(robot, scene, problem, search, None)
+    return np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if oc.solve(setup, seconds) else None
+
+
 def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float, seed: int,
                     guarantee: str, search_check: str) -> np.ndarray | None:
     """A path from a to b searched with `search_check` (_repair_search_check), or None.
@@ -274,10 +322,10 @@ def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, dea
             bounds = (np.maximum(np.minimum(a, b) - margin, robot.lower), np.minimum(np.maximum(a, b) + margin, robot.upper))
         search = SearchConfig(seed=seed, bounds=bounds, guarantee=guarantee, search_check=search_check,
                               max_step=DENSE_STEP)
-        setup = make_setup(robot, scene, a, b, mode="exact", search=search, checker=checker)
-        last = n == len(REPAIR_MARGINS) - 1
-        if oc.solve(setup, remaining if last else remaining * REPAIR_LOCAL_SHARE):
-            return np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
+        path = _exact_search(robot, scene, a, b, search, checker,
+                             remaining if n == len(REPAIR_MARGINS) - 1 else remaining * REPAIR_LOCAL_SHARE)
+        if path is not None:
+            return path
     return None
 
 
@@ -375,29 +423,36 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     oc.quiet()
     t0 = time.perf_counter()
     checks0 = checker.checks if checker is not None else 0
-    setup = make_setup(robot, scene, start, goal, mode, search, prefilter=prefilter, checker=checker)
-    ctx = setup.armfilter
-    kind, guarantee, seed = ctx.mode, search.guarantee, search.seed
-    pf = ctx.prefilter
+    problem = _prepare(robot, scene, start, goal, mode, search, prefilter, checker)
+    kind, checker, pf, guarantee, seed = problem.kind, problem.checker, problem.prefilter, search.guarantee, search.seed
+    direct = problem.check in COMPILED_CHECKS and not simplify  # the compiled search, without OMPL's objects
+    setup = None if direct else _ompl_setup(robot, scene, problem, search, None)
+    samplers = [] if direct else setup.armfilter.samplers
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     searching = time.perf_counter()
     network_used = False
-    clock0 = ctx.clock.snapshot()
-    if kind.network:
-        budget = timeout * (LAZY_SEARCH_SHARE if kind.lazy else 1 - GATE_RESERVE)
-        solved, network_used, setup = _network_search(setup, budget)
+    if direct:
+        path, found = _compiled_search(problem, search, searching + timeout * (1 - GATE_RESERVE))
+        solved = path is not None
+        searched = time.perf_counter()
+        search_stats = _compiled_stats(found, searched - searching)
     else:
-        solved = oc.solve(setup, timeout * (1 - GATE_RESERVE) if kind.gate else timeout)
-    if solved and simplify:
-        setup.simplifySolution()
-    elif solved and network_used and kind.lazy:  # one cheap shortcut pass, with network motion checks
-        oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
-    searched = time.perf_counter()
-    search_stats = _search_stats(setup, clock0, searched - searching, net0)
-    path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
+        clock0 = setup.armfilter.clock.snapshot()
+        if kind.network:
+            budget = timeout * (LAZY_SEARCH_SHARE if kind.lazy else 1 - GATE_RESERVE)
+            solved, network_used, setup = _network_search(setup, budget)
+        else:
+            solved = oc.solve(setup, timeout * (1 - GATE_RESERVE) if kind.gate else timeout)
+        if solved and simplify:
+            setup.simplifySolution()
+        elif solved and network_used and kind.lazy:  # one cheap shortcut pass, with network motion checks
+            oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
+        searched = time.perf_counter()
+        search_stats = _search_stats(setup, clock0, searched - searching, net0)
+        path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
     repaired, dense, fell_back = 0, None, False
     if solved and kind.gate:
-        path, repaired, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, guarantee)
+        path, repaired, dense = repair(path, robot, scene, checker, t0 + timeout, seed, guarantee)
         solved = path is not None
     remaining = t0 + timeout - time.perf_counter()
     if kind.lazy and not solved and remaining > 0:
@@ -405,22 +460,21 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         fell_back = True
         fallback = SearchConfig(planner=search.planner, range=search.range, guarantee=guarantee, seed=seed,
                                 search_check=_passing_search_check(guarantee, search.planner))
-        exact = make_setup(robot, scene, ctx.start, ctx.goal, "exact", fallback, checker=ctx.checker)
-        if oc.solve(exact, remaining):
-            path = np.array(oc.path_states(exact.getSolutionPath(), robot.dof))
-            path, more, dense = repair(path, robot, scene, ctx.checker, t0 + timeout, seed, guarantee)
+        path = _exact_search(robot, scene, problem.start, problem.goal, fallback, checker, remaining)
+        if path is not None:
+            path, more, dense = repair(path, robot, scene, checker, t0 + timeout, seed, guarantee)
             repaired += more
             solved = path is not None
     seconds = time.perf_counter() - t0
-    checks = ctx.checker.checks - checks0
+    checks = checker.checks - checks0
     if solved and dense is None:  # plain OMPL's path: re-checked for the report only, not timed
-        dense = check_path(ctx.checker, path, "continuous")
+        dense = check_path(checker, path, "continuous")
     dense = dense if solved else None
     return PlanResult(
         solved=solved, path=path, planning_seconds=seconds, exact_checks=checks,
         network_states=(pf.predicted - net0[0]) if pf else 0,
         network_seconds=(pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
-        pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
+        pruned=sum(s.stats.pruned for s in samplers if isinstance(s, PrefilterSampler)),
         path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
         fell_back=fell_back, mode=mode, planner=search.planner,
         search=replace(search_stats, seconds={**search_stats.seconds, "setup": searching - t0,
@@ -449,3 +503,13 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
         seconds={"search": search_seconds, **spent,
                  "predictions": (pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
                  "ompl": search_seconds - sum(spent.values()), "setup": 0.0, "gate": 0.0})
+
+
+def _compiled_stats(found, search_seconds: float) -> SearchStats:
+    """SearchStats of a _compiled_search (found: its ConnectSearch, None for an invalid start):
+    no callbacks, all of its time compiled ("ompl" in the split, as for CompiledRRTConnect)."""
+    return SearchStats(
+        samples=0, pruned=0, states=found.states if found else 0, motions=found.motions if found else 0,
+        tree_vertices=found.vertices if found else 0, predictions=0,
+        seconds={"search": search_seconds, **{k: 0.0 for k in KINDS}, "predictions": 0.0, "ompl": search_seconds,
+                 "setup": 0.0, "gate": 0.0})

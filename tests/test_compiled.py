@@ -81,6 +81,39 @@ def test_motion_checks_agree_with_ompls_discrete_validator(panda):
     assert 10 <= sum(ompl) <= len(a) - 10, "the sample must hold both free and colliding motions"
 
 
+def test_plan_runs_the_search_ompl_runs_without_its_objects(panda):
+    """plan() runs the compiled search without OMPL's objects (planners.compiled.search_path):
+    the path, the search's counts and tree equal those of make_setup's SimpleSetup solved by
+    OMPL (CompiledRRTConnect), before the gate, for seeds and bounds; the segment OMPL derives
+    from a space's bounds equals longest_valid_segment's, bit for bit."""
+    from planners.compiled import longest_valid_segment, search_path
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        lower = rng.uniform(-3, 0, size=panda.dof)
+        upper = lower + rng.uniform(0.01, 3, size=panda.dof)
+        space = oc.make_space(lower, upper)
+        space.setup()
+        assert longest_valid_segment(lower, upper) == space.getLongestValidSegmentLength()
+    checker = ExactChecker(panda, DEMO_SCENE)
+    box = (np.minimum(DEMO_START, DEMO_GOAL) - 1.6, np.maximum(DEMO_START, DEMO_GOAL) + 1.6)
+    box = (np.maximum(box[0], panda.lower), np.minimum(box[1], panda.upper))
+    for seed, bounds, check in ((0, None, None), (3, None, None), (1, box, None), (2, box, "compiled-certified")):
+        search = SearchConfig(seed=seed, bounds=bounds, search_check=check)
+        setup = make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, "exact", search, checker=checker)
+        checker.forget()
+        assert oc.solve(setup, 20.0)
+        theirs, planner = np.array(oc.path_states(setup.getSolutionPath(), panda.dof)), setup.armfilter.planner.search
+        lower, upper = (panda.lower, panda.upper) if bounds is None else bounds
+        checker.forget()
+        ours, found = search_path(checker, DEMO_START, DEMO_GOAL, np.asarray(lower), np.asarray(upper), search.range,
+                                  seed, float("inf"), certified=check is not None)
+        assert np.array_equal(ours, theirs), seed
+        assert (found.motions, found.states, found.vertices) == (planner.motions, planner.states, planner.vertices)
+    outside = panda.lower + 0.1, np.minimum(DEMO_START - 0.01, panda.upper)  # the start lies above the bounds
+    assert search_path(checker, DEMO_START, DEMO_GOAL, *outside, 1.0, 0, float("inf")) == (None, None)
+
+
 def test_the_search_resumes_and_repeats(panda):
     """Run in steps of one iteration or in one call, a seed grows the same trees; another seed
     grows others."""

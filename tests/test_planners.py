@@ -520,7 +520,9 @@ def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_sl
     assert exact.solved and exact.planning_seconds < 1.0
     long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=100_000))
     assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
-    assert long_exact_phase.exact_checks == exact.exact_checks + 2  # the first phase's setup checks both ends again
+    # the first phase's setup checks both ends again, and its CompiledRRTConnect the start (plan's exact mode
+    # runs that search without OMPL's objects, its ends checked once)
+    assert long_exact_phase.exact_checks == exact.exact_checks + 3
     # With OMPL's planner in both phases (search_check "batch"), the same tree as the exact mode's batch search.
     batch = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene),
                  search=SearchConfig(seed=0, search_check="batch"))
