@@ -218,9 +218,9 @@ class PlanResult:
     path: np.ndarray | None
     """(K, dof) waypoints from start to goal, or None."""
     planning_seconds: float
-    """The setup (make_setup: input checks, OMPL's objects), search, the gate and repairs: the
-    time from the call to a path that passed the gate (a plain-OMPL run's report-only check is
-    not in it)."""
+    """The setup (input checks, and OMPL's objects where the search runs in them), search, the
+    gate and repairs: the time from the call to a path that passed the gate (a plain-OMPL run's
+    report-only check is not in it)."""
     exact_checks: int
     network_states: int
     network_seconds: float
@@ -258,9 +258,10 @@ class SearchStats:
     cannot report them safely: planners.ompl_compat.NO_PLANNER_DATA)."""
     predictions: int
     seconds: dict
-    """setup (make_setup), search (OMPL's solve, all of it), motions, states, samples (the
-    callbacks), predictions (network and features, within those), ompl (search minus callbacks:
-    the planner and the glue; all of the compiled search), gate (exact gate and repairs)."""
+    """setup (input checks and OMPL's objects), search (OMPL's solve, or the compiled search, all of
+    it), motions, states, samples (the callbacks), predictions (network and features, within
+    those), ompl (search minus callbacks: the planner and the glue; all of the compiled search),
+    gate (exact gate and repairs)."""
 
 
 def _passing_search_check(guarantee: str, planner: str = "RRTConnect") -> str:
@@ -414,6 +415,9 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
     found) returns only paths that pass armfilter.exact.paths.check_path with the search's
     guarantee. The lazy modes fall back to an exact search when the network-decided one fails.
+    The exact mode's compiled search (and the compiled repairs) runs without OMPL's objects
+    (planners.compiled.search_path: the path CompiledRRTConnect finds in make_setup's
+    SimpleSetup); simplify=True runs it in them, for OMPL's simplifier.
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
     """
