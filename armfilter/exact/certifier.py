@@ -189,7 +189,7 @@ def coarse_to_fine(n: int) -> np.ndarray:
     return np.array(order, dtype=np.int64)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")  # into certify_walk: passing its ~60 arrays cost ~0.4 us of ~10 per state
 def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses, tables, work):
     """How far (in t, at most need) around state q the motion of `terms` (motion_terms') is
     certified by the bounds, and how many pairs (in work's `close`) are left to measure.
