@@ -102,7 +102,7 @@ def test_plan_runs_the_search_ompl_runs_without_its_objects(panda):
         search = SearchConfig(seed=seed, bounds=bounds, search_check=check)
         setup = make_setup(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, "exact", search, checker=checker)
         checker.forget()
-        assert oc.solve(setup, 20.0)
+        assert oc.solve(setup, 300.0)  # a fresh clone compiles the search in its first call (~40 s)
         theirs, planner = np.array(oc.path_states(setup.getSolutionPath(), panda.dof)), setup.armfilter.planner.search
         lower, upper = (panda.lower, panda.upper) if bounds is None else bounds
         checker.forget()
