@@ -47,6 +47,9 @@ REPAIR_MARGINS = (0.4, 1.6, None)
 successive searches (None: the joint limits)."""
 REPAIR_LOCAL_SHARE = 0.1
 """The share of the time left that a repair search in a box around the segment may use."""
+REPAIR_PASSES = 10
+"""Passes of repairs over a path (each re-plans every segment that fails and checks the result)
+before `repair` gives up: a pass's detours can graze what the next pass re-plans."""
 REPAIR_CLEARANCE = 0.001
 """Metres: a failing segment's interior end closer than this to contact is not re-planned from;
 the repair bridges over it to the next waypoint. RRT-Connect's extensions stop at the last valid
@@ -336,8 +339,8 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     again: the first pass searches as the exact mode does, later ones with motions that pass by
     construction (certified, or dense at DENSE_STEP): _repair_search_check.
 
-    Returns the repaired path (None when a segment cannot be re-planned before `deadline`), the
-    number of segments re-planned and the last check.
+    Returns the repaired path (None when a segment cannot be re-planned before `deadline`, or
+    REPAIR_PASSES passes leave it failing), the number of segments re-planned and the last check.
     """
     repaired = 0
     dense = check_path(checker, path, guarantee)
@@ -350,9 +353,7 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
     if not keep.all():
         path = np.concatenate([path[:1], interior[keep], path[-1:]])
         dense = check_path(checker, path, guarantee)
-    for attempt in range(10):
-        if attempt > 0:  # the path a pass of repairs left
-            dense = check_path(checker, path, guarantee)
+    for attempt in range(REPAIR_PASSES):
         if dense.valid:
             return path, repaired, dense
         near = checker.depths(path, check_limits=False).max(axis=1) > -REPAIR_CLEARANCE
@@ -372,7 +373,8 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
                 return None, repaired, dense
             path = np.concatenate([path[:lo], detour, path[hi + 1:]])
             repaired, done = repaired + 1, lo
-    return None, repaired, dense
+        dense = check_path(checker, path, guarantee)  # the path this pass left (the last one's too)
+    return (path if dense.valid else None), repaired, dense
 
 
 def _network_search(setup, budget: float) -> tuple[bool, bool, object]:

@@ -411,6 +411,22 @@ def test_repair_replaces_colliding_segments_with_certified_detours(panda):
         assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
 
 
+def test_the_last_pass_of_repairs_is_checked_too(panda, monkeypatch):
+    """A path the last pass of repairs made valid is returned, not given up: with one pass
+    allowed, a blocked motion re-planned once comes back certified."""
+    import planners.setup as setup_module
+
+    scene = Scene.random(5)
+    checker = ExactChecker(panda, scene)
+    a, b = random_motions(panda, 200, np.random.default_rng(2), checker)
+    x, y = next((x, y) for x, y in zip(a, b) if checker.first_collision(y[None]) < 0
+                and not checker.certify_motion(x, y).valid)
+    monkeypatch.setattr(setup_module, "REPAIR_PASSES", 1)
+    path, repaired, check = repair(np.stack([x, y]), panda, scene, checker, time.perf_counter() + 20, seed=0)
+    assert path is not None and repaired >= 1 and check.valid
+    assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
+
+
 def test_a_repair_that_fails_the_gate_is_searched_again_certified(panda, monkeypatch):
     """The first pass re-plans with the exact mode's discrete search; a detour that still fails
     the gate is re-planned with motions certified during the search, whose path passes."""
