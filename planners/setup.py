@@ -355,7 +355,7 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
         dense = check_path(checker, path, guarantee)
     for attempt in range(REPAIR_PASSES):
         if dense.valid:
-            return path, repaired, dense
+            break
         near = checker.depths(path, check_limits=False).max(axis=1) > -REPAIR_CLEARANCE
         near[0] = near[-1] = False
         done = len(path)  # segments from here on were re-planned in this pass
@@ -373,7 +373,7 @@ def repair(path: np.ndarray, robot: Robot, scene: Scene, checker: ExactChecker, 
                 return None, repaired, dense
             path = np.concatenate([path[:lo], detour, path[hi + 1:]])
             repaired, done = repaired + 1, lo
-        dense = check_path(checker, path, guarantee)  # the path this pass left (the last one's too)
+        dense = check_path(checker, path, guarantee)  # the path this pass left
     return (path if dense.valid else None), repaired, dense
 
 
@@ -514,8 +514,8 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
 def _compiled_stats(found, search_seconds: float) -> SearchStats:
     """SearchStats of a _compiled_search (found: its ConnectSearch, None for an invalid start):
     no callbacks, all of its time compiled ("ompl" in the split, as for CompiledRRTConnect)."""
+    states, motions, vertices = (found.states, found.motions, found.vertices) if found else (0, 0, 0)
     return SearchStats(
-        samples=0, pruned=0, states=found.states if found else 0, motions=found.motions if found else 0,
-        tree_vertices=found.vertices if found else 0, predictions=0,
+        samples=0, pruned=0, states=states, motions=motions, tree_vertices=vertices, predictions=0,
         seconds={"search": search_seconds, **{k: 0.0 for k in KINDS}, "predictions": 0.0, "ompl": search_seconds,
                  "setup": 0.0, "gate": 0.0})
