@@ -49,9 +49,7 @@ def note_proven(checker: ExactChecker, waypoints: np.ndarray, certified: bool) -
     proven = np.ones(len(waypoints) - 1, dtype=bool)
     if not certified:
         motions_proven(waypoints, checker.certify_bounds, proven)
-    for a, b, ok in zip(waypoints[:-1], waypoints[1:], proven):
-        if ok:
-            checker.note_certified(a, b)
+    checker.note_certified(waypoints, proven)
 
 
 def search_path(checker: ExactChecker, start: np.ndarray, goal: np.ndarray, lower: np.ndarray, upper: np.ndarray,

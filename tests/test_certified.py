@@ -8,6 +8,7 @@ from conftest import mbm_dir
 
 from armfilter.exact import ExactChecker
 from armfilter.exact.motion_bound import body_joint, joint_radii
+from armfilter.robots.model import InvalidStateError
 from armfilter.scenes import Scene, read_scene
 
 
@@ -157,6 +158,36 @@ def test_certification_does_not_depend_on_its_queue_size(panda):
         assert (one.valid, one.collision_at, one.states_checked) == (other.valid, other.collision_at, other.states_checked)
         grown += len(tight._work.queue) > 2
     assert grown >= 5
+
+
+def test_a_path_is_certified_as_its_motions_are(panda):
+    """certify_path answers each motion as certify_motion does on a fresh checker, in both
+    directions, with the cache cold and warm; note_certified puts exactly the motions it is
+    told into the cache; a bad waypoint is refused before any work."""
+    scene = Scene.random(3)
+    rng = np.random.default_rng(11)
+    with ExactChecker(panda, scene) as checker, ExactChecker(panda, scene) as fresh:
+        q = panda.sample(200, rng)
+        path = q[checker.is_valid(q)][:12]
+        path = np.concatenate([path, path[::-1][1:]])  # every motion again, backwards
+        expected = np.array([fresh.certify_motion(a, b).valid for a, b in zip(path[:-1], path[1:])])
+        assert expected.any() and not expected.all()
+        assert np.array_equal(checker.certify_path(path), expected)
+        checks = checker.checks
+        assert np.array_equal(checker.certify_path(path), expected)  # the valid ones from the cache
+        assert checker.checks - checks == sum(fresh.certify_motion(a, b).states_checked
+                                              for a, b, ok in zip(path[:-1], path[1:], expected) if not ok)
+        with ExactChecker(panda, scene) as told:
+            forward = path[:12]
+            noted = np.arange(len(forward) - 1) % 2 == 0
+            told.note_certified(forward, noted)  # told, not checked: the cache takes the caller's word
+            for a, b, ok in zip(forward[:-1], forward[1:], noted):
+                checked = told.certify_motion(b, a).states_checked  # either direction
+                assert (checked == 0) == ok
+        bad = path.copy()
+        bad[3, 2] = np.nan
+        with pytest.raises(InvalidStateError, match="joint state 3"):
+            checker.certify_path(bad)
 
 
 def test_motion_bound_covers_brute_force_displacements(any_robot):

@@ -63,9 +63,15 @@ CERTIFIED_CACHE = 200_000
 search certified; the gate then finds them here)."""
 
 
-def _motion_key(a, b) -> bytes:
-    ka, kb = np.asarray(a, dtype=np.float64).tobytes(), np.asarray(b, dtype=np.float64).tobytes()
+def _motion_key(ka: bytes, kb: bytes) -> bytes:
+    """The cache key of a motion from its ends' float64 bytes, the same in either direction."""
     return ka + kb if ka <= kb else kb + ka
+
+
+def _motion_keys(path: np.ndarray) -> list[bytes]:
+    """The cache keys of the motions path[i] -> path[i + 1] of a (K, dof) float64 path."""
+    rows = [q.tobytes() for q in path]
+    return [_motion_key(ka, kb) for ka, kb in zip(rows[:-1], rows[1:])]
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,10 @@ class MotionCertificate:
     collision_at: float | None
     """Where on the motion (0 start, 1 end) a penetrating or uncertifiable state was found."""
     states_checked: int
+
+
+_CACHED = MotionCertificate(True, None, 0)
+"""The answer for a motion found in the cache of certified motions."""
 
 
 def _self_tables(robot: Robot, lower, upper, body_links, name_of, has_geometry, radii, joint_of) -> SelfTables:
@@ -416,16 +426,31 @@ class ExactChecker:
         check_limits=False).
         """
         a, b = self._ends(a, b, check_limits)
-        key = _motion_key(a, b)
+        return self._certify_motion(a, b, _motion_key(a.tobytes(), b.tobytes()))
+
+    def certify_path(self, path, check_limits: bool = True) -> np.ndarray:
+        """certify_motion's answer (valid or not) for each motion path[i] -> path[i + 1] of a
+        waypoint path (K, dof), its waypoints validated once (Robot.validate's InvalidStateError):
+        a planner's path, its motions certified already, is answered from the cache in ~1 us a
+        motion, not ~5."""
+        path = np.ascontiguousarray(self.robot.validate(path, check_limits))
+        return np.array([self._certify_motion(a, b, key).valid
+                         for a, b, key in zip(path[:-1], path[1:], _motion_keys(path))], dtype=bool)
+
+    def _certify_motion(self, a: np.ndarray, b: np.ndarray, key: bytes) -> MotionCertificate:
+        """certify_motion for validated ends, `key` the motion's in the cache."""
         if key in self._certified:
-            return MotionCertificate(True, None, 0)
+            return _CACHED
         before = self.checks
         certificate = self._certify(*self._start_motion(a, b))
         if certificate.valid:
-            if len(self._certified) >= CERTIFIED_CACHE:
-                self._certified.clear()
-            self._certified.add(key)
+            self._remember(key)
         return MotionCertificate(certificate.valid, certificate.collision_at, self.checks - before)
+
+    def _remember(self, key: bytes) -> None:
+        if len(self._certified) >= CERTIFIED_CACHE:
+            self._certified.clear()
+        self._certified.add(key)
 
     def _certify(self, a: np.ndarray, span: float) -> MotionCertificate:
         """armfilter.exact.certifier.certify_walk on the started motion, with the close pairs it hands
@@ -449,13 +474,14 @@ class ExactChecker:
             return MotionCertificate(False, float(work.info[0]), states)
         return MotionCertificate(status == VALID, None, states)
 
-    def note_certified(self, a, b) -> None:
-        """Remember the motion a -> b (float64 states) as certified in this scene, for a caller
-        that certified it itself on this checker's bounds (armfilter.planning.rrt_connect.
-        motions_proven), so that certify_motion answers it from the cache."""
-        if len(self._certified) >= CERTIFIED_CACHE:
-            self._certified.clear()
-        self._certified.add(_motion_key(a, b))
+    def note_certified(self, path: np.ndarray, proven: np.ndarray) -> None:
+        """Remember the motions path[i] -> path[i + 1] with proven[i] (path: (K, dof) float64) as
+        certified in this scene, for a caller that certified them itself on this checker's
+        bounds (armfilter.planning.rrt_connect.motions_proven), so that certify_motion and
+        certify_path answer them from the cache."""
+        for key, ok in zip(_motion_keys(path), proven):
+            if ok:
+                self._remember(key)
 
     def forget(self) -> None:
         """Drop what earlier checks left behind: the remembered certified motions and the hull

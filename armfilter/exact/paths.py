@@ -57,7 +57,7 @@ def check_path(checker, path, guarantee: str = "continuous", max_step: float = D
     if len(path) == 1:
         ok = [checker.first_collision(path, check_limits=False) < 0]
     elif guarantee == "continuous":
-        ok = [checker.certify_motion(a, b, check_limits=False).valid for a, b in zip(path[:-1], path[1:])]
+        ok = checker.certify_path(path, check_limits=False).tolist()
     else:
         ok = [checker.first_collision(np.concatenate([a[None], segment_states(a, b, max_step)]),
                                       check_limits=False) < 0 for a, b in zip(path[:-1], path[1:])]

@@ -163,9 +163,10 @@ class Robot:
         check_limits=False accepts finite values outside the joint limits (some benchmark
         problems state goals slightly past the URDF's limits).
         """
-        if (type(q) is np.ndarray and q.dtype == np.float64 and q.ndim == 2 and q.shape[1] == self.dof
-                and _all_within(q, *self.accepted_range(check_limits))):
-            return q  # the planners' batches: one compiled test (the checks below cost ~11 us for 8 states)
+        if type(q) is np.ndarray and q.dtype == np.float64 and 1 <= q.ndim <= 2 and q.shape[-1] == self.dof:
+            batch = q if q.ndim == 2 else q[None]  # the planners' batches and states: one compiled test
+            if _all_within(batch, *self.accepted_range(check_limits)):  # (the checks below cost ~11 us)
+                return batch
         try:
             arr = q.detach().cpu().numpy() if torch.is_tensor(q) else np.asarray(q)
         except (TypeError, ValueError):  # ragged nesting: states of different lengths
