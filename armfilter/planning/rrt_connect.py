@@ -60,6 +60,27 @@ def _uniform(rng) -> float:
     return float((x * np.uint64(2685821657736338717)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
+_MASK = (1 << 64) - 1
+
+
+def _splitmix64(x: int) -> int:
+    """One step of SplitMix64 (Steele, Lea and Flood 2014) on a 64-bit integer."""
+    x = (x + 0x9E3779B97F4A7C15) & _MASK
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _MASK
+    return x ^ (x >> 31)
+
+
+def seed_state(seed) -> int:
+    """_uniform's starting state (never zero) from a seed, an int or a sequence of ints, each
+    mixed in by SplitMix64: distinct seeds give unrelated streams, in ~1 us (numpy's
+    SeedSequence took ~11 us of a ConnectSearch's ~50 us start)."""
+    x = 0x5EED
+    for v in ([seed] if np.ndim(seed) == 0 else seed):
+        x = _splitmix64(x ^ (int(v) & _MASK))
+    return x | 1
+
+
 @numba.njit(cache=True)
 def state_scratch():
     """state_free's scratch space, made once per compiled call, not per state."""
@@ -272,14 +293,15 @@ class ConnectSearch:
         dof = len(self.lower)
         self.max_distance, self.segment = float(max_distance), float(segment)
         self.room = int(math.ceil(float(np.linalg.norm(self.upper - self.lower)) / self.max_distance)) + 2
-        self.nodes = np.empty((2, max(capacity, 2 * self.room), dof))
+        capacity = max(capacity, 2 * self.room)
+        self.nodes = np.empty((2, capacity, dof))
         self.nodes[0, 0], self.nodes[1, 0] = start, goal
-        self.columns = np.ascontiguousarray(self.nodes.transpose(0, 2, 1))
-        self.parent = np.full((2, self.nodes.shape[1]), -1, dtype=np.int64)
+        self.columns = np.empty((2, dof, capacity))  # only the nodes' entries are ever read
+        self.columns[:, :, 0] = self.nodes[:, 0]
+        self.parent = np.full((2, capacity), -1, dtype=np.int64)
         self.size = np.ones(2, dtype=np.int64)
         self.counters = np.zeros(4, dtype=np.int64)
-        entropy = [int(seed)] if np.ndim(seed) == 0 else [int(v) for v in seed]
-        self.rng = np.random.SeedSequence(entropy + [0x5eed]).generate_state(1, np.uint64) | np.uint64(1)
+        self.rng = np.array([seed_state(seed)], dtype=np.uint64)
         self.link = np.full(2, -1, dtype=np.int64)
         self.hint = np.zeros(1, dtype=np.int64)
         self.solved = False
