@@ -152,7 +152,7 @@ def search_summary(runs: list[dict], modes: list[str]) -> dict:
             if not mine:
                 continue
             entry = {"solved_runs": len(mine)}
-            for key in ("motions", "samples", "states", "tree_vertices", "predictions"):
+            for key in ("motions", "samples", "states", "paths_cut", "tree_vertices", "predictions"):
                 values = [r["search"][key] for r in mine if r["search"][key] is not None]  # no tree size for BIT*
                 entry[key] = {"mean": statistics.fmean(values), "median": statistics.median(values)} if values else None
             entry["seconds"] = {k: statistics.fmean(r["search"]["seconds"][k] for r in mine)

@@ -28,6 +28,16 @@ MAX_ITERATIONS_PER_CALL = 512
 argument passing less often (MBM 1-50 x 2 seeds, alternated in one process, 2-core EPYC: mean
 6.13 -> 5.73 ms, p95 22.2 -> 20.6 ms, the same 498 paths), and the deadline is overrun by at
 most the time the search has spent, and 512 iterations (~10-20 ms on MotionBenchMaker scenes)."""
+PROOF_CUTS = 2
+"""The paths make_setup's and search_path's compiled search may cut when their proof fails
+(ConnectSearch's cuts) before a path comes back unproven, for the gate to repair: the search
+proves its path in the compiled call that finds it, and searches around a motion that grazes
+between its discrete states in the same trees. Chosen on MBM 1-25 (2-core EPYC, alternated in
+one process): 0 / 1 / 2 / 4 cuts, 4 seeds: plan median 2.76 / 2.60 / 2.53 / 2.50 ms, mean 9.1 /
+10.3 / 10.6 / 11.1 ms, runs repaired 91 / 31 / 17 / 8 of 500; 0 / 2 / 1 cuts, 2 seeds, final code:
+median 2.06 / 1.94 / 1.92 ms, mean 4.48 / 5.03 / 4.57 ms, p95 11.0 / 11.7 / 12.9 ms. More cuts
+trade a little median for a longer tail (a bookshelf run: 85 ms at 0 cuts, 235 ms at 2 or more).
+Held out, MBM 26-50 x 2: median 2.24 / 1.98 ms, mean 5.27 / 4.71 ms, p95 21.6 / 20.3 ms at 0 / 2."""
 SEGMENT_FRACTION = 0.01
 """OMPL's default longest valid segment, as a fraction of the space's maximum extent."""
 
@@ -53,24 +63,25 @@ def note_proven(checker: ExactChecker, waypoints: np.ndarray, certified: bool) -
 
 
 def search_path(checker: ExactChecker, start: np.ndarray, goal: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                range: float, seed: int, deadline: float, certified: bool = False
+                range: float, seed: int, deadline: float, certified: bool = False, cuts: int = 0
                 ) -> tuple[np.ndarray | None, ConnectSearch | None]:
     """The search a fresh CompiledRRTConnect runs in a SimpleSetup of these bounds from start
-    to goal (checked by the caller, as make_setup checks them), without OMPL's objects: the same
-    random numbers, motion-check states and path (tested). Returns the path's waypoints, or None
-    when the start lies outside the bounds (OMPL's INVALID_START) or time.perf_counter() passes
-    `deadline` first, and the search (None for an invalid start). The path's motions are proven
-    and noted (note_proven)."""
+    to goal (checked by the caller, as make_setup checks them), without OMPL's objects: with
+    cuts=0 the same random numbers, motion-check states and path (tested). Returns the path's
+    waypoints, or None when the start lies outside the bounds (OMPL's INVALID_START) or
+    time.perf_counter() passes `deadline` first, and the search (None for an invalid start).
+    cuts: ConnectSearch's (planners.plan passes PROOF_CUTS). The path's motions are proven, by
+    the search or after it, and noted (note_proven)."""
     if not ((lower <= start).all() and (start <= upper).all()):
         return None, None
     search = ConnectSearch(start, goal, lower, upper, range, longest_valid_segment(lower, upper), (seed, 0),
-                           certified=certified)
+                           certified=certified, cuts=cuts)
     while not search.solved:
         if time.perf_counter() >= deadline:
             return None, search
         search.run(min(max(search.iterations, ITERATIONS_PER_CALL), MAX_ITERATIONS_PER_CALL), checker)
     waypoints = search.path()
-    note_proven(checker, waypoints, certified)
+    note_proven(checker, waypoints, certified or search.proven_path)
     return waypoints, search
 
 
@@ -86,13 +97,15 @@ class CompiledRRTConnect(ob.Planner):
     (planners.clock). The path it finds has its motions certified continuously on the bounds in
     one compiled call, and those proven go to the checker's cache of certified motions, where
     the gate finds them (note_proven); the gate certifies (or repairs) the others. certified:
-    every motion certified during the search instead (ConnectSearch's certified search). solve()
-    resumes the search until the trees meet; clear() starts over."""
+    every motion certified during the search instead (ConnectSearch's certified search); cuts:
+    ConnectSearch's (0, the default: OMPL's RRTConnect's path; make_setup passes PROOF_CUTS).
+    solve() resumes the search until the trees meet; clear() starts over."""
 
     def __init__(self, si, checker: ExactChecker, range: float = DEFAULT_RANGE, seed: int = 0,
-                 clock: SearchClock | None = None, certified: bool = False):
+                 clock: SearchClock | None = None, certified: bool = False, cuts: int = 0):
         super().__init__(si, "CompiledRRTConnect")
         self.checker, self.range, self.seed, self.certified = checker, float(range), int(seed), bool(certified)
+        self.cuts = int(cuts)
         self.clock = clock or SearchClock()
         self._dof = checker.robot.dof
         self.search: ConnectSearch | None = None
@@ -120,7 +133,7 @@ class CompiledRRTConnect(ob.Planner):
         self.searches += 1
         return ConnectSearch(start, read_state(goal.getState(), self._dof), lower, upper,
                              self.range, space.getLongestValidSegmentLength(), (self.seed, self.searches - 1),
-                             certified=self.certified)
+                             certified=self.certified, cuts=self.cuts)
 
     def _first_valid_start(self, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
         """The problem's first start state within the space's bounds that the checker finds free
@@ -157,7 +170,7 @@ class CompiledRRTConnect(ob.Planner):
             write_state(state, q)
             path.append(state)
         si.freeState(state)
-        note_proven(self.checker, waypoints, self.certified)
+        note_proven(self.checker, waypoints, self.certified or search.proven_path)
         self.getProblemDefinition().addSolutionPath(path, False, 0.0, self.getName())
         return ob.PlannerStatus(ob.PlannerStatus.EXACT_SOLUTION)
 

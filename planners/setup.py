@@ -16,7 +16,7 @@ from armfilter.scenes import Scene
 
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
-from .compiled import CompiledRRTConnect, search_path
+from .compiled import PROOF_CUTS, CompiledRRTConnect, search_path
 from .config import COMPILED_CHECKS, COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
@@ -204,7 +204,9 @@ def _ompl_setup(robot: Robot, scene: Scene, problem: _Problem, search: SearchCon
         context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, (seed, n), clock))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
     if compiled:
-        algorithm = CompiledRRTConnect(si, checker, search.range, seed, clock, certified=check == "compiled-certified")
+        certified = check == "compiled-certified"
+        algorithm = CompiledRRTConnect(si, checker, search.range, seed, clock, certified=certified,
+                                       cuts=0 if certified else PROOF_CUTS)
     else:
         algorithm = oc.planner(search.planner, si)
     if hasattr(algorithm, "setRange"):
@@ -253,9 +255,12 @@ class SearchStats:
     pruned: int
     """Candidates the PrefilterSampler dropped as predicted in collision."""
     states: int
-    """State validity checks OMPL asked for."""
+    """State validity checks OMPL asked for (the compiled search: the states it checked, and the
+    certified states of the proofs it made)."""
     motions: int
     """Motion checks OMPL asked for (0 in exact-default: OMPL's own validator is not counted)."""
+    paths_cut: int
+    """Paths the compiled search cut when their proof failed (ConnectSearch's cuts; 0 elsewhere)."""
     tree_vertices: int | None
     """Vertices of the planner's trees or roadmap at the end of the search (None where ompl 1.7.0
     cannot report them safely: planners.ompl_compat.NO_PLANNER_DATA)."""
@@ -295,8 +300,9 @@ def _compiled_search(problem: _Problem, search: SearchConfig, deadline: float):
     search CompiledRRTConnect runs in make_setup's SimpleSetup, without OMPL's objects (making
     them, ~0.4 ms, and the planner's glue, ~0.3 ms, were a fifth of a median MotionBenchMaker
     plan, 2-core EPYC)."""
+    certified = problem.check == "compiled-certified"
     return search_path(problem.checker, problem.start, problem.goal, problem.lower, problem.upper, search.range,
-                       search.seed, deadline, certified=problem.check == "compiled-certified")
+                       search.seed, deadline, certified=certified, cuts=0 if certified else PROOF_CUTS)
 
 
 def _exact_search(robot: Robot, scene: Scene, a, b, search: SearchConfig, checker: ExactChecker,
@@ -494,6 +500,11 @@ def _tree_vertices(setup) -> int | None:
     return oc.tree_vertices(setup, setup.armfilter.search.planner)
 
 
+def _paths_cut(setup) -> int:
+    planner = setup.armfilter.planner
+    return planner.search.paths_cut if isinstance(planner, CompiledRRTConnect) and planner.search else 0
+
+
 def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0: tuple[int, float]) -> SearchStats:
     """SearchStats of the solve that just ended (clock counts since `before`; setup and gate
     times 0 until plan adds them)."""
@@ -504,7 +515,7 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
     pf = ctx.prefilter
     return SearchStats(
         samples=calls["samples"], pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
-        states=calls["states"], motions=calls["motions"], tree_vertices=_tree_vertices(setup),
+        states=calls["states"], motions=calls["motions"], paths_cut=_paths_cut(setup), tree_vertices=_tree_vertices(setup),
         predictions=(pf.predicted - net0[0]) if pf else 0,
         seconds={"search": search_seconds, **spent,
                  "predictions": (pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,
@@ -514,8 +525,9 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
 def _compiled_stats(found, search_seconds: float) -> SearchStats:
     """SearchStats of a _compiled_search (found: its ConnectSearch, None for an invalid start):
     no callbacks, all of its time compiled ("ompl" in the split, as for CompiledRRTConnect)."""
-    states, motions, vertices = (found.states, found.motions, found.vertices) if found else (0, 0, 0)
+    states, motions, cut, vertices = ((found.states, found.motions, found.paths_cut, found.vertices) if found
+                                      else (0, 0, 0, 0))
     return SearchStats(
-        samples=0, pruned=0, states=states, motions=motions, tree_vertices=vertices, predictions=0,
+        samples=0, pruned=0, states=states, motions=motions, paths_cut=cut, tree_vertices=vertices, predictions=0,
         seconds={"search": search_seconds, **{k: 0.0 for k in KINDS}, "predictions": 0.0, "ompl": search_seconds,
                  "setup": 0.0, "gate": 0.0})

@@ -13,7 +13,7 @@ from armfilter.planning.rrt_connect import motion_certified, motion_free, state_
 from armfilter.scenes import Scene, read_request, read_scene
 from planners import MODES, ExactValidityChecker, make_setup, plan
 from planners import ompl_compat as oc
-from planners.compiled import ITERATIONS_PER_CALL, CompiledRRTConnect
+from planners.compiled import ITERATIONS_PER_CALL, PROOF_CUTS, CompiledRRTConnect, longest_valid_segment
 from planners.config import SearchConfig
 from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 
@@ -107,9 +107,10 @@ def test_plan_runs_the_search_ompl_runs_without_its_objects(panda):
         lower, upper = (panda.lower, panda.upper) if bounds is None else bounds
         checker.forget()
         ours, found = search_path(checker, DEMO_START, DEMO_GOAL, np.asarray(lower), np.asarray(upper), search.range,
-                                  seed, float("inf"), certified=check is not None)
+                                  seed, float("inf"), certified=check is not None, cuts=0 if check else PROOF_CUTS)
         assert np.array_equal(ours, theirs), seed
-        assert (found.motions, found.states, found.vertices) == (planner.motions, planner.states, planner.vertices)
+        assert ((found.motions, found.states, found.vertices, found.paths_cut)
+                == (planner.motions, planner.states, planner.vertices, planner.paths_cut))
     outside = panda.lower + 0.1, np.minimum(DEMO_START - 0.01, panda.upper)  # the start lies above the bounds
     assert search_path(checker, DEMO_START, DEMO_GOAL, *outside, 1.0, 0, float("inf")) == (None, None)
 
@@ -194,13 +195,43 @@ def test_a_certified_search_needs_no_gate_repair(panda, family):
     assert sum(proven) >= 0.9 * sum(gate) and sum(took) > sum(proven)
 
 
+def test_a_search_that_proves_its_path_cuts_what_fails_and_searches_on(panda):
+    """ConnectSearch(cuts=K) proves its path when the trees meet: with its discrete checks spaced
+    twice the space's segment apart, so that paths graze between them, it cuts the paths whose proof
+    fails and searches on to one whose every motion the gate certifies afresh (pybullet near
+    contact), with no state penetrating at 0.001 rad; a cut node is never extended again (every
+    node below a cut one is cut); with cuts=0 the path comes back unproven."""
+    checker = ExactChecker(panda, DEMO_SCENE)
+    segment = 2 * longest_valid_segment(panda.lower, panda.upper)
+    cut = 0
+    for seed in range(3):
+        s = ConnectSearch(DEMO_START, DEMO_GOAL, panda.lower, panda.upper, 1.0, segment, seed, cuts=50)
+        while not s.run(64, checker):
+            pass
+        assert s.proven_path, seed
+        path = s.path()
+        checker.forget()
+        assert all(checker.certify_motion(a, b, check_limits=False).valid for a, b in zip(path[:-1], path[1:]))
+        assert checker.depths(densify(path, 0.001), check_limits=False).max() <= 0
+        for t in range(2):
+            below_cut = s.cut[t, s.parent[t, 1:s.size[t]]]
+            assert not (below_cut & ~s.cut[t, 1:s.size[t]]).any(), "a node grew from a cut one"
+        cut += s.paths_cut
+    assert cut > 0, "the spacing left no path to cut"
+    plain = ConnectSearch(DEMO_START, DEMO_GOAL, panda.lower, panda.upper, 1.0, segment, 0)
+    while not plain.run(64, checker):
+        pass
+    assert not plain.proven_path and plain.paths_cut == 0
+
+
 def test_the_paths_motions_are_proven_on_the_bounds_and_the_gate_finds_them(panda):
     """motions_proven (what CompiledRRTConnect does with the path it found): a motion it proves
     is one the gate certifies afresh (pybullet near contact); where the discrete search's path
     grazes an obstacle between its checked states (seed 7 on the demo problem) it proves the
-    other motions, and plan() repairs that one; where the path passes (seed 1), plan() finds the
-    proven motions in the checker's cache and the gate certifies the rest (pybullet near
-    contact), for less than half the states a fresh gate spends."""
+    other motions, and plan()'s search, which proves its path itself, cuts that one and searches
+    on; where the path passes (seed 1), plan() finds the proven motions in the checker's cache
+    and the gate certifies the rest (pybullet near contact), for less than half the states a
+    fresh gate spends."""
     from armfilter.exact.paths import check_path
     from armfilter.planning.rrt_connect import motions_proven
 
@@ -222,7 +253,7 @@ def test_the_paths_motions_are_proven_on_the_bounds_and_the_gate_finds_them(pand
         checker.forget()
         result = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker,
                       search=SearchConfig(seed=seed))
-        assert result.solved and result.dense_check.valid and (result.repaired_segments > 0) == grazes
+        assert result.solved and result.dense_check.valid and (result.search.paths_cut > 0) == grazes
         checker.forget()
         fresh = check_path(checker, result.path)
         assert fresh.valid

@@ -9,7 +9,10 @@ MotionBenchMaker scenes) is taken as colliding. The search is therefore conserva
 free for pybullet too. What it cannot see, the stretches between the states it checks, is
 certified afterwards: the path's motions continuously on the bounds (motions_proven), in one
 compiled call, and what they cannot prove by the exact gate (planners.plan), which repairs what
-fails.
+fails. With ConnectSearch(cuts=K) the search proves its path itself when the trees meet: it
+certifies the path's motions not proven before (each tree edge at most once), and where one
+fails it cuts that edge's subtree from its tree (never extended again) and searches on, up to K
+times; a path found after that comes back unproven, for the caller to prove.
 
 A certified search (ConnectSearch(certified=True)) checks each motion continuously instead, with
 the exact gate's walk (armfilter.exact.certifier.certify_walk) on the bounds alone: a motion is
@@ -44,9 +47,9 @@ TRAPPED, ADVANCED, REACHED = 0, 1, 2
 RUNNING, SOLVED, FULL = 0, 1, 2
 """connect's answers: the iterations ran out, the trees met, or a tree needs more room."""
 
-ITERATIONS, MOTIONS, STATES, NEXT_TREE = range(4)
+ITERATIONS, MOTIONS, STATES, NEXT_TREE, CUTS = range(5)
 """The counters' entries: iterations run, motions and states checked, the tree extended next
-(0: the start tree)."""
+(0: the start tree), paths cut by their proof (connect's `cuts`)."""
 
 
 @numba.njit(cache=True)
@@ -193,11 +196,11 @@ def motions_proven(path, certify, out) -> int:
 
 
 @numba.njit(cache=True)
-def _nearest(columns, t, n, target, dist) -> int:
-    """The node of tree t nearest to target (Euclidean), from the trees' columns (2, dof, cap):
-    one pass per joint over contiguous values, which the compiler vectorizes (3.5x faster than
-    node by node at 2,000 nodes, 2-core EPYC; the scan sets long searches' cost). dist[:n]: the
-    squared distances, on return."""
+def _nearest(columns, t, n, target, dist, cut) -> int:
+    """The node of tree t nearest to target (Euclidean) among those not cut, from the trees'
+    columns (2, dof, cap): one pass per joint over contiguous values, which the compiler
+    vectorizes (3.5x faster than node by node at 2,000 nodes, 2-core EPYC; the scan sets long
+    searches' cost). dist[:n]: the squared distances, on return."""
     for i in range(n):
         dist[i] = 0.0
     for j in range(target.shape[0]):
@@ -206,18 +209,18 @@ def _nearest(columns, t, n, target, dist) -> int:
             dist[i] += (column[i] - x) ** 2
     best, nearest = np.inf, 0
     for i in range(n):
-        if dist[i] < best:
+        if dist[i] < best and not cut[t, i]:
             best, nearest = dist[i], i
     return nearest
 
 
 @numba.njit(cache=True)
-def _grow(t, target, nodes, columns, dist, parent, size, max_distance, segment, counters, bounds, hint, tmp, q, certify,
-          certified):
+def _grow(t, target, nodes, columns, dist, parent, size, cut, max_distance, segment, counters, bounds, hint, tmp, q,
+          certify, certified):
     """Extend tree t from its node nearest to target by at most max_distance (OMPL's growTree):
     (REACHED or ADVANCED, the new node's index) when the motion is free, (TRAPPED, -1) if not.
     columns mirrors nodes joint by joint, for _nearest."""
-    nearest = _nearest(columns, t, size[t], target, dist)
+    nearest = _nearest(columns, t, size[t], target, dist, cut)
     d = math.sqrt(dist[nearest])
     k = size[t]
     new = nodes[t, k]
@@ -242,8 +245,29 @@ def _grow(t, target, nodes, columns, dist, parent, size, max_distance, segment, 
 
 
 @numba.njit(cache=True)
+def _prove_link(nodes, parent, size, link, proven, cut, counters, certify) -> bool:
+    """Certify the motions of the path through the trees' meeting nodes link (each tree's
+    edges parent[t, k] -> k from link[t] to its root) that are not proven yet (motion_certified;
+    proven[t, k] notes those that are). At the first that fails, node k and every node below it
+    in its tree are cut (never extended again) and False is returned: the search goes on."""
+    for t in range(2):
+        k = link[t]
+        while parent[t, k] >= 0:
+            if not proven[t, k]:
+                if not motion_certified(nodes[t, parent[t, k]], nodes[t, k], counters, certify):
+                    cut[t, k] = True
+                    for i in range(k + 1, size[t]):  # a child is added after its parent
+                        if cut[t, parent[t, i]]:
+                            cut[t, i] = True
+                    return False
+                proven[t, k] = True
+            k = parent[t, k]
+    return True
+
+
+@numba.njit(cache=True)
 def connect(nodes, columns, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
-            bounds, hint, certify, certified) -> int:
+            bounds, hint, certify, certified, cuts, proven, cut) -> int:
     """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
     start tree, 1 the goal tree; columns: the nodes joint by joint, (2, dof, capacity)): sample,
     extend one tree towards the sample, then the other towards the new node for as long as it
@@ -261,18 +285,20 @@ def connect(nodes, columns, parent, size, counters, rng, link, lower, upper, max
         counters[ITERATIONS] += 1
         for j in range(dof):
             target[j] = lower[j] + _uniform(rng) * (upper[j] - lower[j])
-        status, added = _grow(t, target, nodes, columns, dist, parent, size, max_distance, segment, counters, bounds,
-                              hint, tmp, q, certify, certified)
+        status, added = _grow(t, target, nodes, columns, dist, parent, size, cut, max_distance, segment, counters,
+                              bounds, hint, tmp, q, certify, certified)
         if status == TRAPPED:
             continue
         target[:] = nodes[t, added]
         status, last = ADVANCED, -1
         while status == ADVANCED:
-            status, last = _grow(1 - t, target, nodes, columns, dist, parent, size, max_distance, segment, counters,
-                                 bounds, hint, tmp, q, certify, certified)
+            status, last = _grow(1 - t, target, nodes, columns, dist, parent, size, cut, max_distance, segment,
+                                 counters, bounds, hint, tmp, q, certify, certified)
         if status == REACHED:
             link[t], link[1 - t] = added, last
-            return SOLVED
+            if counters[CUTS] >= cuts or _prove_link(nodes, parent, size, link, proven, cut, counters, certify):
+                return SOLVED
+            counters[CUTS] += 1
     return RUNNING
 
 
@@ -283,12 +309,15 @@ class ConnectSearch:
     longest joint-space distance between two checked states of a motion (OMPL's
     getLongestValidSegmentLength); seed (an int or a sequence of ints): the search's own random
     numbers; certified: check motions continuously (motion_certified) instead of at discrete
-    states segment apart. The start and goal are taken as valid (the caller checks them).
+    states segment apart; cuts: how many paths whose proof fails the search may cut and search
+    on from (0: the path comes back unproven, as OMPL's RRTConnect would find it; proven_path
+    says whether the search proved it). The start and goal are taken as valid (the caller checks
+    them).
     """
 
     def __init__(self, start, goal, lower, upper, max_distance: float, segment: float, seed,
-                 capacity: int = 1024, certified: bool = False):
-        self.certified = bool(certified)
+                 capacity: int = 1024, certified: bool = False, cuts: int = 0):
+        self.certified, self.cuts = bool(certified), 0 if certified else int(cuts)
         self.lower, self.upper = (np.ascontiguousarray(v, dtype=np.float64) for v in (lower, upper))
         dof = len(self.lower)
         self.max_distance, self.segment = float(max_distance), float(segment)
@@ -299,8 +328,9 @@ class ConnectSearch:
         self.columns = np.empty((2, dof, capacity))  # only the nodes' entries are ever read
         self.columns[:, :, 0] = self.nodes[:, 0]
         self.parent = np.full((2, capacity), -1, dtype=np.int64)
+        self.proven, self.cut = np.zeros((2, capacity), dtype=np.bool_), np.zeros((2, capacity), dtype=np.bool_)
         self.size = np.ones(2, dtype=np.int64)
-        self.counters = np.zeros(4, dtype=np.int64)
+        self.counters = np.zeros(5, dtype=np.int64)
         self.rng = np.array([seed_state(seed)], dtype=np.uint64)
         self.link = np.full(2, -1, dtype=np.int64)
         self.hint = np.zeros(1, dtype=np.int64)
@@ -313,6 +343,16 @@ class ConnectSearch:
     @property
     def states(self) -> int:
         return int(self.counters[STATES])
+
+    @property
+    def proven_path(self) -> bool:
+        """Whether the search proved its path's motions (cuts > 0 and fewer paths cut than
+        allowed: the last meeting of the trees was proven)."""
+        return bool(self.solved and self.counters[CUTS] < self.cuts)
+
+    @property
+    def paths_cut(self) -> int:
+        return int(self.counters[CUTS])
 
     @property
     def iterations(self) -> int:
@@ -328,7 +368,8 @@ class ConnectSearch:
         while not self.solved:
             status = connect(self.nodes, self.columns, self.parent, self.size, self.counters, self.rng, self.link,
                              self.lower, self.upper, self.max_distance, self.segment, self.room, iterations,
-                             checker.state_bounds, self.hint, checker.certify_bounds, self.certified)
+                             checker.state_bounds, self.hint, checker.certify_bounds, self.certified, self.cuts,
+                             self.proven, self.cut)
             if status == FULL:
                 self._grow_capacity()
                 continue
@@ -343,6 +384,10 @@ class ConnectSearch:
         parent = np.full((2, 2 * n), -1, dtype=np.int64)
         parent[:, :n] = self.parent
         self.nodes, self.parent = nodes, parent
+        for name in ("proven", "cut"):
+            grown = np.zeros((2, 2 * n), dtype=np.bool_)
+            grown[:, :n] = getattr(self, name)
+            setattr(self, name, grown)
         self.columns = np.ascontiguousarray(nodes.transpose(0, 2, 1))
 
     def path(self) -> np.ndarray:
