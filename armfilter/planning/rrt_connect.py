@@ -302,6 +302,28 @@ def connect(nodes, columns, parent, size, counters, rng, link, lower, upper, max
     return RUNNING
 
 
+@numba.njit(cache=True)
+def _path(nodes, parent, link) -> np.ndarray:
+    """The waypoints from the start tree's root to link[0], then from the goal tree's link[1]
+    (the same state, left out) to its root (~1 us; a Python walk took ~15)."""
+    depth = np.zeros(2, dtype=np.int64)
+    for t in range(2):
+        k = link[t]
+        while k >= 0:
+            depth[t] += 1
+            k = parent[t, k]
+    out = np.empty((depth[0] + depth[1] - 1, nodes.shape[2]))
+    k, i = link[0], depth[0] - 1
+    while k >= 0:
+        out[i] = nodes[0, k]
+        k, i = parent[0, k], i - 1
+    k, i = parent[1, link[1]], depth[0]
+    while k >= 0:
+        out[i] = nodes[1, k]
+        k, i = parent[1, k], i + 1
+    return out
+
+
 class ConnectSearch:
     """One RRT-Connect search from start to goal in the box [lower, upper], resumable.
 
@@ -394,14 +416,4 @@ class ConnectSearch:
         """(K, dof) waypoints from start to goal through the nodes where the trees met."""
         if not self.solved:
             raise RuntimeError("the search has not found a path")
-        out = []
-        k = int(self.link[0])
-        while k >= 0:
-            out.append(self.nodes[0, k])
-            k = int(self.parent[0, k])
-        out.reverse()
-        k = int(self.parent[1, self.link[1]])  # link[1] holds link[0]'s state
-        while k >= 0:
-            out.append(self.nodes[1, k])
-            k = int(self.parent[1, k])
-        return np.array(out)
+        return _path(self.nodes, self.parent, self.link)
