@@ -71,6 +71,15 @@ world:
 """
 
 
+ACM = """
+allowed_collision_matrix:
+  entry_names: [a, b]
+  entry_values:
+    - [false, {flag}]
+    - [{flag}, false]
+"""
+
+
 @pytest.mark.parametrize(
     "text, message",
     [
@@ -80,6 +89,11 @@ world:
         (SCENE.format(kind="box", dims="[1, 2]"), "needs 3 values for a box"),
         (SCENE.format(kind="sphere", dims="[a]"), "must be numbers"),
         (SCENE.format(kind="sphere", dims="[-0.1]"), "positive"),
+        (SCENE.format(kind="sphere", dims="0.1"), "must be numbers"),
+        (SCENE.format(kind="sphere", dims="[0.1]").replace("[0.5, 0, 0.2]", "[0.5, zero, 0.2]"),
+         r"primitive_poses\[0\].position must be a number, got 'zero'"),
+        (SCENE.format(kind="sphere", dims="[0.1]") + ACM.format(flag="maybe"),
+         r"entry_values\[0\]\[1\] must be true or false, got 'maybe'"),
     ],
 )
 def test_malformed_moveit_scene(tmp_path, text, message):
@@ -109,18 +123,37 @@ goal_constraints:
 
 
 @needs_mbm
-def test_the_c_yaml_loader_reads_the_same_scenes_and_requests(monkeypatch, panda):
-    """read_scene uses libyaml's safe loader where PyYAML has it (5x faster); the pure-Python safe
-    loader gives the same scenes and requests."""
+def test_the_readers_typed_fields_equal_yamls_own_typing(monkeypatch, panda):
+    """read_scene reads with libyaml's base loader (strings) and types the fields itself: the
+    obstacles' sizes, positions and orientations, the allowed pairs and the request's joints equal
+    what PyYAML's safe loader makes of the same files (every family, two problems each), and the
+    pure-Python base loader reads the same scenes."""
     import yaml
 
     from armfilter.scenes import moveit
 
     files = [(MBM / family / f"scene{i:04d}.yaml", MBM / family / f"request{i:04d}.yaml")
-             for family in ("bookshelf_small", "table_pick") for i in (1, 2)]
-    fast = [(read_scene(s), read_request(r, panda.joint_names)) for s, r in files]
-    monkeypatch.setattr(moveit, "SAFE_LOADER", yaml.SafeLoader)
-    for (scene, request), (s, r) in zip(fast, files):
-        slow = read_request(r, panda.joint_names)
-        assert read_scene(s) == scene
-        assert np.array_equal(slow.start, request.start) and np.array_equal(slow.goal, request.goal)
+             for family in sorted(p.name for p in MBM.iterdir() if p.is_dir()) for i in (1, 2)]
+    fast = [read_scene(s) for s, _ in files]
+    for (scene_path, request_path), scene in zip(files, fast):
+        request = read_request(request_path, panda.joint_names)
+        typed = yaml.safe_load(scene_path.read_text())
+        objects = [(p, q) for o in typed["world"]["collision_objects"]
+                   for p, q in zip(o["primitives"], o["primitive_poses"])]
+        assert len(objects) == len(scene.obstacles)
+        for (prim, pose), ob in zip(objects, scene.obstacles):
+            dims = [float(d) for d in prim["dimensions"]]
+            assert ob.size == ((dims[1], dims[0]) if ob.kind == "cylinder" else tuple(dims[:len(ob.size)]))
+            assert ob.position == tuple(float(v) for v in pose["position"])
+            assert ob.orientation == tuple(float(v) for v in pose["orientation"])
+        acm = typed["allowed_collision_matrix"]
+        names, values = acm["entry_names"], acm["entry_values"]
+        assert scene.allowed_pairs == {frozenset((names[i], names[j])) for i in range(len(names))
+                                       for j in range(len(names)) if i != j and values[i][j]}
+        typed = yaml.safe_load(request_path.read_text())
+        start = dict(zip(typed["start_state"]["joint_state"]["name"], typed["start_state"]["joint_state"]["position"]))
+        goal = {c["joint_name"]: c["position"] for c in typed["goal_constraints"][0]["joint_constraints"]}
+        assert request.start.tolist() == [float(start[j]) for j in panda.joint_names]
+        assert request.goal.tolist() == [float(goal[j]) for j in panda.joint_names]
+    monkeypatch.setattr(moveit, "LOADER", yaml.BaseLoader)
+    assert [read_scene(s) for s, _ in files] == fast

@@ -23,14 +23,43 @@ class MotionRequest:
     """Values the start state gives to joints that are not arm joints (e.g. fingers)."""
 
 
-SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-"""PyYAML's safe loader, in C where PyYAML was built with libyaml (a MotionBenchMaker scene: 22 ms
-in the pure-Python loader, a few ms in C; the same documents either way)."""
+LOADER = getattr(yaml, "CBaseLoader", yaml.BaseLoader)
+"""PyYAML's base loader, in C where PyYAML was built with libyaml: every scalar comes back a
+string, and the readers convert and check the fields they use (_number, _flag), so a value of
+the wrong kind is an error naming its field (the safe loader took any string as a true entry of
+the allowed-collision matrix). The same scenes as the safe loader's (tested), read faster:
+MotionBenchMaker box / bookshelf_tall scene 1 1.63 / 2.60 -> 1.42 / 2.21 ms, a request 0.54 ->
+0.43 ms (2-core EPYC; the pure-Python safe loader took 22 ms a scene)."""
+
+_FLAGS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False}
+"""YAML 1.1's booleans, by their lower-case spelling."""
+
+_NULLS = ("", "~", "null", "Null", "NULL")
+"""YAML's spellings of an empty value, as the base loader hands them over."""
+
+
+def _number(value, path: Path, where: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise SceneFormatError(f"{path}: {where} must be a number, got {value!r}") from None
+
+
+def _flag(value, path: Path, where: str) -> bool:
+    flag = _FLAGS.get(value.lower()) if isinstance(value, str) else None
+    if flag is None:
+        raise SceneFormatError(f"{path}: {where} must be true or false, got {value!r}")
+    return flag
+
+
+def _items(value) -> list:
+    """A list field, [] where the file leaves it empty or null."""
+    return [] if value is None or (isinstance(value, str) and value in _NULLS) else value
 
 
 def _load_yaml(path: Path) -> dict:
     try:
-        data = yaml.load(path.read_text(), Loader=SAFE_LOADER)
+        data = yaml.load(path.read_text(), Loader=LOADER)
     except (yaml.YAMLError, UnicodeDecodeError) as e:
         raise SceneFormatError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
@@ -50,6 +79,8 @@ def _get(data, keys: list, path: Path, where: str):
 
 def _primitive(kind: str, dims, path: Path, where: str) -> tuple[float, ...]:
     try:
+        if not isinstance(dims, list):
+            raise TypeError
         dims = [float(d) for d in dims]
     except (TypeError, ValueError):
         raise SceneFormatError(f"{path}: {where}.dimensions must be numbers, got {dims!r}") from None
@@ -82,7 +113,7 @@ def read_scene(path: Path) -> Scene:
     data = _load_yaml(path)
     objects = _get(data, ["world", "collision_objects"], path, "world.collision_objects")
     obstacles = []
-    for i, obj in enumerate(objects or []):
+    for i, obj in enumerate(_items(objects)):
         where = f"world.collision_objects[{i}]"
         name = str(obj.get("id", f"object{i}")) if isinstance(obj, dict) else f"object{i}"
         if not isinstance(obj, dict):
@@ -91,7 +122,7 @@ def read_scene(path: Path) -> Scene:
             raise SceneFormatError(f"{path}: {where} ({name}) has meshes; only primitives are supported")
         if "pose" in obj:
             raise SceneFormatError(f"{path}: {where} ({name}) has an object pose; only primitive_poses are supported")
-        prims, poses = obj.get("primitives") or [], obj.get("primitive_poses") or []
+        prims, poses = _items(obj.get("primitives")), _items(obj.get("primitive_poses"))
         if len(prims) != len(poses):
             raise SceneFormatError(f"{path}: {where} ({name}) has {len(prims)} primitives but {len(poses)} poses")
         for k, (prim, pose) in enumerate(zip(prims, poses)):
@@ -100,35 +131,38 @@ def read_scene(path: Path) -> Scene:
             if kind is None:
                 raise SceneFormatError(f"{path}: {pw}.type {prim['type']!r} is not box, sphere or cylinder")
             size = _primitive(kind, _get(prim, ["dimensions"], path, pw + ".dimensions"), path, pw)
-            position = _get(pose, ["position"], path, f"{where}.primitive_poses[{k}].position")
-            orientation = _get(pose, ["orientation"], path, f"{where}.primitive_poses[{k}].orientation")
+            at = f"{where}.primitive_poses[{k}]"
+            position = _vector(_get(pose, ["position"], path, at + ".position"), "xyz", path, at + ".position")
+            orientation = _vector(_get(pose, ["orientation"], path, at + ".orientation"), "xyzw", path,
+                                  at + ".orientation")
             label = name if len(prims) == 1 else f"{name}/{k}"
             try:
-                obstacles.append(Obstacle(kind, size, _xyz(position), _xyzw(orientation), label))
+                obstacles.append(Obstacle(kind, size, position, orientation, label))
             except SceneFormatError as e:
                 raise SceneFormatError(f"{path}: {where}: {e}") from None
     pairs = _read_acm(data.get("allowed_collision_matrix"), path)
     return Scene(tuple(obstacles), allowed_pairs=pairs, name=path.stem)
 
 
-def _xyz(v):
-    return tuple(v[k] for k in ("x", "y", "z")) if isinstance(v, dict) else tuple(v)
-
-
-def _xyzw(v):
-    return tuple(v[k] for k in ("x", "y", "z", "w")) if isinstance(v, dict) else tuple(v)
+def _vector(v, axes: str, path: Path, where: str) -> tuple[float, ...]:
+    """A position or quaternion, as a list or a mapping of its axes (x, y, z[, w]), as floats."""
+    values = [v[k] for k in axes] if isinstance(v, dict) else v
+    if not isinstance(values, list):
+        raise SceneFormatError(f"{path}: {where} must be a list of {len(axes)} numbers, got {v!r}")
+    return tuple(_number(x, path, where) for x in values)
 
 
 def _read_acm(acm, path: Path) -> frozenset:
-    if not acm:
+    if not _items(acm):
         return frozenset()
     names = _get(acm, ["entry_names"], path, "allowed_collision_matrix.entry_names")
     values = _get(acm, ["entry_values"], path, "allowed_collision_matrix.entry_values")
     if len(values) != len(names) or any(len(row) != len(names) for row in values):
         raise SceneFormatError(f"{path}: allowed_collision_matrix.entry_values must be {len(names)} x {len(names)}")
+    where = "allowed_collision_matrix.entry_values"
     return frozenset(
         frozenset((names[i], names[j]))
-        for i in range(len(names)) for j in range(i + 1, len(names)) if values[i][j]
+        for i in range(len(names)) for j in range(i + 1, len(names)) if _flag(values[i][j], path, f"{where}[{i}][{j}]")
     )
 
 
@@ -140,12 +174,13 @@ def read_request(path: Path, joint_names: tuple[str, ...]) -> MotionRequest:
     positions = _get(data, ["start_state", "joint_state", "position"], path, "start_state.joint_state.position")
     if len(names) != len(positions):
         raise SceneFormatError(f"{path}: start_state.joint_state has {len(names)} names but {len(positions)} positions")
-    start_map = {str(n): float(p) for n, p in zip(names, positions)}
+    start_map = {str(n): _number(p, path, "start_state.joint_state.position") for n, p in zip(names, positions)}
     constraints = _get(data, ["goal_constraints", 0, "joint_constraints"], path, "goal_constraints[0].joint_constraints")
     goal_map = {}
     for i, c in enumerate(constraints):
-        goal_map[str(_get(c, ["joint_name"], path, f"goal_constraints[0].joint_constraints[{i}].joint_name"))] = float(
-            _get(c, ["position"], path, f"goal_constraints[0].joint_constraints[{i}].position"))
+        where = f"goal_constraints[0].joint_constraints[{i}]"
+        goal_map[str(_get(c, ["joint_name"], path, where + ".joint_name"))] = _number(
+            _get(c, ["position"], path, where + ".position"), path, where + ".position")
     for label, values in (("start_state.joint_state", start_map), ("goal_constraints[0].joint_constraints", goal_map)):
         missing = [j for j in joint_names if j not in values]
         if missing:
