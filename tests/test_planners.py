@@ -591,3 +591,14 @@ sys.exit(3)
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 3, out.stderr[-2000:]
     assert out.stdout.strip() == "None"
+
+
+def test_path_length_is_the_sum_of_the_waypoints_distances(panda):
+    """path_length (a compiled loop) against the distances summed one by one; a single waypoint
+    has length 0, and a list of waypoints is taken as an array."""
+    from armfilter.exact.paths import path_length
+
+    path = panda.sample(13, np.random.default_rng(5))
+    expected = sum(float(np.sqrt(((b - a) ** 2).sum())) for a, b in zip(path[:-1], path[1:]))
+    assert path_length(path) == pytest.approx(expected, rel=1e-12)
+    assert path_length(path.tolist()) == path_length(path) and path_length(path[:1]) == 0.0
