@@ -22,9 +22,14 @@ ITERATIONS_PER_CALL = 16
 """RRT-Connect iterations per compiled call between two looks at the termination condition
 (about 0.1-1 ms of search on MotionBenchMaker problems, 2-core EPYC): a timeout or a Python stop
 condition ends the search within that."""
+SEARCH_FIRST_CALL = 64
+"""search_path's first compiled call's iterations: 63% of the searches of MBM 1-25 x 2 end within
+64 (median 33), so a median search makes one call, not three (each ~11 us of argument passing,
+2-core EPYC); the deadline is overrun by at most 64 iterations (~1-3 ms on MotionBenchMaker
+scenes) or, later, the time the search has spent."""
 MAX_ITERATIONS_PER_CALL = 512
 """search_path's largest call: each call runs as many iterations as the search has run so far
-(from ITERATIONS_PER_CALL up to this), so a long search pays the compiled call's ~16 us of
+(from SEARCH_FIRST_CALL up to this), so a long search pays the compiled call's ~16 us of
 argument passing less often (MBM 1-50 x 2 seeds, alternated in one process, 2-core EPYC: mean
 6.13 -> 5.73 ms, p95 22.2 -> 20.6 ms, the same 498 paths), and the deadline is overrun by at
 most the time the search has spent, and 512 iterations (~10-20 ms on MotionBenchMaker scenes)."""
@@ -79,7 +84,7 @@ def search_path(checker: ExactChecker, start: np.ndarray, goal: np.ndarray, lowe
     while not search.solved:
         if time.perf_counter() >= deadline:
             return None, search
-        search.run(min(max(search.iterations, ITERATIONS_PER_CALL), MAX_ITERATIONS_PER_CALL), checker)
+        search.run(min(max(search.iterations, SEARCH_FIRST_CALL), MAX_ITERATIONS_PER_CALL), checker)
     waypoints = search.path()
     note_proven(checker, waypoints, certified or search.proven_path)
     return waypoints, search

@@ -267,14 +267,17 @@ def _prove_link(nodes, parent, size, link, proven, cut, counters, certify) -> bo
 
 @numba.njit(cache=True)
 def connect(nodes, columns, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
-            bounds, hint, certify, certified, cuts, proven, cut) -> int:
+            hint, certify, certified, cuts, proven, cut) -> int:
     """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
     start tree, 1 the goal tree; columns: the nodes joint by joint, (2, dof, capacity)): sample,
     extend one tree towards the sample, then the other towards the new node for as long as it
-    advances. Motions are checked at discrete states
-    (motion_free, with bounds) or, if certified, continuously (motion_certified, with certify).
-    SOLVED: link[0], link[1] are the nodes where the trees met (the same state); FULL: fewer
-    than `room` free slots are left in a tree (an iteration adds at most that many nodes)."""
+    advances. Motions are checked at discrete states (motion_free, with the state bounds, which
+    are part of certify: ExactChecker.state_bounds' arrays, so they are not passed twice) or, if
+    certified, continuously (motion_certified, with certify). SOLVED: link[0], link[1] are the
+    nodes where the trees met (the same state); FULL: fewer than `room` free slots are left in a
+    tree (an iteration adds at most that many nodes)."""
+    _, _, boxes, _, hulls, poses, tables, _, work, _, _, _ = certify
+    bounds = (boxes, hulls, poses, tables, work)
     dof = lower.shape[0]
     target, q, tmp, dist = np.empty(dof), np.empty(dof), state_scratch(), np.empty(nodes.shape[1])
     for _ in range(iterations):
@@ -390,8 +393,7 @@ class ConnectSearch:
         while not self.solved:
             status = connect(self.nodes, self.columns, self.parent, self.size, self.counters, self.rng, self.link,
                              self.lower, self.upper, self.max_distance, self.segment, self.room, iterations,
-                             checker.state_bounds, self.hint, checker.certify_bounds, self.certified, self.cuts,
-                             self.proven, self.cut)
+                             self.hint, checker.certify_bounds, self.certified, self.cuts, self.proven, self.cut)
             if status == FULL:
                 self._grow_capacity()
                 continue
