@@ -60,7 +60,7 @@ def run(args) -> int:
     from armfilter.util.machine import this_machine
 
     from .config import MODES, SearchConfig
-    from .setup import plan
+    from .setup import load_kernels, plan
 
     robot = robot_from_args(args)
     panda = args.urdf is None and args.robot == "panda"  # the built-in problem
@@ -76,6 +76,9 @@ def run(args) -> int:
              "between the two free states of 512 whose tools lie farthest apart")
     print(f"{robot.name}, scene {DEMO_SCENE.name!r} ({len(DEMO_SCENE.obstacles)} obstacles): {where}; RRT-Connect, "
           f"{args.seeds} seeds per mode, medians" + ("" if prefilter else "; no model: the exact modes only"))
+    print("loading the planner's compiled kernels (the first run after an install compiles them, ~1-2 min) ...",
+          flush=True)
+    print(f"kernels ready in {load_kernels(robot):.1f} s (once per process, not in the times below)")
     if prefilter:
         prefilter.set_scene(DEMO_SCENE)
         print(f"network warm-up (the scene's voxel grid, once per scene, not in the times below): "

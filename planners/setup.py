@@ -58,6 +58,32 @@ box problem 38, seed 1: a waypoint 0.45 um from contact made every mode's repair
 whole 30 s timeout)."""
 
 
+_KERNELS_LOADED = False
+"""Whether this process has run load_kernels (plan and make_setup run it once)."""
+
+
+def load_kernels(robot: Robot) -> float:
+    """Compile (or load from numba's cache) the exact mode's kernels: one plan in an empty scene,
+    between two free states of `robot`, and the checker's depth and validity calls the gate's
+    repairs use. plan() and make_setup() run it once per process before their clocks start, so
+    the compilation is neither planning time nor held against a timeout: on a fresh install it
+    took ~70 s, and the README's first plan(timeout=10) came back unsolved after 67 s; with the
+    cache written, loading it made that plan's planning_seconds 0.74 s, not 0.06 (2-core EPYC).
+    Returns the seconds it took (0 after the first call)."""
+    global _KERNELS_LOADED
+    if _KERNELS_LOADED:
+        return 0.0
+    _KERNELS_LOADED = True
+    started = time.perf_counter()
+    with ExactChecker(robot, Scene(())) as checker:
+        q = robot.sample(64, np.random.default_rng(0))
+        free = q[checker.is_valid(q)]
+        checker.depths(free[:2])
+        if len(free) >= 2:
+            plan(robot, checker.scene, free[0], free[1], mode="exact", timeout=600.0, checker=checker)
+    return time.perf_counter() - started
+
+
 class PlanningInputError(ArmfilterError):
     """A start or goal that cannot be planned from or to: wrong size, out of bounds, in collision."""
 
@@ -166,6 +192,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     one; two setups of one query share one). Raises PlanningInputError before planning for a
     bad start or goal, ArmfilterError for options the mode cannot use.
     """
+    load_kernels(robot)
     return _ompl_setup(robot, scene, _prepare(robot, scene, start, goal, mode, search, prefilter, checker), search, clock)
 
 
@@ -433,6 +460,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
             and 0 < timeout < float("inf")):
         raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
     oc.quiet()
+    load_kernels(robot)
     t0 = time.perf_counter()
     checks0 = checker.checks if checker is not None else 0
     problem = _prepare(robot, scene, start, goal, mode, search, prefilter, checker)

@@ -602,3 +602,52 @@ def test_path_length_is_the_sum_of_the_waypoints_distances(panda):
     expected = sum(float(np.sqrt(((b - a) ** 2).sum())) for a, b in zip(path[:-1], path[1:]))
     assert path_length(path) == pytest.approx(expected, rel=1e-12)
     assert path_length(path.tolist()) == path_length(path) and path_length(path[:1]) == 0.0
+
+
+def test_the_first_plan_of_a_process_finds_its_kernels_compiled(tmp_path):
+    """load_kernels (which plan and make_setup run before their clocks start) compiles every
+    kernel a plan uses, with the argument types a real scene gives them: in a new process, after
+    it, planning the demo problem (and a MotionBenchMaker problem where present) compiles nothing
+    more, so numba's compilation never eats into a timeout (on a fresh install the README's
+    plan(timeout=10) used to come back unsolved)."""
+    script = tmp_path / "kernels.py"
+    script.write_text(f"""
+import importlib, pkgutil, sys
+import planners
+import armfilter
+from numba.core.registry import CPUDispatcher
+from armfilter import Robot
+from planners import load_kernels, plan
+from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
+
+def kernels():
+    out = {{}}
+    for package in (armfilter, planners):
+        for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
+            module = importlib.import_module(info.name)
+            for name, value in vars(module).items():
+                if isinstance(value, CPUDispatcher) and value.__module__ == module.__name__:
+                    out[module.__name__ + "." + name] = len(value.signatures)
+    return out
+
+robot = Robot.load("panda")
+assert load_kernels(robot) > 0 and load_kernels(robot) == 0.0
+loaded = kernels()
+assert loaded["armfilter.planning.rrt_connect.connect"] == 1, loaded
+problems = [(DEMO_SCENE, DEMO_START, DEMO_GOAL)]
+mbm = {str(mbm_dir())!r}
+if mbm != "None":
+    from pathlib import Path
+    from armfilter.scenes import read_request, read_scene
+    request = read_request(Path(mbm) / "box" / "request0001.yaml", robot.joint_names)
+    problems.append((read_scene(Path(mbm) / "box" / "scene0001.yaml"), request.start, request.goal))
+for scene, start, goal in problems:
+    assert plan(robot, scene, start, goal, mode="exact", timeout=60).solved
+after = kernels()
+grew = {{k: (loaded.get(k, 0), v) for k, v in after.items() if v > loaded.get(k, 0)}}
+assert not grew, grew
+print("kernels", sum(v > 0 for v in loaded.values()))
+""")
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "kernels" in done.stdout
