@@ -84,6 +84,7 @@ allowed_collision_matrix:
     "text, message",
     [
         ("world: [unclosed", "not valid YAML"),
+        ("? [a, b]\n: 1\n", "not valid YAML"),  # a list as a key
         ("name: x", "missing field world.collision_objects"),
         (SCENE.format(kind="cone", dims="[1]"), r"primitives\[0\].type 'cone'"),
         (SCENE.format(kind="box", dims="[1, 2]"), "needs 3 values for a box"),

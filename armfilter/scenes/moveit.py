@@ -27,9 +27,10 @@ LOADER = getattr(yaml, "CBaseLoader", yaml.BaseLoader)
 """PyYAML's base loader, in C where PyYAML was built with libyaml: every scalar comes back a
 string, and the readers convert and check the fields they use (_number, _flag), so a value of
 the wrong kind is an error naming its field (the safe loader took any string as a true entry of
-the allowed-collision matrix). The same scenes as the safe loader's (tested), read faster:
-MotionBenchMaker box / bookshelf_tall scene 1 1.63 / 2.60 -> 1.42 / 2.21 ms, a request 0.54 ->
-0.43 ms (2-core EPYC; the pure-Python safe loader took 22 ms a scene)."""
+the allowed-collision matrix). The same scenes as the safe loader's (tested), read faster: the
+document composed in C, its nodes made plain here (_plain), MotionBenchMaker box /
+bookshelf_tall scene 1 1.63 / 2.60 -> 1.01 / 1.54 ms, a request 0.54 -> 0.29 ms (2-core EPYC; the
+pure-Python safe loader took 22 ms a scene)."""
 
 _FLAGS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False}
 """YAML 1.1's booleans, by their lower-case spelling."""
@@ -57,10 +58,21 @@ def _items(value) -> list:
     return [] if value is None or (isinstance(value, str) and value in _NULLS) else value
 
 
+def _plain(node):
+    """A composed YAML node as plain Python: strings, lists and dicts (what the base loader's
+    constructor makes, in a third of its time)."""
+    if isinstance(node, yaml.ScalarNode):
+        return node.value
+    if isinstance(node, yaml.SequenceNode):
+        return [_plain(item) for item in node.value]
+    return {_plain(key): _plain(value) for key, value in node.value}
+
+
 def _load_yaml(path: Path) -> dict:
     try:
-        data = yaml.load(path.read_text(), Loader=LOADER)
-    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        node = yaml.compose(path.read_text(), Loader=LOADER)
+        data = None if node is None else _plain(node)
+    except (yaml.YAMLError, UnicodeDecodeError, RecursionError, TypeError) as e:
         raise SceneFormatError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
         raise SceneFormatError(f"{path}: expected a mapping at the top level")
