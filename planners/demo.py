@@ -78,7 +78,8 @@ def run(args) -> int:
           f"{args.seeds} seeds per mode, medians" + ("" if prefilter else "; no model: the exact modes only"))
     print("loading the planner's compiled kernels (the first run after an install compiles them, ~1-2 min) ...",
           flush=True)
-    print(f"kernels ready in {load_kernels(robot):.1f} s (once per process, not in the times below)")
+    print(f"kernels ready in {load_kernels(robot, network=prefilter is not None):.1f} s (once per process, not in the "
+          f"times below)")
     if prefilter:
         prefilter.set_scene(DEMO_SCENE)
         print(f"network warm-up (the scene's voxel grid, once per scene, not in the times below): "

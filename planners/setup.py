@@ -8,6 +8,7 @@ import numpy as np
 
 from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
+from armfilter.exact.motion_bound import pair_stretch, pair_travel
 from armfilter.exact.paths import DENSE_STEP, PathCheck, check_path, path_length
 from armfilter.network import Prefilter
 from armfilter.network.features import require_robot
@@ -58,29 +59,49 @@ box problem 38, seed 1: a waypoint 0.45 um from contact made every mode's repair
 whole 30 s timeout)."""
 
 
-_KERNELS_LOADED = False
-"""Whether this process has run load_kernels (plan and make_setup run it once)."""
+_KERNELS_LOADED = {"exact": False, "network": False}
+"""Which of load_kernels' parts this process has run (plan and make_setup run them once)."""
 
 
-def load_kernels(robot: Robot) -> float:
-    """Compile (or load from numba's cache) the exact mode's kernels: one plan in an empty scene,
-    between two free states of `robot`, and the checker's depth and validity calls the gate's
-    repairs use. plan() and make_setup() run it once per process before their clocks start, so
-    the compilation is neither planning time nor held against a timeout: on a fresh install it
-    took ~70 s, and the README's first plan(timeout=10) came back unsolved after 67 s; with the
-    cache written, loading it made that plan's planning_seconds 0.74 s, not 0.06 (2-core EPYC).
-    Returns the seconds it took (0 after the first call)."""
-    global _KERNELS_LOADED
-    if _KERNELS_LOADED:
-        return 0.0
-    _KERNELS_LOADED = True
+def load_kernels(robot: Robot, network: bool = False) -> float:
+    """Compile (or load from numba's cache) the kernels a plan uses: the exact mode's (one plan
+    in an empty scene, between two free states of `robot`, and the checker's depth and validity
+    calls the gate's repairs use), and with `network` the network modes' (plans of the lazy and
+    prefilter modes there that use the network from the start, with the robot's shipped model:
+    the kernels are the same for any model). plan() and make_setup() run it once per process
+    before their clocks start, so the compilation is neither planning time nor held against a
+    timeout: on a fresh install the exact part took ~70 s, and the README's first
+    plan(timeout=10) came back unsolved after 67 s; a lazy plan that used the network at once came
+    back unsolved after 12 s (1.7 s once compiled). With the cache written, loading it made the
+    README plan's planning_seconds 0.74 s, not 0.06 (2-core EPYC). Returns the seconds it took
+    (0 once both parts asked for have run)."""
+    from armfilter.network.prefilter import shipped_models
+
     started = time.perf_counter()
+    parts = [part for part in ("exact", "network") if (part == "exact" or network) and not _KERNELS_LOADED[part]]
+    if not parts:
+        return 0.0
+    for part in parts:
+        _KERNELS_LOADED[part] = True
     with ExactChecker(robot, Scene(())) as checker:
         q = robot.sample(64, np.random.default_rng(0))
         free = q[checker.is_valid(q)]
-        checker.depths(free[:2])
-        if len(free) >= 2:
+        if "exact" in parts:
+            checker.depths(free[:2])
+            pair_stretch(0.01, 1.0, 1.0, 0.0, 1.0, 0.0)  # called from Python where the gate measures a
+            pair_travel(0.5, 1.0, 1.0, 0.0, 1.0, 0.0)  # close pair with pybullet (an empty scene has none)
+        if len(free) < 2:
+            return time.perf_counter() - started
+        if "exact" in parts:
             plan(robot, checker.scene, free[0], free[1], mode="exact", timeout=600.0, checker=checker)
+        if "network" in parts and robot.name in shipped_models():
+            try:
+                prefilter = Prefilter.load(robot.name, robot=robot)
+            except ArmfilterError:  # a robot of that name whose model does not fit: nothing to load for
+                return time.perf_counter() - started
+            for mode in ("lazy", "prefilter"):
+                plan(robot, checker.scene, free[0], free[1], mode=mode, timeout=600.0, checker=checker,
+                     prefilter=prefilter, search=SearchConfig(network_after=0))
     return time.perf_counter() - started
 
 
@@ -192,7 +213,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     one; two setups of one query share one). Raises PlanningInputError before planning for a
     bad start or goal, ArmfilterError for options the mode cannot use.
     """
-    load_kernels(robot)
+    load_kernels(robot, network=find_mode(mode).network)
     return _ompl_setup(robot, scene, _prepare(robot, scene, start, goal, mode, search, prefilter, checker), search, clock)
 
 
@@ -460,7 +481,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
             and 0 < timeout < float("inf")):
         raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
     oc.quiet()
-    load_kernels(robot)
+    load_kernels(robot, network=find_mode(mode).network)
     t0 = time.perf_counter()
     checks0 = checker.checks if checker is not None else 0
     problem = _prepare(robot, scene, start, goal, mode, search, prefilter, checker)

@@ -608,8 +608,9 @@ def test_the_first_plan_of_a_process_finds_its_kernels_compiled(tmp_path):
     """load_kernels (which plan and make_setup run before their clocks start) compiles every
     kernel a plan uses, with the argument types a real scene gives them: in a new process, after
     it, planning the demo problem (and a MotionBenchMaker problem where present) compiles nothing
-    more, so numba's compilation never eats into a timeout (on a fresh install the README's
-    plan(timeout=10) used to come back unsolved)."""
+    more, and after its network part neither do the lazy and prefilter modes using the network
+    from the start, so numba's compilation never eats into a timeout (on a fresh install the
+    README's plan(timeout=10) used to come back unsolved)."""
     script = tmp_path / "kernels.py"
     script.write_text(f"""
 import importlib, pkgutil, sys
@@ -617,7 +618,7 @@ import planners
 import armfilter
 from numba.core.registry import CPUDispatcher
 from armfilter import Robot
-from planners import load_kernels, plan
+from planners import SearchConfig, load_kernels, plan
 from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 
 def kernels():
@@ -645,6 +646,13 @@ for scene, start, goal in problems:
     assert plan(robot, scene, start, goal, mode="exact", timeout=60).solved
 after = kernels()
 grew = {{k: (loaded.get(k, 0), v) for k, v in after.items() if v > loaded.get(k, 0)}}
+assert not grew, grew
+assert load_kernels(robot, network=True) > 0 and load_kernels(robot, network=True) == 0.0
+loaded = kernels()
+for mode in ("lazy", "prefilter"):
+    assert plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, timeout=60,
+                search=SearchConfig(seed=0, network_after=0)).solved
+grew = {{k: (loaded.get(k, 0), v) for k, v in kernels().items() if v > loaded.get(k, 0)}}
 assert not grew, grew
 print("kernels", sum(v > 0 for v in loaded.values()))
 """)
