@@ -77,31 +77,29 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
     (0 once both parts asked for have run)."""
     from armfilter.network.prefilter import shipped_models
 
-    started = time.perf_counter()
-    parts = [part for part in ("exact", "network") if (part == "exact" or network) and not _KERNELS_LOADED[part]]
-    if not parts:
+    exact, network = not _KERNELS_LOADED["exact"], network and not _KERNELS_LOADED["network"]
+    if not (exact or network):
         return 0.0
-    for part in parts:
-        _KERNELS_LOADED[part] = True
+    started = time.perf_counter()
+    _KERNELS_LOADED["exact"] = True
+    _KERNELS_LOADED["network"] |= network
+    prefilter = None
+    if network and robot.name in shipped_models():
+        try:
+            prefilter = Prefilter.load(robot.name, robot=robot)
+        except ArmfilterError:  # a robot of that name whose model does not fit: no network to load for
+            pass
     with ExactChecker(robot, Scene(())) as checker:
         q = robot.sample(64, np.random.default_rng(0))
         free = q[checker.is_valid(q)]
-        if "exact" in parts:
+        if exact:
             checker.depths(free[:2])
             pair_stretch(0.01, 1.0, 1.0, 0.0, 1.0, 0.0)  # called from Python where the gate measures a
             pair_travel(0.5, 1.0, 1.0, 0.0, 1.0, 0.0)  # close pair with pybullet (an empty scene has none)
-        if len(free) < 2:
-            return time.perf_counter() - started
-        if "exact" in parts:
-            plan(robot, checker.scene, free[0], free[1], mode="exact", timeout=600.0, checker=checker)
-        if "network" in parts and robot.name in shipped_models():
-            try:
-                prefilter = Prefilter.load(robot.name, robot=robot)
-            except ArmfilterError:  # a robot of that name whose model does not fit: nothing to load for
-                return time.perf_counter() - started
-            for mode in ("lazy", "prefilter"):
-                plan(robot, checker.scene, free[0], free[1], mode=mode, timeout=600.0, checker=checker,
-                     prefilter=prefilter, search=SearchConfig(network_after=0))
+        modes = (["exact"] if exact else []) + (["lazy", "prefilter"] if prefilter else [])
+        for mode in modes if len(free) >= 2 else []:
+            plan(robot, checker.scene, free[0], free[1], mode=mode, timeout=600.0, checker=checker,
+                 prefilter=prefilter, search=SearchConfig(network_after=0))
     return time.perf_counter() - started
 
 
@@ -252,9 +250,8 @@ def _ompl_setup(robot: Robot, scene: Scene, problem: _Problem, search: SearchCon
         context.samplers = oc.install_sampler(space, lambda s, n: UniformSampler(s, lower, upper, (seed, n), clock))
     setup.setStartAndGoalStates(oc.new_state(space, start), oc.new_state(space, goal))
     if compiled:
-        certified = check == "compiled-certified"
-        algorithm = CompiledRRTConnect(si, checker, search.range, seed, clock, certified=certified,
-                                       cuts=0 if certified else PROOF_CUTS)
+        algorithm = CompiledRRTConnect(si, checker, search.range, seed, clock, certified=check == "compiled-certified",
+                                       cuts=PROOF_CUTS)  # a certified search has nothing to cut
     else:
         algorithm = oc.planner(search.planner, si)
     if hasattr(algorithm, "setRange"):
@@ -348,9 +345,8 @@ def _compiled_search(problem: _Problem, search: SearchConfig, deadline: float):
     search CompiledRRTConnect runs in make_setup's SimpleSetup, without OMPL's objects (making
     them, ~0.4 ms, and the planner's glue, ~0.3 ms, were a fifth of a median MotionBenchMaker
     plan, 2-core EPYC)."""
-    certified = problem.check == "compiled-certified"
     return search_path(problem.checker, problem.start, problem.goal, problem.lower, problem.upper, search.range,
-                       search.seed, deadline, certified=certified, cuts=0 if certified else PROOF_CUTS)
+                       search.seed, deadline, certified=problem.check == "compiled-certified", cuts=PROOF_CUTS)
 
 
 def _exact_search(robot: Robot, scene: Scene, a, b, search: SearchConfig, checker: ExactChecker,

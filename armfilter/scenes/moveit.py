@@ -90,12 +90,15 @@ def _get(data, keys: list, path: Path, where: str):
 
 
 def _primitive(kind: str, dims, path: Path, where: str) -> tuple[float, ...]:
-    try:
-        if not isinstance(dims, list):
-            raise TypeError
-        dims = [float(d) for d in dims]
-    except (TypeError, ValueError):
-        raise SceneFormatError(f"{path}: {where}.dimensions must be numbers, got {dims!r}") from None
+    values = None
+    if isinstance(dims, list):
+        try:
+            values = [float(d) for d in dims]
+        except (TypeError, ValueError):
+            pass
+    if values is None:
+        raise SceneFormatError(f"{path}: {where}.dimensions must be numbers, got {dims!r}")
+    dims = values
     expected = {"box": 3, "sphere": 1, "cylinder": 2}[kind]
     if len(dims) < expected:
         raise SceneFormatError(f"{path}: {where}.dimensions needs {expected} values for a {kind}, got {dims}")
