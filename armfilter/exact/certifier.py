@@ -16,7 +16,7 @@ import numpy as np
 from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps, state_gaps
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
 from armfilter.exact.motion_bound import corner_growth, growth_terms, local_rates, pair_stretch, pair_travel
-from armfilter.exact.self_tables import table_bound
+from armfilter.exact.self_tables import table_bound, table_clears_motion
 
 VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
 """certify_walk's answers: certified; a penetration or graze at info[0]; measure the close pairs
@@ -37,6 +37,7 @@ class Workspace:
     def __init__(self, n_pairs: int, n_bodies: int, dof: int):
         self.delta, self.abs_delta = np.empty(dof), np.empty(dof)
         self.speed, self.rise, self.corner_rise = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
+        self.settled = np.zeros(n_pairs, dtype=np.bool_)
         self.gaps, self.zeros = np.empty(n_pairs), np.zeros(n_pairs)
         self.rate, self.bound = np.empty(n_pairs), np.empty(n_pairs)
         self.close = np.empty(n_pairs, dtype=np.int64)
@@ -51,7 +52,7 @@ class Workspace:
 
     @property
     def terms(self) -> tuple:
-        return self.delta, self.abs_delta, self.speed, self.rise, self.corner_rise
+        return self.delta, self.abs_delta, self.speed, self.rise, self.corner_rise, self.settled
 
     @property
     def arrays(self) -> tuple:
@@ -79,10 +80,12 @@ def ends_within(a: np.ndarray, b: np.ndarray, lower: np.ndarray, upper: np.ndarr
 
 
 @numba.njit(cache=True)
-def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise, corner_rise) -> float:
+def motion_terms(a, b, motion_bound, tables, delta, abs_delta, speed, rise, corner_rise, settled) -> float:
     """The terms of the straight motion a -> b that every checked state on it uses: delta = b - a,
-    |delta|, per pair the speed W |delta| (metres per unit of t) and the rises B and B'
-    (armfilter.exact.motion_bound). Returns the span, max |delta| (radians)."""
+    |delta|, per pair the speed W |delta| (metres per unit of t), the rises B and B'
+    (armfilter.exact.motion_bound), and whether its self table keeps it apart along the whole
+    motion (settled: armfilter.exact.self_tables.table_clears_motion; no state of the motion
+    bounds it then). Returns the span, max |delta| (radians)."""
     axes, radii, joint_of, starts, moving, weights = motion_bound
     span = 0.0
     for j in range(a.shape[0]):
@@ -97,6 +100,7 @@ def motion_terms(a, b, motion_bound, delta, abs_delta, speed, rise, corner_rise)
         speed[p] = max(v, 1e-12)
         rise[p] = growth[starts[p], moving[p]]
         corner_rise[p] = corner[starts[p], moving[p]]
+        settled[p] = table_clears_motion(p, a, b, tables)
     return span
 
 
@@ -195,8 +199,8 @@ def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses,
     certified by the bounds, and how many pairs (in work's `close`) are left to measure.
 
     A pair at distance >= d is certified for the stretch armfilter.exact.motion_bound.pair_stretch
-    gives. Every pair gets its sphere bound; then, in
-    order of the stretches these give, a pair that may shorten the stretch found so far gets
+    gives. A pair its self table keeps apart along the whole motion (settled) is left out;
+    every other pair gets its sphere bound; then, in order of the stretches these give, a pair that may shorten the stretch found so far gets
     its box bound (or its self table's, where larger) and, if still short, its hull bound
     (computed only as far as it matters). A
     pair whose hull bound is below exact_within does not shorten the stretch here but is
@@ -207,7 +211,7 @@ def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses,
     A pair's stretch is at least its gap over its configuration-independent speed (W |delta|), so
     only the pairs that one leaves short of `need` get the local bounds, and only their bodies'
     rates are computed (on MotionBenchMaker paths ~19 of ~94 pairs, ~4 of 8 bodies)."""
-    delta, _, speed, rise, corner_rise = terms
+    delta, _, speed, rise, corner_rise, settled = terms
     gaps, _, rate, bound, close, rates, pos, rot, centre, corner_rate, corner_rates, order, needed, box_tmp, tmp = work
     axes, radii, joint_of, starts, moving, _ = motion_bound
     frame, cs, rs = poses
@@ -216,7 +220,7 @@ def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses,
     n = 0
     needed[:] = False
     for p in range(gaps.shape[0]):
-        if max(gaps[p], 0.0) / speed[p] < need:
+        if not settled[p] and max(gaps[p], 0.0) / speed[p] < need:
             order[n] = p
             n += 1
             needed[moving[p]] = True

@@ -183,7 +183,7 @@ class ExactChecker:
                               pair_moving_body(pairs), pair_weights(self.robot, pairs, self._radii))
         self._work = work = Workspace(len(queries), n_bodies, self.robot.dof)
         # the compiled calls' arguments, built once per scene (not per state or callback)
-        tables = self._self_tables.for_pairs(pairs)
+        self._tables = tables = self._self_tables.for_pairs(pairs)
         self._bounds = (self.broadphase.geometry, self.hulls.geometry, self.hulls.poses, tables, work.arrays)
         self._reach_args = (self.broadphase.geometry, self._motion_bound, self.hulls.geometry, self.hulls.poses, tables)
         # no pybullet in a compiled search: a pair is taken at its hull bound down to contact (0)
@@ -375,7 +375,7 @@ class ExactChecker:
     def _start_motion(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
         """Motion a -> b's terms (ends validated by `_ends`) into the workspace
         (armfilter.exact.certifier.motion_terms): a and the span."""
-        return a, motion_terms(a, b, self._motion_bound, *self._work.terms)
+        return a, motion_terms(a, b, self._motion_bound, self._tables, *self._work.terms)
 
     def _reach(self, a: np.ndarray, t: float, need: float) -> float:
         """How far (in t) around the state a + t * delta of the started motion it is certified,

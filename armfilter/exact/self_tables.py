@@ -69,6 +69,49 @@ def table_bound(p, q, tables) -> float:
     return values[t, i, k]
 
 
+CLEAR_BY = 1e-9
+"""Metres: a cell clears a motion (table_clears_motion) only with a value above this, so a
+stretch of the motion that rounding in the cell walk might assign to a neighbouring cell
+(~1e-16 rad) is still kept apart by that neighbour's value."""
+
+
+@numba.njit(cache=True)
+def table_clears_motion(p, a, b, tables) -> bool:
+    """Whether broadphase pair p's table proves it apart along the whole straight motion a -> b:
+    every cell that the motion's path through the table's joints (q_j1, q_j2), a straight
+    segment, passes through holds a value above CLEAR_BY (each cell's value bounds the pair's
+    distance anywhere in the cell). False for a pair without a table or a motion leaving the
+    grid. The cells are walked in order along the segment (Amanatides and Woo, 1987); where it
+    passes through a cell corner, one side cell is checked before the diagonal one (the other
+    touches the segment at that corner only, which both checked cells hold)."""
+    pair_table, joints, lo, inv_width, n, values = tables
+    t = pair_table[p]
+    if t < 0:
+        return False
+    x0, x1 = (a[joints[t, 0]] - lo[t, 0]) * inv_width[t, 0], (b[joints[t, 0]] - lo[t, 0]) * inv_width[t, 0]
+    y0, y1 = 0.0, 0.0
+    if n[t, 1] > 1:
+        y0, y1 = (a[joints[t, 1]] - lo[t, 1]) * inv_width[t, 1], (b[joints[t, 1]] - lo[t, 1]) * inv_width[t, 1]
+    i, k, i_end, k_end = int(np.floor(x0)), int(np.floor(y0)), int(np.floor(x1)), int(np.floor(y1))
+    for c, m in ((i, n[t, 0]), (k, n[t, 1]), (i_end, n[t, 0]), (k_end, n[t, 1])):
+        if c < 0 or c >= m:
+            return False
+    di, dk = (1 if i_end > i else -1), (1 if k_end > k else -1)
+    # the segment's parameter at its next crossing of a cell border in x and in y
+    tx = ((i + (di > 0)) - x0) / (x1 - x0) if i != i_end else np.inf
+    ty = ((k + (dk > 0)) - y0) / (y1 - y0) if k != k_end else np.inf
+    sx, sy = (abs(1.0 / (x1 - x0)) if i != i_end else 0.0), (abs(1.0 / (y1 - y0)) if k != k_end else 0.0)
+    while True:
+        if not values[t, i, k] > CLEAR_BY:
+            return False
+        if i == i_end and k == k_end:
+            return True
+        if k == k_end or (i != i_end and tx <= ty):  # through a corner: a side cell, then the diagonal one
+            i, tx = i + di, tx + sx
+        else:
+            k, ty = k + dk, ty + sy
+
+
 class SelfTables:
     """The tables of one robot: pairs[(a, b)] -> table index, for bodies a < b; `for_pairs`
     maps a scene's broadphase pairs to them. Built once per robot, joint range and candidate

@@ -164,7 +164,7 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
 def _proven(a, b, certify):
     """(whether the bounds prove every state of the motion a -> b free, the states it took)."""
     resolution, exact_within, boxes, motion_bound, hulls, poses, tables, terms, work, queue, cursor, info = certify
-    span = motion_terms(a, b, motion_bound, *terms)
+    span = motion_terms(a, b, motion_bound, tables, *terms)
     start_walk(queue, cursor)
     status = certify_walk(a, span, resolution, exact_within, NO_RESUME, boxes, motion_bound, hulls, poses, tables,
                           terms, work, queue, cursor, info)
