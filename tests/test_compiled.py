@@ -10,7 +10,7 @@ from armfilter.exact import ExactChecker, certifier
 from armfilter.exact.paths import densify
 from armfilter.planning import ConnectSearch
 from armfilter.planning.rrt_connect import motion_certified, motion_free, state_free, state_scratch
-from armfilter.scenes import Scene, read_request, read_scene
+from armfilter.scenes import Obstacle, Scene, read_request, read_scene
 from planners import MODES, ExactValidityChecker, make_setup, plan
 from planners import ompl_compat as oc
 from planners.compiled import ITERATIONS_PER_CALL, PROOF_CUTS, CompiledRRTConnect, longest_valid_segment
@@ -29,8 +29,16 @@ def family_problem(robot, family, number):
     return read_scene(MBM / family / f"scene{number:04d}.yaml"), request.start, request.goal
 
 
+def mixed_scene() -> Scene:
+    """A box, a tilted cylinder and a ball where the arms reach them."""
+    tilted = tuple(np.array([0.2, 0.3, 0.1, 0.927]) / np.linalg.norm([0.2, 0.3, 0.1, 0.927]))
+    return Scene((Obstacle("box", (0.5, 0.12, 0.6), (0.45, 0.0, 0.45), name="box"),
+                  Obstacle("cylinder", (0.1, 0.6), (-0.1, 0.45, 0.5), tilted, name="cylinder"),
+                  Obstacle("sphere", (0.15,), (0.0, -0.45, 0.6), name="ball")), name="mixed")
+
+
 def scenes(robot):
-    out = [Scene.random(3)]
+    out = [Scene.random(3), mixed_scene()]
     if MBM is not None:
         out.append(read_scene(MBM / "bookshelf_small" / "scene0002.yaml"))
     return out
@@ -53,7 +61,7 @@ def test_a_state_the_search_accepts_is_free_for_pybullet(any_robot):
         free = np.array([state_free(x, checker.state_bounds, hint, tmp) for x in many])
         assert not (free & ~valid).any() and free.sum() >= 0.98 * valid.sum()
         touching = np.array([certifier.touching(x, *checker.state_bounds) == 0 for x in many])
-        assert np.array_equal(free, touching), "pair by pair, with the hint: touching's answers"
+        assert np.array_equal(free, touching), "pair by pair, with the hint and inner spheres: touching's answers"
 
 
 def test_motion_checks_agree_with_ompls_discrete_validator(panda):

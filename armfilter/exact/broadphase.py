@@ -9,7 +9,9 @@ distance for spheres. Cheaper still, and tried first: each box's bounding sphere
 body's sphere, or against an obstacle's or the base's box (point-to-box distance less the
 radius). `SHAPE_MARGIN` is subtracted so the bound also holds for the distances pybullet reports
 (its convex shapes carry a small collision margin). A pair whose bound is positive cannot
-collide; only the others need pybullet.
+collide; only the others need pybullet. The geometry also carries each body's inner spheres
+(armfilter.exact.inner), which the search's state check uses the other way round, to prove a
+body-obstacle pair in collision.
 
 Pairs: every (body, obstacle), every body near the robot's base (as one box), and every pair of
 bodies with links that may collide (not allowed by the robot or the scene).
@@ -20,6 +22,8 @@ import math
 
 import numba
 import numpy as np
+
+from armfilter.exact.inner import BOX_SHAPE, CYLINDER_SHAPE, SPHERE_SHAPE, inner_spheres
 
 SHAPE_MARGIN = 0.005
 """Metres subtracted from every box bound: more than pybullet's collision margins (0.001 m
@@ -135,7 +139,7 @@ def sphere_gaps(geometry, centre, out):
 def box_gap(k, geometry, rot, centre, rel, absr, t):
     """Pair k's box bound (box-box or sphere-box) with the bodies placed; rel, absr (3, 3) and
     t (3,) are scratch."""
-    _, _, _, _, half, _, kinds, first, second, ob_c, ob_r, ob_h, _, base_c, base_r, base_h, _, margin = geometry
+    _, _, _, _, half, _, kinds, first, second, ob_c, ob_r, ob_h, _, base_c, base_r, base_h, _, margin, _, _ = geometry
     b, m, kind = first[k], second[k], kinds[k]
     if kind == OBSTACLE:
         return _box_gap(centre[b], rot[b], half[b], ob_c[m], ob_r[m], ob_h[m], rel, absr, t) - margin
@@ -195,16 +199,20 @@ class Broadphase:
         self.ob_radius = np.array([o.size[0] if o.kind == "sphere" else np.linalg.norm(h)
                                    for o, h in zip(obstacles, self.ob_h)], dtype=np.float64)
         self.base_radius = float(np.linalg.norm(self.base_h))
+        self.inner = inner_spheres(robot)
+        shapes = {"box": BOX_SHAPE, "cylinder": CYLINDER_SHAPE, "sphere": SPHERE_SHAPE}
+        self.ob_shape = np.array([shapes[o.kind] for o in obstacles], dtype=np.int64)
         self._zero = np.zeros(len(pairs))
         self._pos, self._rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
         self._centre = np.empty((n_bodies, 3))
 
     @property
     def geometry(self) -> tuple:
-        """The robot's kinematics, boxes and the pairs, as the compiled functions take them."""
+        """The robot's kinematics, boxes and the pairs, then the bodies' inner spheres and the
+        obstacles' shapes (armfilter.exact.inner), as the compiled functions take them."""
         return (self.offsets, self.terms, self.tool, self.ref, self.half, self.radius, self.kinds, self.first,
                 self.second, self.ob_c, self.ob_r, self.ob_h, self.ob_radius, self.base_c, self.base_r, self.base_h,
-                self.base_radius, SHAPE_MARGIN)
+                self.base_radius, SHAPE_MARGIN, self.inner, self.ob_shape)
 
     def gaps(self, q: np.ndarray, out: np.ndarray, enough: np.ndarray | None = None) -> np.ndarray:
         """(P,) lower bounds (metres) on each pair's distance at one state q (dof,) float64,

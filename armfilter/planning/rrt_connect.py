@@ -31,9 +31,10 @@ import math
 import numba
 import numpy as np
 
-from armfilter.exact.broadphase import box_gap, place_bodies, sphere_gaps
+from armfilter.exact.broadphase import OBSTACLE, SPHERE, box_gap, place_bodies, sphere_gaps
 from armfilter.exact.certifier import NO_RESUME, VALID, certify_walk, motion_terms, start_walk
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
+from armfilter.exact.inner import CYLINDER_SHAPE, SPHERE_SHAPE
 from armfilter.exact.self_tables import table_bound
 
 INLINE = "always"
@@ -95,7 +96,9 @@ def state_free(q, bounds, hint, tmp) -> bool:
     """Whether the bounds alone prove state q free (bounds: ExactChecker.state_bounds): the
     answer of armfilter.exact.certifier.touching(...) == 0, pair by pair, each pair's bounds
     cheapest first (bounding spheres, boxes, self table, hulls), ending at the first pair they
-    do not clear. hint[0], the pair that ended the last such check, is tried first: consecutive
+    do not clear. Before GJK on a body-obstacle pair, the body's inner spheres
+    (armfilter.exact.inner): one that meets the obstacle proves the pair colliding, as the hull
+    bound would. hint[0], the pair that ended the last such check, is tried first: consecutive
     states of a motion, and of a search, mostly collide on the same pair. tmp: state_scratch()."""
     boxes, hulls, poses, tables, work = bounds
     gaps, _, _, _, _, _, pos, rot, centre, _, _, _, _, _, _ = work
@@ -103,6 +106,8 @@ def state_free(q, bounds, hint, tmp) -> bool:
     place_bodies(q, boxes, pos, rot, centre)
     sphere_gaps(boxes, centre, gaps)
     rel, absr, t, hull_tmp = tmp
+    kinds, bodies, others, ob_c, ob_r, ob_h, spheres, shapes = (boxes[6], boxes[7], boxes[8], boxes[9], boxes[10],
+                                                                boxes[11], boxes[18], boxes[19])
     placed = False
     n = gaps.shape[0]
     first = hint[0] if hint[0] < n else 0
@@ -112,6 +117,31 @@ def state_free(q, bounds, hint, tmp) -> bool:
             continue
         if box_gap(p, boxes, rot, centre, rel, absr, t) > 0.0 or table_bound(p, q, tables) > 0.0:
             continue
+        hit = False  # an inner sphere of the body inside the obstacle (armfilter.exact.inner): colliding
+        if kinds[p] == OBSTACLE or kinds[p] == SPHERE:
+            b, m = bodies[p], others[p]
+            for s in range(spheres.shape[1]):
+                cx, cy, cz, radius = spheres[b, s, 0], spheres[b, s, 1], spheres[b, s, 2], spheres[b, s, 3]
+                if radius == 0.0:
+                    break
+                x = pos[b, 0] + rot[b, 0, 0] * cx + rot[b, 0, 1] * cy + rot[b, 0, 2] * cz - ob_c[m, 0]
+                y = pos[b, 1] + rot[b, 1, 0] * cx + rot[b, 1, 1] * cy + rot[b, 1, 2] * cz - ob_c[m, 1]
+                z = pos[b, 2] + rot[b, 2, 0] * cx + rot[b, 2, 1] * cy + rot[b, 2, 2] * cz - ob_c[m, 2]
+                u = abs(ob_r[m, 0, 0] * x + ob_r[m, 1, 0] * y + ob_r[m, 2, 0] * z)
+                v = abs(ob_r[m, 0, 1] * x + ob_r[m, 1, 1] * y + ob_r[m, 2, 1] * z)
+                w = abs(ob_r[m, 0, 2] * x + ob_r[m, 1, 2] * y + ob_r[m, 2, 2] * z)
+                if shapes[m] == SPHERE_SHAPE:
+                    outside = max(math.sqrt(x * x + y * y + z * z) - ob_h[m, 0], 0.0) ** 2
+                elif shapes[m] == CYLINDER_SHAPE:
+                    outside = max(math.sqrt(u * u + v * v) - ob_h[m, 0], 0.0) ** 2 + max(w - ob_h[m, 2], 0.0) ** 2
+                else:
+                    outside = max(u - ob_h[m, 0], 0.0) ** 2 + max(v - ob_h[m, 1], 0.0) ** 2 + max(w - ob_h[m, 2], 0.0) ** 2
+                if outside < radius * radius:
+                    hit = True
+                    break
+        if hit:
+            hint[0] = p
+            return False
         if not placed:
             place_shapes(frame, pos, rot, cs, rs)
             placed = True
