@@ -160,27 +160,33 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
     counters: the MOTIONS and STATES entries count the work; hint, tmp: state_free's; q (dof,)
     is scratch."""
     counters[MOTIONS] += 1
-    counters[STATES] += 1
-    if not state_free(b, bounds, hint, tmp):
-        return False
     dist = 0.0
     for j in range(a.shape[0]):
         dist += (b[j] - a[j]) ** 2
     n = int(math.ceil(math.sqrt(dist) / segment))
-    if n < 2:
-        return True
-    lo, hi = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-    lo[0], hi[0] = 1, n - 1
+    # the stretches still to check, as index ranges [lo, hi] of the states a + i / n (b - a); the
+    # first is the end alone, b itself. One call site of the inlined state check: a second
+    # doubled its code in the search, which runs after the caches went cold in a benchmark
+    lo, hi = np.empty(max(n, 1), dtype=np.int64), np.empty(max(n, 1), dtype=np.int64)
+    lo[0], hi[0] = n, n
     head, tail = 0, 1
     while head < tail:
         first, last = lo[head], hi[head]
         head += 1
         mid = (first + last) // 2
-        for j in range(a.shape[0]):
-            q[j] = a[j] + (b[j] - a[j]) * (mid / n)
+        x = b
+        if mid != n:
+            for j in range(a.shape[0]):
+                q[j] = a[j] + (b[j] - a[j]) * (mid / n)
+            x = q
         counters[STATES] += 1
-        if not state_free(q, bounds, hint, tmp):
+        if not state_free(x, bounds, hint, tmp):
             return False
+        if mid == n:  # then the interior, if any
+            if n >= 2:
+                lo[tail], hi[tail] = 1, n - 1
+                tail += 1
+            continue
         if first < mid:
             lo[tail], hi[tail] = first, mid - 1
             tail += 1
