@@ -100,7 +100,7 @@ def motion_terms(a, b, motion_bound, tables, delta, abs_delta, speed, rise, corn
         speed[p] = max(v, 1e-12)
         rise[p] = growth[starts[p], moving[p]]
         corner_rise[p] = corner[starts[p], moving[p]]
-        settled[p] = table_clears_motion(p, a, b, tables)
+        settled[p] = tables[0][p] >= 0 and table_clears_motion(p, a, b, tables)  # a call only for tabled pairs
     return span
 
 
