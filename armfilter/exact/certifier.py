@@ -200,9 +200,9 @@ def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses,
 
     A pair at distance >= d is certified for the stretch armfilter.exact.motion_bound.pair_stretch
     gives. A pair its self table keeps apart along the whole motion (settled) is left out;
-    every other pair gets its sphere bound; then, in order of the stretches these give, a pair that may shorten the stretch found so far gets
-    its box bound (or its self table's, where larger) and, if still short, its hull bound
-    (computed only as far as it matters). A
+    every other pair gets its sphere bound; then, in order of the stretches these give, a pair
+    that may shorten the stretch found so far gets its box bound (or its self table's, where
+    larger) and, if still short, its hull bound (computed only as far as it matters). A
     pair whose hull bound is below exact_within does not shorten the stretch here but is
     listed in `close`, for the caller to measure. work's `bound` keeps, for each pair left short,
     the stretch its sphere or box bound gives, and `rate`, `corner_rate` its A and A', for that

@@ -165,8 +165,8 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
         dist += (b[j] - a[j]) ** 2
     n = int(math.ceil(math.sqrt(dist) / segment))
     # the stretches still to check, as index ranges [lo, hi] of the states a + i / n (b - a); the
-    # first is the end alone, b itself. One call site of the inlined state check: a second
-    # doubled its code in the search, which runs after the caches went cold in a benchmark
+    # first is the end alone, b itself. One call site of the inlined state check, not two: plans
+    # right after a plain OMPL plan (cold caches) median 2.02 -> 1.74-1.80 ms, MBM 1-25 x 2
     lo, hi = np.empty(max(n, 1), dtype=np.int64), np.empty(max(n, 1), dtype=np.int64)
     lo[0], hi[0] = n, n
     head, tail = 0, 1
