@@ -3,11 +3,11 @@
 A sphere wholly inside one of a body's convex hulls that meets an obstacle means the hull meets
 it too, so the pair collides for the hull bound (armfilter.exact.hulls: its lower bound is then
 at most 0) and for pybullet, whose shapes hold the hulls. The search's state check
-(armfilter.planning.rrt_connect.state_free) tries them before GJK on a body-obstacle pair its
+(armfilter.planning.rrt_connect.motion_free) tries them before GJK on a body-obstacle pair its
 boxes cannot clear: GJK on intersecting hulls is its dearest step (~2.1 us a call, against ~0.2
 us for a pair it clears, in MotionBenchMaker searches, 2-core EPYC), and in a prototype the
 spheres found ~80% of those pairs colliding. They decide nothing else (a pair they miss goes on to GJK), so the
-check's answers are the hull bounds'. The test itself is written out in state_free's loop over
+check's answers are the hull bounds'. The test itself is written out in motion_free's loop over
 pairs: an inlined helper taking the arrays costs their reference counts per call (with one, the
 state check took twice as long).
 """

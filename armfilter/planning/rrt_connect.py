@@ -36,11 +36,12 @@ from armfilter.exact.certifier import NO_RESUME, VALID, certify_walk, motion_ter
 from armfilter.exact.hulls import pair_bound, place_shapes, scratch
 from armfilter.exact.inner import CYLINDER_SHAPE, SPHERE_SHAPE
 from armfilter.exact.self_tables import table_bound
+from armfilter.util.borrowed import borrowed
 
 INLINE = "always"
-"""state_free and motion_free are inlined into their callers at numba's level: a compiled call
-that passes the bounds' tuples (some 50 arrays) cost ~1.3 us per state, a third of the check
-(measured on the 86,296 states of a long MotionBenchMaker search, 2-core EPYC)."""
+"""motion_free is inlined into its caller at numba's level: a compiled call that passes the
+bounds' tuples (some 50 arrays) cost ~1.3 us per state, a third of the check (measured on the
+86,296 states of a long MotionBenchMaker search, 2-core EPYC)."""
 
 TRAPPED, ADVANCED, REACHED = 0, 1, 2
 """What one extension of a tree did (OMPL's RRTConnect::GrowState)."""
@@ -87,69 +88,8 @@ def seed_state(seed) -> int:
 
 @numba.njit(cache=True)
 def state_scratch():
-    """state_free's scratch space, made once per compiled call, not per state."""
+    """motion_free's scratch space for the state check, made once per search, not per state."""
     return np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch()
-
-
-@numba.njit(cache=True, inline=INLINE)
-def state_free(q, bounds, hint, tmp) -> bool:
-    """Whether the bounds alone prove state q free (bounds: ExactChecker.state_bounds): the
-    answer of armfilter.exact.certifier.touching(...) == 0, pair by pair, each pair's bounds
-    cheapest first (bounding spheres, boxes, self table, hulls), ending at the first pair they
-    do not clear. Before GJK on a body-obstacle pair, the body's inner spheres
-    (armfilter.exact.inner): one that meets the obstacle proves the pair colliding, as the hull
-    bound would. hint[0], the pair that ended the last such check, is tried first: consecutive
-    states of a motion, and of a search, mostly collide on the same pair. tmp: state_scratch()."""
-    boxes, hulls, poses, tables, work = bounds
-    gaps, _, _, _, _, _, pos, rot, centre, _, _, _, _, _, _ = work
-    frame, cs, rs = poses
-    place_bodies(q, boxes, pos, rot, centre)
-    sphere_gaps(boxes, centre, gaps)
-    rel, absr, t, hull_tmp = tmp
-    kinds, bodies, others, ob_c, ob_r, ob_h, spheres, shapes = (boxes[6], boxes[7], boxes[8], boxes[9], boxes[10],
-                                                                boxes[11], boxes[18], boxes[19])
-    placed = False
-    n = gaps.shape[0]
-    first = hint[0] if hint[0] < n else 0
-    for k in range(-1, n):
-        p = first if k < 0 else k
-        if (k >= 0 and p == first) or gaps[p] > 0.0:
-            continue
-        if box_gap(p, boxes, rot, centre, rel, absr, t) > 0.0 or table_bound(p, q, tables) > 0.0:
-            continue
-        hit = False  # an inner sphere of the body inside the obstacle (armfilter.exact.inner): colliding
-        if kinds[p] == OBSTACLE or kinds[p] == SPHERE:
-            b, m = bodies[p], others[p]
-            for s in range(spheres.shape[1]):
-                cx, cy, cz, radius = spheres[b, s, 0], spheres[b, s, 1], spheres[b, s, 2], spheres[b, s, 3]
-                if radius == 0.0:
-                    break
-                x = pos[b, 0] + rot[b, 0, 0] * cx + rot[b, 0, 1] * cy + rot[b, 0, 2] * cz - ob_c[m, 0]
-                y = pos[b, 1] + rot[b, 1, 0] * cx + rot[b, 1, 1] * cy + rot[b, 1, 2] * cz - ob_c[m, 1]
-                z = pos[b, 2] + rot[b, 2, 0] * cx + rot[b, 2, 1] * cy + rot[b, 2, 2] * cz - ob_c[m, 2]
-                u = abs(ob_r[m, 0, 0] * x + ob_r[m, 1, 0] * y + ob_r[m, 2, 0] * z)
-                v = abs(ob_r[m, 0, 1] * x + ob_r[m, 1, 1] * y + ob_r[m, 2, 1] * z)
-                w = abs(ob_r[m, 0, 2] * x + ob_r[m, 1, 2] * y + ob_r[m, 2, 2] * z)
-                if shapes[m] == SPHERE_SHAPE:
-                    outside = max(math.sqrt(x * x + y * y + z * z) - ob_h[m, 0], 0.0) ** 2
-                elif shapes[m] == CYLINDER_SHAPE:
-                    outside = max(math.sqrt(u * u + v * v) - ob_h[m, 0], 0.0) ** 2 + max(w - ob_h[m, 2], 0.0) ** 2
-                else:
-                    outside = max(u - ob_h[m, 0], 0.0) ** 2 + max(v - ob_h[m, 1], 0.0) ** 2 + max(w - ob_h[m, 2], 0.0) ** 2
-                if outside < radius * radius:
-                    hit = True
-                    break
-        if hit:
-            hint[0] = p
-            return False
-        if not placed:
-            place_shapes(frame, pos, rot, cs, rs)
-            placed = True
-        if pair_bound(p, 0.0, 0.0, hulls, cs, rs, hull_tmp) > 0.0:
-            continue
-        hint[0] = p
-        return False
-    return True
 
 
 @numba.njit(cache=True, inline=INLINE)
@@ -157,16 +97,36 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
     """Whether the motion a -> b is free at the states OMPL's DiscreteMotionValidator checks: the
     end b, then the interior a + i / n (b - a), i = 1..n-1, n = ceil(|b - a| / segment), in its
     order (midpoints of ever smaller intervals, breadth first); the start is taken as valid.
-    counters: the MOTIONS and STATES entries count the work; hint, tmp: state_free's; q (dof,)
-    is scratch."""
+    counters: the MOTIONS and STATES entries count the work; tmp: state_scratch(); q (dof,) is
+    scratch.
+
+    A state is free when the bounds alone prove it (bounds: ExactChecker.state_bounds): the
+    answer of armfilter.exact.certifier.touching(...) == 0, pair by pair, each pair's bounds
+    cheapest first (bounding spheres, boxes, self table, hulls), ending at the first pair they
+    do not clear. Before GJK on a body-obstacle pair, the body's inner spheres
+    (armfilter.exact.inner): one that meets the obstacle proves the pair colliding, as the hull
+    bound would. hint[0], the pair that ended the last such check, is tried first: consecutive
+    states of a motion, and of a search, mostly collide on the same pair.
+
+    The state check is written out in the loop over the motion's states, its arrays unpacked
+    once per motion: as an inlined function of its own it took the bounds' ~60 arrays as an
+    argument per state, which numba copies and reference-counts each time (the discrete search
+    of MBM 1-25 x 2, the same 191,043 states: 3.28 -> 2.84 us a state, 2-core EPYC)."""
+    boxes, hulls, poses, tables, work = bounds
+    gaps, _, _, _, _, _, pos, rot, centre, _, _, _, _, _, _ = work
+    frame, cs, rs = poses
+    rel, absr, box_t, hull_tmp = tmp
+    kinds, bodies, others, ob_c, ob_r, ob_h, spheres, shapes = (boxes[6], boxes[7], boxes[8], boxes[9], boxes[10],
+                                                                boxes[11], boxes[18], boxes[19])
+    n_pairs = gaps.shape[0]
     counters[MOTIONS] += 1
     dist = 0.0
     for j in range(a.shape[0]):
         dist += (b[j] - a[j]) ** 2
     n = int(math.ceil(math.sqrt(dist) / segment))
     # the stretches still to check, as index ranges [lo, hi] of the states a + i / n (b - a); the
-    # first is the end alone, b itself. One call site of the inlined state check, not two: plans
-    # right after a plain OMPL plan (cold caches) median 2.02 -> 1.74-1.80 ms, MBM 1-25 x 2
+    # first is the end alone, b itself. One call site of the state check, not two: plans right
+    # after a plain OMPL plan (cold caches) median 2.02 -> 1.74-1.80 ms, MBM 1-25 x 2
     lo, hi = np.empty(max(n, 1), dtype=np.int64), np.empty(max(n, 1), dtype=np.int64)
     lo[0], hi[0] = n, n
     head, tail = 0, 1
@@ -180,7 +140,48 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
                 q[j] = a[j] + (b[j] - a[j]) * (mid / n)
             x = q
         counters[STATES] += 1
-        if not state_free(x, bounds, hint, tmp):
+        place_bodies(x, boxes, pos, rot, centre)
+        sphere_gaps(boxes, centre, gaps)
+        placed = False
+        hinted = hint[0] if hint[0] < n_pairs else 0
+        for k in range(-1, n_pairs):
+            p = hinted if k < 0 else k
+            if (k >= 0 and p == hinted) or gaps[p] > 0.0:
+                continue
+            if box_gap(p, boxes, rot, centre, rel, absr, box_t) > 0.0 or table_bound(p, x, tables) > 0.0:
+                continue
+            hit = False  # an inner sphere of the body inside the obstacle (armfilter.exact.inner): colliding
+            if kinds[p] == OBSTACLE or kinds[p] == SPHERE:
+                body, m = bodies[p], others[p]
+                for s in range(spheres.shape[1]):
+                    cx, cy, cz, radius = spheres[body, s, 0], spheres[body, s, 1], spheres[body, s, 2], spheres[body, s, 3]
+                    if radius == 0.0:
+                        break
+                    dx = pos[body, 0] + rot[body, 0, 0] * cx + rot[body, 0, 1] * cy + rot[body, 0, 2] * cz - ob_c[m, 0]
+                    dy = pos[body, 1] + rot[body, 1, 0] * cx + rot[body, 1, 1] * cy + rot[body, 1, 2] * cz - ob_c[m, 1]
+                    dz = pos[body, 2] + rot[body, 2, 0] * cx + rot[body, 2, 1] * cy + rot[body, 2, 2] * cz - ob_c[m, 2]
+                    u = abs(ob_r[m, 0, 0] * dx + ob_r[m, 1, 0] * dy + ob_r[m, 2, 0] * dz)
+                    v = abs(ob_r[m, 0, 1] * dx + ob_r[m, 1, 1] * dy + ob_r[m, 2, 1] * dz)
+                    w = abs(ob_r[m, 0, 2] * dx + ob_r[m, 1, 2] * dy + ob_r[m, 2, 2] * dz)
+                    if shapes[m] == SPHERE_SHAPE:
+                        outside = max(math.sqrt(dx * dx + dy * dy + dz * dz) - ob_h[m, 0], 0.0) ** 2
+                    elif shapes[m] == CYLINDER_SHAPE:
+                        outside = max(math.sqrt(u * u + v * v) - ob_h[m, 0], 0.0) ** 2 + max(w - ob_h[m, 2], 0.0) ** 2
+                    else:
+                        outside = (max(u - ob_h[m, 0], 0.0) ** 2 + max(v - ob_h[m, 1], 0.0) ** 2
+                                   + max(w - ob_h[m, 2], 0.0) ** 2)
+                    if outside < radius * radius:
+                        hit = True
+                        break
+            if hit:
+                hint[0] = p
+                return False
+            if not placed:
+                place_shapes(frame, pos, rot, cs, rs)
+                placed = True
+            if pair_bound(p, 0.0, 0.0, hulls, cs, rs, hull_tmp) > 0.0:
+                continue
+            hint[0] = p
             return False
         if mid == n:  # then the interior, if any
             if n >= 2:
@@ -194,6 +195,13 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
             lo[tail], hi[tail] = mid + 1, last
             tail += 1
     return True
+
+
+@numba.njit(cache=True)
+def state_free(q, bounds, hint, tmp) -> bool:
+    """Whether the bounds alone prove state q free: motion_free's state check, on the one state
+    a motion of length zero (q -> q) checks (for callers that check states one at a time)."""
+    return motion_free(q, q, 1.0, np.zeros(5, dtype=np.int64), bounds, hint, tmp, np.empty(q.shape[0]))
 
 
 @numba.njit(cache=True)
@@ -303,7 +311,7 @@ def _prove_link(nodes, parent, size, link, proven, cut, counters, certify) -> bo
 
 @numba.njit(cache=True)
 def connect(nodes, columns, parent, size, counters, rng, link, lower, upper, max_distance, segment, room, iterations,
-            hint, certify, certified, cuts, proven, cut) -> int:
+            hint, certify, certified, cuts, proven, cut, scratch) -> int:
     """Up to `iterations` of RRT-Connect on the trees (nodes[t, :size[t]], parent[t]; t = 0 the
     start tree, 1 the goal tree; columns: the nodes joint by joint, (2, dof, capacity)): sample,
     extend one tree towards the sample, then the other towards the new node for as long as it
@@ -311,11 +319,17 @@ def connect(nodes, columns, parent, size, counters, rng, link, lower, upper, max
     are part of certify: ExactChecker.state_bounds' arrays, so they are not passed twice) or, if
     certified, continuously (motion_certified, with certify). SOLVED: link[0], link[1] are the
     nodes where the trees met (the same state); FULL: fewer than `room` free slots are left in a
-    tree (an iteration adds at most that many nodes)."""
+    tree (an iteration adds at most that many nodes). scratch: (target, q, dist, tmp) of sizes
+    dof, dof, capacity and state_scratch()'s. Every array comes from the caller and is used
+    borrowed (armfilter.util.borrowed: not reference counted below; with the state check written
+    out in motion_free, MBM 1-25 x 2 plans median ~1.40 -> ~1.38 ms, mean 3.80 -> 3.72 ms, 2-core
+    EPYC, alternated)."""
+    nodes, columns, parent, size, counters, rng, link, lower, upper, hint, certify, proven, cut, scratch = borrowed(
+        (nodes, columns, parent, size, counters, rng, link, lower, upper, hint, certify, proven, cut, scratch))
     _, _, boxes, _, hulls, poses, tables, _, work, _, _, _ = certify
     bounds = (boxes, hulls, poses, tables, work)
     dof = lower.shape[0]
-    target, q, tmp, dist = np.empty(dof), np.empty(dof), state_scratch(), np.empty(nodes.shape[1])
+    target, q, dist, tmp = scratch
     for _ in range(iterations):
         if max(size[0], size[1]) + room > nodes.shape[1]:
             return FULL
@@ -363,6 +377,24 @@ def _path(nodes, parent, link) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True)
+def _trees(start, goal, capacity):
+    """ConnectSearch's arrays for two trees of `capacity` nodes rooted at start and goal: nodes,
+    their columns (only the nodes' entries are ever read), parent, proven, cut, size, counters,
+    link, hint and connect's scratch (made in one compiled call: ~20 numpy calls from Python took
+    ~20 us, ~50 right after another scene's plans, of a ~1.6 ms median plan, 2-core EPYC)."""
+    dof = start.shape[0]
+    nodes = np.empty((2, capacity, dof))
+    columns = np.empty((2, dof, capacity))
+    for j in range(dof):
+        nodes[0, 0, j], nodes[1, 0, j] = start[j], goal[j]
+        columns[0, j, 0], columns[1, j, 0] = start[j], goal[j]
+    return (nodes, columns, np.full((2, capacity), -1, dtype=np.int64), np.zeros((2, capacity), dtype=np.bool_),
+            np.zeros((2, capacity), dtype=np.bool_), np.ones(2, dtype=np.int64), np.zeros(5, dtype=np.int64),
+            np.full(2, -1, dtype=np.int64), np.zeros(1, dtype=np.int64),
+            (np.empty(dof), np.empty(dof), np.empty(capacity), state_scratch()))
+
+
 class ConnectSearch:
     """One RRT-Connect search from start to goal in the box [lower, upper], resumable.
 
@@ -380,21 +412,12 @@ class ConnectSearch:
                  capacity: int = 1024, certified: bool = False, cuts: int = 0):
         self.certified, self.cuts = bool(certified), 0 if certified else int(cuts)
         self.lower, self.upper = (np.ascontiguousarray(v, dtype=np.float64) for v in (lower, upper))
-        dof = len(self.lower)
         self.max_distance, self.segment = float(max_distance), float(segment)
-        self.room = int(math.ceil(float(np.linalg.norm(self.upper - self.lower)) / self.max_distance)) + 2
-        capacity = max(capacity, 2 * self.room)
-        self.nodes = np.empty((2, capacity, dof))
-        self.nodes[0, 0], self.nodes[1, 0] = start, goal
-        self.columns = np.empty((2, dof, capacity))  # only the nodes' entries are ever read
-        self.columns[:, :, 0] = self.nodes[:, 0]
-        self.parent = np.full((2, capacity), -1, dtype=np.int64)
-        self.proven, self.cut = np.zeros((2, capacity), dtype=np.bool_), np.zeros((2, capacity), dtype=np.bool_)
-        self.size = np.ones(2, dtype=np.int64)
-        self.counters = np.zeros(5, dtype=np.int64)
+        self.room = int(math.ceil(math.dist(self.lower, self.upper) / self.max_distance)) + 2
+        (self.nodes, self.columns, self.parent, self.proven, self.cut, self.size, self.counters, self.link,
+         self.hint, self.scratch) = _trees(np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64),
+                             max(capacity, 2 * self.room))
         self.rng = np.array([seed_state(seed)], dtype=np.uint64)
-        self.link = np.full(2, -1, dtype=np.int64)
-        self.hint = np.zeros(1, dtype=np.int64)
         self.solved = False
 
     @property
@@ -429,7 +452,8 @@ class ConnectSearch:
         while not self.solved:
             status = connect(self.nodes, self.columns, self.parent, self.size, self.counters, self.rng, self.link,
                              self.lower, self.upper, self.max_distance, self.segment, self.room, iterations,
-                             self.hint, checker.certify_bounds, self.certified, self.cuts, self.proven, self.cut)
+                             self.hint, checker.certify_bounds, self.certified, self.cuts, self.proven, self.cut,
+                             self.scratch)
             if status == FULL:
                 self._grow_capacity()
                 continue
@@ -449,6 +473,7 @@ class ConnectSearch:
             grown[:, :n] = getattr(self, name)
             setattr(self, name, grown)
         self.columns = np.ascontiguousarray(nodes.transpose(0, 2, 1))
+        self.scratch = self.scratch[:2] + (np.empty(2 * n),) + self.scratch[3:]  # connect's dist grows too
 
     def path(self) -> np.ndarray:
         """(K, dof) waypoints from start to goal through the nodes where the trees met."""
