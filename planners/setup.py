@@ -130,19 +130,29 @@ class PlanningContext:
     """The OMPL planner (kept alive here: OMPL holds a Python-made planner by a raw reference)."""
 
 
-def _check_endpoint(name: str, q, robot: Robot, checker: ExactChecker) -> np.ndarray:
+def _valid_state(name: str, q, robot: Robot) -> np.ndarray:
     try:
         qs = robot.validate(q)
     except InvalidStateError as e:
         raise PlanningInputError(f"{name}: {e}") from None
     if np.ndim(q) != 1:
         raise PlanningInputError(f"{name} must be one state of {robot.dof} joint values, got shape {np.shape(q)}")
-    q = qs[0]
-    if checker.first_collision(q[None]) >= 0:
-        depth = checker.depths(q[None])[0]
-        b = int(np.argmax(depth))
-        raise PlanningInputError(f"{name} is in collision: {robot.body_names[b]} penetrates by {depth[b] * 1000:.1f} mm")
-    return q
+    return qs[0]
+
+
+def _check_endpoints(start, goal, robot: Robot, checker: ExactChecker) -> tuple[np.ndarray, np.ndarray]:
+    """start and goal as (dof,) float64 states, free in the checker's scene (PlanningInputError
+    naming the first that is not, and its deepest body), checked in one call (a compiled call
+    from Python costs ~6 us before it checks anything)."""
+    ends = {"start": _valid_state("start", start, robot), "goal": _valid_state("goal", goal, robot)}
+    if checker.first_collision(np.stack(list(ends.values()))) >= 0:
+        for name, q in ends.items():
+            if checker.first_collision(q[None]) >= 0:
+                depth = checker.depths(q[None])[0]
+                b = int(np.argmax(depth))
+                raise PlanningInputError(f"{name} is in collision: {robot.body_names[b]} penetrates by "
+                                         f"{depth[b] * 1000:.1f} mm")
+    return ends["start"], ends["goal"]
 
 
 def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +163,9 @@ def _check_bounds(bounds, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     if (lower < robot.lower - LIMIT_TOLERANCE).any() or (upper > robot.upper + LIMIT_TOLERANCE).any():
         raise ArmfilterError("bounds must lie inside the joint limits")
     return lower, upper
+
+
+_DEFAULT_SAMPLER = SamplerConfig()
 
 
 @dataclass(frozen=True)
@@ -184,15 +197,14 @@ def _prepare(robot: Robot, scene: Scene, start, goal, mode: str, search: SearchC
         raise ArmfilterError(f"mode {mode!r} hands over to the network after network_after motions, which armfilter "
                              f"cannot count in OMPL's own motion validator: use search_check 'batch', 'step' or "
                              f"'certified'")
-    if search.sampler != SearchConfig().sampler and not kind.sampler:
+    if search.sampler != _DEFAULT_SAMPLER and not kind.sampler:
         raise ArmfilterError(f"search.sampler holds PrefilterSampler options; mode {mode!r} has no prefilter sampler "
                              f"(use one of {sorted(m.name for m in MODES.values() if m.sampler)})")
     if checker is None:
         checker = ExactChecker(robot, scene)
     elif checker.scene is not scene:
         checker.scene = scene
-    start = _check_endpoint("start", start, robot, checker)
-    goal = _check_endpoint("goal", goal, robot, checker)
+    start, goal = _check_endpoints(start, goal, robot, checker)
     if kind.network:
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
         require_robot(robot, prefilter.robot, "the prefilter")
