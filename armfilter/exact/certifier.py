@@ -22,8 +22,9 @@ VALID, INVALID, MEASURE, FULL = 0, 1, 2, 3
 """certify_walk's answers: certified; a penetration or graze at info[0]; measure the close pairs
 of the state at info[0] (the hull stretch so far is info[1]) and resume; the queue is full."""
 
-END, START, MIDDLE = 0, 1, 2
-"""Which state of a queued stretch [lo, hi] is checked next: hi, lo or the midpoint."""
+END, START, MIDDLE, FORWARD = 0, 1, 2, 3
+"""Which state of a queued stretch [lo, hi] is checked next: hi, lo or the midpoint; FORWARD: lo,
+and what it leaves uncertified is walked on from its start (ExactChecker.certified_fraction)."""
 
 NO_RESUME = -2.0
 
@@ -193,95 +194,22 @@ def coarse_to_fine(n: int) -> np.ndarray:
     return np.array(order, dtype=np.int64)
 
 
-@numba.njit(cache=True, inline="always")  # into certify_walk: passing its ~60 arrays cost ~0.4 us of ~10 per state
-def state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses, tables, work):
-    """How far (in t, at most need) around state q the motion of `terms` (motion_terms') is
-    certified by the bounds, and how many pairs (in work's `close`) are left to measure.
-
-    A pair at distance >= d is certified for the stretch armfilter.exact.motion_bound.pair_stretch
-    gives. A pair its self table keeps apart along the whole motion (settled) is left out;
-    every other pair gets its sphere bound; then, in order of the stretches these give, a pair
-    that may shorten the stretch found so far gets its box bound (or its self table's, where
-    larger) and, if still short, its hull bound (computed only as far as it matters). A
-    pair whose hull bound is below exact_within does not shorten the stretch here but is
-    listed in `close`, for the caller to measure. work's `bound` keeps, for each pair left short,
-    the stretch its sphere or box bound gives, and `rate`, `corner_rate` its A and A', for that
-    measurement.
-
-    A pair's stretch is at least its gap over its configuration-independent speed (W |delta|), so
-    only the pairs that one leaves short of `need` get the local bounds, and only their bodies'
-    rates are computed (on MotionBenchMaker paths ~19 of ~94 pairs, ~4 of 8 bodies)."""
-    delta, _, speed, rise, corner_rise, settled = terms
-    gaps, _, rate, bound, close, rates, pos, rot, centre, corner_rate, corner_rates, order, needed, box_tmp, tmp = work
-    axes, radii, joint_of, starts, moving, _ = motion_bound
-    frame, cs, rs = poses
-    place_bodies(q, boxes, pos, rot, centre)
-    sphere_gaps(boxes, centre, gaps)
-    n = 0
-    needed[:] = False
-    for p in range(gaps.shape[0]):
-        if not settled[p] and max(gaps[p], 0.0) / speed[p] < need:
-            order[n] = p
-            n += 1
-            needed[moving[p]] = True
-    if n == 0:
-        return need, 0
-    local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, delta, needed, rates, corner_rates)
-    short = 0  # order[:short]: the pairs still short, by their stretch (insertion: a few dozen at most)
-    for k in range(n):
-        p = order[k]
-        rate[p], corner_rate[p] = rates[starts[p], moving[p]], corner_rates[starts[p], moving[p]]
-        bound[p] = pair_stretch(max(gaps[p], 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
-        if bound[p] < need:
-            i = short
-            while i > 0 and bound[order[i - 1]] > bound[p]:
-                order[i] = order[i - 1]
-                i -= 1
-            order[i] = p
-            short += 1
-    if short == 0:
-        return need, 0
-    place_shapes(frame, pos, rot, cs, rs)
-    rel, absr, t = box_tmp
-    reach, n_close = need, 0
-    for k in range(short):
-        p = order[k]
-        if bound[p] >= reach:  # so does every later pair: all certify `reach`
-            break
-        g = max(box_gap(p, boxes, rot, centre, rel, absr, t), table_bound(p, q, tables))
-        if g > gaps[p]:
-            gaps[p] = g
-            bound[p] = pair_stretch(max(g, 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
-            if bound[p] >= reach:
-                continue
-        cap = pair_travel(reach, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
-        d = pair_bound(p, cap, exact_within, hulls, cs, rs, tmp)
-        if d == -np.inf:  # intersecting hulls
-            return -1.0, 0
-        if d < exact_within:
-            close[n_close] = p
-            n_close += 1
-        elif d < cap:
-            reach = max(pair_stretch(d, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p]), bound[p])
-    return reach, n_close
-
-
 @numba.njit(cache=True)
 def _checked_state(lo, hi, phase):
     """Where a queued stretch [lo, hi] is checked, and how far around it certification is
-    needed: its end, its start or its midpoint."""
+    needed: its end, its start (START, FORWARD) or its midpoint."""
     if phase == END:
         return hi, hi - lo
-    if phase == START:
+    if phase == START or phase == FORWARD:
         return lo, hi - lo
     return (lo + hi) / 2, (hi - lo) / 2
 
 
 @numba.njit(cache=True)
-def start_walk(queue, cursor) -> None:
+def start_walk(queue, cursor, first=END) -> None:
     """Sets up certify_walk's queue and cursor for a new motion: the whole of it, [0, 1], its end
-    checked first."""
-    queue[0, 0], queue[0, 1], queue[0, 2] = 0.0, 1.0, END
+    checked first (or as `first` says: FORWARD walks it from its start)."""
+    queue[0, 0], queue[0, 1], queue[0, 2] = 0.0, 1.0, first
     cursor[0], cursor[1], cursor[2], cursor[3] = 0, 1, 0, 0
 
 
@@ -291,8 +219,31 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
     """Walks the stretches of the motion from a (terms: motion_terms'; span) that are not yet
     certified (start_walk sets up a new motion), breadth first: the end, then the start, then
     midpoints. cursor: queue head, tail, states checked, close pairs handed back. resume: the
-    stretch the caller measured for the state handed back (NO_RESUME: none)."""
-    delta = terms[0]
+    stretch the caller measured for the state handed back (NO_RESUME: none).
+
+    At each checked state q, how far around it (in t, at most the stretch's need) the bounds
+    certify the motion: a pair at distance >= d is certified for the stretch
+    armfilter.exact.motion_bound.pair_stretch gives. A pair its self table keeps apart along the
+    whole motion (settled) is left out; every other pair gets its sphere bound; then, in order of
+    the stretches these give, a pair that may shorten the stretch found so far gets its box bound
+    (or its self table's, where larger) and, if still short, its hull bound (computed only as far
+    as it matters). A pair whose hull bound is below exact_within does not shorten the stretch
+    but is listed in work's `close`, for the caller to measure (MEASURE). work's `bound` keeps,
+    for each pair left short, the stretch its sphere or box bound gives, and `rate`,
+    `corner_rate` its A and A', for that measurement. A pair's stretch is at least its gap over
+    its configuration-independent speed (W |delta|), so only the pairs that one leaves short get
+    the local bounds, and only their bodies' rates are computed (on MotionBenchMaker paths ~19 of
+    ~94 pairs, ~4 of 8 bodies).
+
+    The state's bounds are written out in the walk's loop, its arrays unpacked once per call: as
+    an inlined function of their own they took ~70 arrays per state, which numba copies and
+    reference-counts each time (the proofs of MBM 1-25 x 2 paths, the same 15,126 states:
+    9.2 -> 8.5 us a state, 2-core EPYC)."""
+    delta, _, speed, rise, corner_rise, settled = terms
+    gaps, _, rate, bound, close, rates, pos, rot, centre, corner_rate, corner_rates, order, needed, box_tmp, tmp = work
+    axes, radii, joint_of, starts, moving, _ = motion_bound
+    frame, cs, rs = poses
+    rel, absr, box_t = box_tmp
     head, tail = cursor[0], cursor[1]
     q = np.empty(a.shape[0])
     while True:
@@ -316,13 +267,61 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
             for j in range(q.shape[0]):
                 q[j] = a[j] + t * delta[j]
             cursor[2] += 1
-            r, n_close = state_reach(q, need, terms, exact_within, boxes, motion_bound, hulls, poses, tables, work)
+            r, n_close = need, 0
+            place_bodies(q, boxes, pos, rot, centre)
+            sphere_gaps(boxes, centre, gaps)
+            n = 0
+            needed[:] = False
+            for p in range(gaps.shape[0]):
+                if not settled[p] and max(gaps[p], 0.0) / speed[p] < need:
+                    order[n] = p
+                    n += 1
+                    needed[moving[p]] = True
+            short = 0  # order[:short]: the pairs still short, by their stretch (insertion: a few dozen at most)
+            if n > 0:
+                local_rates(pos, rot, centre, boxes[4], axes, radii, joint_of, delta, needed, rates, corner_rates)
+                for k in range(n):
+                    p = order[k]
+                    rate[p], corner_rate[p] = rates[starts[p], moving[p]], corner_rates[starts[p], moving[p]]
+                    bound[p] = pair_stretch(max(gaps[p], 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
+                    if bound[p] < need:
+                        i = short
+                        while i > 0 and bound[order[i - 1]] > bound[p]:
+                            order[i] = order[i - 1]
+                            i -= 1
+                        order[i] = p
+                        short += 1
+            if short > 0:
+                place_shapes(frame, pos, rot, cs, rs)
+                reach = need
+                for k in range(short):
+                    p = order[k]
+                    if bound[p] >= reach:  # so does every later pair: all certify `reach`
+                        break
+                    g = max(box_gap(p, boxes, rot, centre, rel, absr, box_t), table_bound(p, q, tables))
+                    if g > gaps[p]:
+                        gaps[p] = g
+                        bound[p] = pair_stretch(max(g, 0.0), speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
+                        if bound[p] >= reach:
+                            continue
+                    cap = pair_travel(reach, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p])
+                    d = pair_bound(p, cap, exact_within, hulls, cs, rs, tmp)
+                    if d == -np.inf:  # intersecting hulls
+                        reach, n_close = -1.0, 0
+                        break
+                    if d < exact_within:
+                        close[n_close] = p
+                        n_close += 1
+                    elif d < cap:
+                        reach = max(pair_stretch(d, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p]), bound[p])
+                r = reach
             if n_close > 0:
                 cursor[0], cursor[1], cursor[3] = head, tail, n_close
                 info[0], info[1] = t, r
                 return MEASURE
-        # a penetration (r < 0), or in the middle a graze: a stretch too short to resolve
-        if r < 0.0 or (phase == MIDDLE and r < need and r * span < resolution):
+        # a penetration (r < 0), or in the middle (or walking forward) a graze: a stretch too
+        # short to resolve
+        if r < 0.0 or ((phase == MIDDLE or phase == FORWARD) and r < need and r * span < resolution):
             info[0] = t
             cursor[0], cursor[1] = head, tail
             return INVALID
@@ -331,6 +330,8 @@ def certify_walk(a, span, resolution, exact_within, resume, boxes, motion_bound,
                 queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, hi - r, START
             elif phase == START:
                 queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo + r, hi, MIDDLE
+            elif phase == FORWARD:
+                queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo + r, hi, FORWARD
             else:
                 queue[tail, 0], queue[tail, 1], queue[tail, 2] = lo, t - r, MIDDLE
                 tail += 1

@@ -14,6 +14,8 @@ from armfilter.errors import ArmfilterError
 from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
 from armfilter.exact.bullet import PybulletWorld, pb
 from armfilter.exact.certifier import (
+    END,
+    FORWARD,
     FULL,
     INVALID,
     LEVELS,
@@ -28,7 +30,6 @@ from armfilter.exact.certifier import (
     first_touching,
     motion_terms,
     start_walk,
-    state_reach,
     touching,
 )
 from armfilter.exact.depth import FREE_DEPTH
@@ -377,15 +378,6 @@ class ExactChecker:
         (armfilter.exact.certifier.motion_terms): a and the span."""
         return a, motion_terms(a, b, self._motion_bound, self._tables, *self._work.terms)
 
-    def _reach(self, a: np.ndarray, t: float, need: float) -> float:
-        """How far (in t) around the state a + t * delta of the started motion it is certified,
-        at most `need`; -1 at a penetration (armfilter.exact.certifier.state_reach, then _measured)."""
-        self.checks += 1
-        work = self._work
-        q = a + t * work.delta
-        reach, n_close = state_reach(q, need, work.terms, EXACT_WITHIN, *self._reach_args, work.arrays)
-        return self._measured(q, reach, work.close[:n_close])
-
     def _measured(self, q: np.ndarray, reach: float, close: np.ndarray) -> float:
         """`reach` (what the bounds certify around state q of the started motion) shortened by
         the pybullet distances of the close pairs whose box bound does not certify it already;
@@ -452,11 +444,11 @@ class ExactChecker:
             self._certified.clear()
         self._certified.add(key)
 
-    def _certify(self, a: np.ndarray, span: float) -> MotionCertificate:
-        """armfilter.exact.certifier.certify_walk on the started motion, with the close pairs it hands
-        back measured here."""
+    def _certify(self, a: np.ndarray, span: float, first: int = END) -> MotionCertificate:
+        """armfilter.exact.certifier.certify_walk on the started motion (its first stretch checked
+        as `first` says), with the close pairs it hands back measured here."""
         work = self._work
-        start_walk(work.queue, work.cursor)
+        start_walk(work.queue, work.cursor, first)
         resume = NO_RESUME
         while True:
             status = certify_walk(a, span, CERTIFY_RESOLUTION, EXACT_WITHIN, resume, *self._reach_args, work.terms,
@@ -492,15 +484,8 @@ class ExactChecker:
 
     def certified_fraction(self, a, b, check_limits: bool = True) -> float:
         """The largest f such that the motion from a to a + f (b - a) is certified free (1.0:
-        all of it; 0.0 when the start itself collides), by stepping from the start. Both ends
-        are validated first (InvalidStateError)."""
-        a, span = self._start_motion(*self._ends(a, b, check_limits))
-        t = 0.0
-        while t < 1.0:
-            r = self._reach(a, t, 1.0 - t)
-            if r >= 1.0 - t:  # the rest, however short
-                return 1.0
-            if r * span < CERTIFY_RESOLUTION:
-                return t
-            t += r
-        return 1.0
+        all of it; 0.0 when the start itself collides), by stepping from the start (the walk's
+        FORWARD phase: each state certifies what is ahead of it, until a state certifies less than
+        CERTIFY_RESOLUTION). Both ends are validated first (InvalidStateError)."""
+        certificate = self._certify(*self._start_motion(*self._ends(a, b, check_limits)), FORWARD)
+        return 1.0 if certificate.valid else certificate.collision_at

@@ -231,7 +231,8 @@ def motion_certified(a, b, counters, certify) -> bool:
 def motions_proven(path, certify, out) -> int:
     """out[i]: whether the bounds prove every state of the motion path[i] -> path[i + 1] free
     (as motion_certified; certify: ExactChecker.certify_bounds), for a path (K, dof); returns the
-    states certified."""
+    states certified. The caller's arrays are used borrowed (armfilter.util.borrowed)."""
+    path, certify, out = borrowed((path, certify, out))
     states = 0
     for i in range(path.shape[0] - 1):
         out[i], n = _proven(path[i], path[i + 1], certify)
