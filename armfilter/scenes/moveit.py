@@ -23,14 +23,34 @@ class MotionRequest:
     """Values the start state gives to joints that are not arm joints (e.g. fingers)."""
 
 
-LOADER = getattr(yaml, "CBaseLoader", yaml.BaseLoader)
-"""PyYAML's base loader, in C where PyYAML was built with libyaml: every scalar comes back a
-string, and the readers convert and check the fields they use (_number, _flag), so a value of
-the wrong kind is an error naming its field (the safe loader took any string as a true entry of
-the allowed-collision matrix). The same scenes as the safe loader's (tested), read faster: the
-document composed in C, its nodes made plain here (_plain), MotionBenchMaker box /
-bookshelf_tall scene 1 1.63 / 2.60 -> 1.01 / 1.54 ms, a request 0.54 -> 0.29 ms (2-core EPYC; the
-pure-Python safe loader took 22 ms a scene)."""
+class _UntaggedLoader(getattr(yaml, "CBaseLoader", yaml.BaseLoader)):
+    """PyYAML's base loader (in C where PyYAML was built with libyaml) whose resolver gives every
+    untagged node its kind's default tag at once: what the base resolver, which has no implicit
+    types, answers too, after walking its (empty) path resolvers per node in Python (a fifth of a
+    MotionBenchMaker scene's read)."""
+
+    _DEFAULT_TAGS = {yaml.ScalarNode: yaml.resolver.BaseResolver.DEFAULT_SCALAR_TAG,
+                     yaml.SequenceNode: yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG,
+                     yaml.MappingNode: yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG}
+
+    def resolve(self, kind, value, implicit):
+        return self._DEFAULT_TAGS[kind]
+
+    def descend_resolver(self, current_node, current_index):
+        pass
+
+    def ascend_resolver(self):
+        pass
+
+
+LOADER = _UntaggedLoader
+"""The base loader: every scalar comes back a string, and the readers convert and check the
+fields they use (_number, _flag), so a value of the wrong kind is an error naming its field (the
+safe loader took any string as a true entry of the allowed-collision matrix). The same scenes as
+the safe loader's (tested), read faster: the document composed in C, its nodes made plain here
+(_plain), MotionBenchMaker box / bookshelf_tall scene 1 1.63 / 2.60 -> 1.01 / 1.54 ms, a request
+0.54 -> 0.29 ms (2-core EPYC; the pure-Python safe loader took 22 ms a scene); with the resolver
+cut short, MBM 1-25's scene and request 1.61 -> ~1.3 ms."""
 
 _FLAGS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False}
 """YAML 1.1's booleans, by their lower-case spelling."""
