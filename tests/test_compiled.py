@@ -64,6 +64,28 @@ def test_a_state_the_search_accepts_is_free_for_pybullet(any_robot):
         assert np.array_equal(free, touching), "pair by pair, with the hint and inner spheres: touching's answers"
 
 
+def test_the_search_s_sphere_signs_are_the_sphere_bounds_signs(any_robot):
+    """sphere_gaps(signs=True), which the search's state check reads, is positive exactly where
+    the sphere bounds are (self pairs, boxes, a tilted cylinder, a ball, the base), on states
+    where many pairs come close."""
+    from armfilter.exact.broadphase import place_bodies, sphere_gaps
+
+    rng = np.random.default_rng(11)
+    for scene in scenes(any_robot):
+        checker = ExactChecker(any_robot, scene)
+        geometry, work = checker.state_bounds[0], checker.state_bounds[4]
+        pos, rot, centre = work[6], work[7], work[8]
+        exact, signs = np.empty(len(checker.broadphase.pairs)), np.empty(len(checker.broadphase.pairs))
+        crossed = 0
+        for q in any_robot.sample(500, rng):
+            place_bodies(q, geometry, pos, rot, centre)
+            sphere_gaps(geometry, centre, exact)
+            sphere_gaps(geometry, centre, signs, True)
+            assert np.array_equal(exact > 0, signs > 0)
+            crossed += int((exact <= 0).sum())
+        assert crossed > 500  # the bounds were not all positive
+
+
 def test_motion_checks_agree_with_ompls_discrete_validator(panda):
     """The compiled motion check tests OMPL's states: a motion it accepts, OMPL's own
     DiscreteMotionValidator with the exact checker accepts too, and they rarely differ."""

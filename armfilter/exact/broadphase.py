@@ -92,14 +92,20 @@ def _box_gap(ca, ra, ha, cb, rb, hb, rel, absr, t):
 
 
 @numba.njit(cache=True)
-def _point_box_distance(p, c, r, h):
+def _point_box_squared(p, c, r, h):
+    """The squared distance from point p to the box of centre c, rotation r, half sizes h."""
     s = 0.0
     for i in range(3):
         local = r[0, i] * (p[0] - c[0]) + r[1, i] * (p[1] - c[1]) + r[2, i] * (p[2] - c[2])
         e = abs(local) - h[i]
         if e > 0:
             s += e * e
-    return math.sqrt(s)
+    return s
+
+
+@numba.njit(cache=True)
+def _point_box_distance(p, c, r, h):
+    return math.sqrt(_point_box_squared(p, c, r, h))
 
 
 @numba.njit(cache=True)
@@ -114,25 +120,45 @@ def place_bodies(q, geometry, pos, rot, centre):
 
 
 @numba.njit(cache=True)
-def sphere_gaps(geometry, centre, out):
+def sphere_gaps(geometry, centre, out, signs=False):
     """out[k]: pair k's bound from the body's bounding sphere (cheapest, loosest) with the bodies
     placed: to the other body's bounding sphere, and to an obstacle's or the base's box itself
     (the exact point-to-box distance less the radius: a table's bounding sphere would reach
-    every link). One loop with scalars: a compiled call per pair costs more than the bound."""
+    every link). One loop with scalars: a compiled call per pair costs more than the bound.
+
+    signs=True: out[k] is positive exactly where the bound is (squared distances less squared
+    reaches, without square roots; an obstacle whose own bounding sphere is out of reach is not
+    projected onto its box), for the discrete state check, which asks only that: the search's
+    square roots were ~a tenth of its time (perf, MBM 1-25 x 2, 2-core EPYC)."""
     radius, kinds, first, second, ob_c, ob_r, ob_h, ob_radius = geometry[5:13]
     base_c, base_r, base_h, margin = geometry[13], geometry[14], geometry[15], geometry[17]
     for k in range(out.shape[0]):
         b, m, kind = first[k], second[k], kinds[k]
         if kind == SELF:
-            out[k] = (math.sqrt((centre[b, 0] - centre[m, 0]) ** 2 + (centre[b, 1] - centre[m, 1]) ** 2
-                                + (centre[b, 2] - centre[m, 2]) ** 2) - radius[b] - radius[m] - margin)
-        elif kind == OBSTACLE:
-            out[k] = _point_box_distance(centre[b], ob_c[m], ob_r[m], ob_h[m]) - radius[b] - margin
-        elif kind == BASE:
-            out[k] = _point_box_distance(centre[b], base_c, base_r, base_h) - radius[b] - margin
-        else:  # a sphere obstacle
-            out[k] = (math.sqrt((centre[b, 0] - ob_c[m, 0]) ** 2 + (centre[b, 1] - ob_c[m, 1]) ** 2
-                                + (centre[b, 2] - ob_c[m, 2]) ** 2) - radius[b] - ob_radius[m] - margin)
+            reach = radius[b] + radius[m] + margin
+            squared = ((centre[b, 0] - centre[m, 0]) ** 2 + (centre[b, 1] - centre[m, 1]) ** 2
+                       + (centre[b, 2] - centre[m, 2]) ** 2)
+            out[k] = squared - reach * reach if signs else math.sqrt(squared) - reach
+            continue
+        if kind == SPHERE:
+            reach = radius[b] + ob_radius[m] + margin
+            squared = ((centre[b, 0] - ob_c[m, 0]) ** 2 + (centre[b, 1] - ob_c[m, 1]) ** 2
+                       + (centre[b, 2] - ob_c[m, 2]) ** 2)
+            out[k] = squared - reach * reach if signs else math.sqrt(squared) - reach
+            continue
+        reach = radius[b] + margin
+        if kind == OBSTACLE:
+            if signs:
+                around = reach + ob_radius[m]  # the obstacle's bounding sphere first
+                squared = ((centre[b, 0] - ob_c[m, 0]) ** 2 + (centre[b, 1] - ob_c[m, 1]) ** 2
+                           + (centre[b, 2] - ob_c[m, 2]) ** 2)
+                if squared > around * around:
+                    out[k] = squared - around * around
+                    continue
+            squared = _point_box_squared(centre[b], ob_c[m], ob_r[m], ob_h[m])
+        else:  # the base
+            squared = _point_box_squared(centre[b], base_c, base_r, base_h)
+        out[k] = squared - reach * reach if signs else math.sqrt(squared) - reach
 
 
 @numba.njit(cache=True, inline="always")

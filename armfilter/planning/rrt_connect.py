@@ -141,7 +141,7 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
             x = q
         counters[STATES] += 1
         place_bodies(x, boxes, pos, rot, centre)
-        sphere_gaps(boxes, centre, gaps)
+        sphere_gaps(boxes, centre, gaps, True)  # only their signs are asked for
         placed = False
         hinted = hint[0] if hint[0] < n_pairs else 0
         for k in range(-1, n_pairs):
