@@ -2,12 +2,14 @@
 without numba's reference counts, for the duration of the call that owns them.
 
 numba counts references to every array it passes between functions, unpacks from a tuple or
-slices, with an atomic add on the array's memory record: the compiled search spent about a
-quarter of its time in those adds (the state bounds' ~60 arrays, copied into each inlined
-state check). An array whose memory record is null is never counted (numba's incref and decref
-return at once, as for arrays made from global constants), so a function that gets its
-arguments from Python (which keep them alive for the call) and passes on `borrowed(args)`
-pays no counts below it. The views must not outlive the call: never return or store them.
+slices, with an atomic add on the array's memory record: perf put about a quarter of the
+compiled search in those adds (most of them the state bounds' ~60 arrays, copied into each
+inlined state check, since written out in its loop). An array whose memory record is null is
+never counted (numba's incref and decref return at once, as for arrays made from global
+constants), so a function that gets its arguments from Python (which keep them alive for the
+call) and works on `borrowed(args)` pays no counts below it: on top of the checks written out,
+MotionBenchMaker plans ~1-5% faster (2-core EPYC). The views must not outlive the call: never
+return or store them.
 """
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ from numba.extending import intrinsic
 
 
 def _borrow(context, builder, ty, value):
+    """The LLVM value of `value` (numba type ty) with every array in it given a null meminfo and
+    parent."""
     if isinstance(ty, types.Array):
         array = context.make_array(ty)(context, builder, value=value)
         view = context.make_array(ty)(context, builder)
