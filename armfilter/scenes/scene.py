@@ -81,7 +81,7 @@ class Obstacle:
 
     def rotation(self) -> np.ndarray:
         """The 3x3 rotation matrix of `orientation`."""
-        return quaternion_to_matrix(np.asarray(self.orientation))
+        return quaternion_to_matrix(self.orientation)
 
     def half_extents(self) -> np.ndarray:
         """Half sizes of the obstacle's bounding box in its own frame."""
@@ -218,8 +218,12 @@ def random_quaternion(rng: np.random.Generator) -> np.ndarray:
     return -q if q[3] < 0 else q
 
 
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q / np.linalg.norm(q)
+def quaternion_to_matrix(q) -> np.ndarray:
+    """The rotation matrix of quaternion q (x, y, z, w; normalised here), in Python floats: numpy
+    scalars made it ~7 us a call, a third of switching a checker to a MotionBenchMaker scene."""
+    x, y, z, w = (float(v) for v in q)
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
