@@ -109,6 +109,11 @@ def test_motion_checks_agree_with_ompls_discrete_validator(panda):
     assert not any(o and not t for o, t in zip(ours, ompl))
     assert sum(o == t for o, t in zip(ours, ompl)) >= 0.95 * len(a)
     assert 10 <= sum(ompl) <= len(a) - 10, "the sample must hold both free and colliding motions"
+    small = [motion_free(x, y, segment, counters, checker.state_bounds, np.zeros(1, dtype=np.int64),
+                         state_scratch(1), scratch) for x, y in zip(a, b)]  # queues outgrow their scratch
+    hint[0] = 0
+    again = [motion_free(x, y, segment, counters, checker.state_bounds, hint, tmp, scratch) for x, y in zip(a, b)]
+    assert small == again
 
 
 def test_plan_runs_the_search_ompl_runs_without_its_objects(panda):

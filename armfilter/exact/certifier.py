@@ -88,6 +88,7 @@ def motion_terms(a, b, motion_bound, tables, delta, abs_delta, speed, rise, corn
     motion (settled: armfilter.exact.self_tables.table_clears_motion; no state of the motion
     bounds it then). Returns the span, max |delta| (radians)."""
     axes, radii, joint_of, starts, moving, weights = motion_bound
+    pair_table = tables[0]
     span = 0.0
     for j in range(a.shape[0]):
         delta[j] = b[j] - a[j]
@@ -101,7 +102,7 @@ def motion_terms(a, b, motion_bound, tables, delta, abs_delta, speed, rise, corn
         speed[p] = max(v, 1e-12)
         rise[p] = growth[starts[p], moving[p]]
         corner_rise[p] = corner[starts[p], moving[p]]
-        settled[p] = tables[0][p] >= 0 and table_clears_motion(p, a, b, tables)  # a call only for tabled pairs
+        settled[p] = pair_table[p] >= 0 and table_clears_motion(p, a, b, tables)  # a call only for tabled pairs
     return span
 
 

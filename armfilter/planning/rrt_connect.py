@@ -86,10 +86,16 @@ def seed_state(seed) -> int:
     return x | 1
 
 
+STRETCHES = 32
+"""state_scratch's default room for motion_free's queue of stretches (a motion of up to that
+many segments; a longer one makes a bigger queue for itself)."""
+
+
 @numba.njit(cache=True)
-def state_scratch():
-    """motion_free's scratch space for the state check, made once per search, not per state."""
-    return np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch()
+def state_scratch(stretches=STRETCHES):
+    """motion_free's scratch space, made once per search, not per state or motion: the state
+    check's, and the queue of stretches of a motion of up to `stretches` segments."""
+    return np.empty((3, 3)), np.empty((3, 3)), np.empty(3), scratch(), np.empty((2, max(stretches, 1)), dtype=np.int64)
 
 
 @numba.njit(cache=True, inline=INLINE)
@@ -115,7 +121,7 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
     boxes, hulls, poses, tables, work = bounds
     gaps, _, _, _, _, _, pos, rot, centre, _, _, _, _, _, _ = work
     frame, cs, rs = poses
-    rel, absr, box_t, hull_tmp = tmp
+    rel, absr, box_t, hull_tmp, stretch = tmp
     kinds, bodies, others, ob_c, ob_r, ob_h, spheres, shapes = (boxes[6], boxes[7], boxes[8], boxes[9], boxes[10],
                                                                 boxes[11], boxes[18], boxes[19])
     n_pairs = gaps.shape[0]
@@ -127,11 +133,12 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
     # the stretches still to check, as index ranges [lo, hi] of the states a + i / n (b - a); the
     # first is the end alone, b itself. One call site of the state check, not two: plans right
     # after a plain OMPL plan (cold caches) median 2.02 -> 1.74-1.80 ms, MBM 1-25 x 2
-    lo, hi = np.empty(max(n, 1), dtype=np.int64), np.empty(max(n, 1), dtype=np.int64)
-    lo[0], hi[0] = n, n
+    if n > stretch.shape[1]:  # longer than the scratch's queue holds (at most n stretches)
+        stretch = np.empty((2, n), dtype=np.int64)
+    stretch[0, 0], stretch[1, 0] = n, n
     head, tail = 0, 1
     while head < tail:
-        first, last = lo[head], hi[head]
+        first, last = stretch[0, head], stretch[1, head]
         head += 1
         mid = (first + last) // 2
         x = b
@@ -185,14 +192,14 @@ def motion_free(a, b, segment, counters, bounds, hint, tmp, q) -> bool:
             return False
         if mid == n:  # then the interior, if any
             if n >= 2:
-                lo[tail], hi[tail] = 1, n - 1
+                stretch[0, tail], stretch[1, tail] = 1, n - 1
                 tail += 1
             continue
         if first < mid:
-            lo[tail], hi[tail] = first, mid - 1
+            stretch[0, tail], stretch[1, tail] = first, mid - 1
             tail += 1
         if last > mid:
-            lo[tail], hi[tail] = mid + 1, last
+            stretch[0, tail], stretch[1, tail] = mid + 1, last
             tail += 1
     return True
 
@@ -379,11 +386,12 @@ def _path(nodes, parent, link) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _trees(start, goal, capacity):
+def _trees(start, goal, capacity, stretches):
     """ConnectSearch's arrays for two trees of `capacity` nodes rooted at start and goal: nodes,
     their columns (only the nodes' entries are ever read), parent, proven, cut, size, counters,
-    link, hint and connect's scratch (made in one compiled call: ~20 numpy calls from Python took
-    ~20 us, ~50 right after another scene's plans, of a ~1.6 ms median plan, 2-core EPYC)."""
+    link, hint and connect's scratch, its queue room for motions of `stretches` segments (made in
+    one compiled call: ~20 numpy calls from Python took ~20 us, ~50 right after another scene's
+    plans, of a ~1.6 ms median plan, 2-core EPYC)."""
     dof = start.shape[0]
     nodes = np.empty((2, capacity, dof))
     columns = np.empty((2, dof, capacity))
@@ -393,7 +401,7 @@ def _trees(start, goal, capacity):
     return (nodes, columns, np.full((2, capacity), -1, dtype=np.int64), np.zeros((2, capacity), dtype=np.bool_),
             np.zeros((2, capacity), dtype=np.bool_), np.ones(2, dtype=np.int64), np.zeros(5, dtype=np.int64),
             np.full(2, -1, dtype=np.int64), np.zeros(1, dtype=np.int64),
-            (np.empty(dof), np.empty(dof), np.empty(capacity), state_scratch()))
+            (np.empty(dof), np.empty(dof), np.empty(capacity), state_scratch(stretches)))
 
 
 class ConnectSearch:
@@ -417,7 +425,7 @@ class ConnectSearch:
         self.room = int(math.ceil(math.dist(self.lower, self.upper) / self.max_distance)) + 2
         (self.nodes, self.columns, self.parent, self.proven, self.cut, self.size, self.counters, self.link,
          self.hint, self.scratch) = _trees(np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64),
-                             max(capacity, 2 * self.room))
+                             max(capacity, 2 * self.room), int(math.ceil(self.max_distance / self.segment)) + 1)
         self.rng = np.array([seed_state(seed)], dtype=np.uint64)
         self.solved = False
 
