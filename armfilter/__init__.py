@@ -9,7 +9,7 @@ from importlib import import_module
 __version__ = "0.1.0"
 _LAZY = {"ArmfilterError": "errors", "Body": "robots", "InvalidStateError": "robots", "Robot": "robots",
          "UnknownRobotError": "robots", "from_urdf": "robots", "Obstacle": "scenes", "Scene": "scenes",
-         "SceneFormatError": "scenes", "ExactChecker": "exact", "Prefilter": "network",
+         "SceneFormatError": "scenes", "PointCloud": "scenes", "CloudError": "scenes", "ExactChecker": "exact", "Prefilter": "network",
          "CheckpointError": "network", "LayoutMismatchError": "network"}
 __all__ = sorted(_LAZY) + ["__version__"]
 

@@ -23,14 +23,17 @@ import math
 import numba
 import numpy as np
 
+from armfilter.exact.cloud import EMPTY_FIELD, field_bound
 from armfilter.exact.inner import BOX_SHAPE, CYLINDER_SHAPE, SPHERE_SHAPE, inner_spheres
 
 SHAPE_MARGIN = 0.005
 """Metres subtracted from every box bound: more than pybullet's collision margins (0.001 m
 for URDF meshes), tested against pybullet's closest points."""
 
-OBSTACLE, SPHERE, BASE, SELF = 0, 1, 2, 3
-"""Pair kinds: body vs box-like obstacle (box, cylinder), body vs sphere, vs base, vs body."""
+OBSTACLE, SPHERE, BASE, SELF, CLOUD = 0, 1, 2, 3, 4
+"""Pair kinds: body vs box-like obstacle (box, cylinder), body vs sphere, vs base, vs body, vs the
+scene's point clouds (armfilter.exact.cloud: its distance field bounds the body's sphere; it has no
+box bound of its own, its patches' hulls are the hull level's)."""
 
 
 @numba.njit(cache=True)
@@ -134,6 +137,9 @@ def sphere_gaps(geometry, centre, out, signs=False):
     base_c, base_r, base_h, margin = geometry[13], geometry[14], geometry[15], geometry[17]
     for k in range(out.shape[0]):
         b, m, kind = first[k], second[k], kinds[k]
+        if kind == CLOUD:  # the field's bound at the body's centre, less its reach (signs too)
+            out[k] = field_bound(centre[b, 0], centre[b, 1], centre[b, 2], geometry[20], geometry[21]) - radius[b] - margin
+            continue
         if kind == SELF:
             reach = radius[b] + radius[m] + margin
             squared = ((centre[b, 0] - centre[m, 0]) ** 2 + (centre[b, 1] - centre[m, 1]) ** 2
@@ -165,8 +171,12 @@ def sphere_gaps(geometry, centre, out, signs=False):
 def box_gap(k, geometry, rot, centre, rel, absr, t):
     """Pair k's box bound (box-box or sphere-box) with the bodies placed; rel, absr (3, 3) and
     t (3,) are scratch."""
-    _, _, _, _, half, _, kinds, first, second, ob_c, ob_r, ob_h, _, base_c, base_r, base_h, _, margin, _, _ = geometry
+    half, kinds, first, second, ob_c, ob_r, ob_h = geometry[4], geometry[6], geometry[7], geometry[8], geometry[9], \
+        geometry[10], geometry[11]
+    base_c, base_r, base_h, margin = geometry[13], geometry[14], geometry[15], geometry[17]
     b, m, kind = first[k], second[k], kinds[k]
+    if kind == CLOUD:  # no box bound: the patches' hulls are the next level
+        return -math.inf
     if kind == OBSTACLE:
         return _box_gap(centre[b], rot[b], half[b], ob_c[m], ob_r[m], ob_h[m], rel, absr, t) - margin
     if kind == SPHERE:
@@ -200,16 +210,19 @@ class Broadphase:
     """Box lower bounds on the distance of each checked pair, for one robot in one scene.
 
     pairs: (kind, first, second) per pair; first is a body index, second an obstacle index
-    (OBSTACLE, SPHERE), 0 (BASE) or a later body's index (SELF).
+    (OBSTACLE, SPHERE), 0 (BASE, CLOUD) or a later body's index (SELF). cloud: the scene's
+    armfilter.exact.cloud.CloudShapes (None: no cloud); cloud_bodies the bodies checked against it.
     """
 
-    def __init__(self, robot, obstacles, self_pairs: list[tuple[int, int]], base_bodies: list[int]):
+    def __init__(self, robot, obstacles, self_pairs: list[tuple[int, int]], base_bodies: list[int], cloud=None,
+                 cloud_bodies: list[int] = ()):
         self.offsets, self.terms, _, self.tool = robot.kinematic_arrays()
         self.ref = np.array([b.reference_offset for b in robot.bodies], dtype=np.float64)
         self.half = np.array([b.extent for b in robot.bodies], dtype=np.float64) / 2
         n_bodies = len(robot.bodies)
         pairs = [(SPHERE if o.kind == "sphere" else OBSTACLE, b, m)
                  for b in range(n_bodies) for m, o in enumerate(obstacles)]
+        pairs += [(CLOUD, b, 0) for b in (cloud_bodies if cloud is not None else ())]
         pairs += [(BASE, b, 0) for b in base_bodies]
         pairs += [(SELF, a, b) for a, b in self_pairs]
         self.pairs = pairs
@@ -228,6 +241,7 @@ class Broadphase:
         self.inner = inner_spheres(robot)
         shapes = {"box": BOX_SHAPE, "cylinder": CYLINDER_SHAPE, "sphere": SPHERE_SHAPE}
         self.ob_shape = np.array([shapes[o.kind] for o in obstacles], dtype=np.int64)
+        self.field, self.field_meta = EMPTY_FIELD if cloud is None else (cloud.field, cloud.meta)
         self._zero = np.zeros(len(pairs))
         self._pos, self._rot = np.empty((n_bodies, 3)), np.empty((n_bodies, 3, 3))
         self._centre = np.empty((n_bodies, 3))
@@ -235,10 +249,11 @@ class Broadphase:
     @property
     def geometry(self) -> tuple:
         """The robot's kinematics, boxes and the pairs, then the bodies' inner spheres and the
-        obstacles' shapes (armfilter.exact.inner), as the compiled functions take them."""
+        obstacles' shapes (armfilter.exact.inner), then the clouds' distance field and its meta
+        (armfilter.exact.cloud.field_bound), as the compiled functions take them."""
         return (self.offsets, self.terms, self.tool, self.ref, self.half, self.radius, self.kinds, self.first,
                 self.second, self.ob_c, self.ob_r, self.ob_h, self.ob_radius, self.base_c, self.base_r, self.base_h,
-                self.base_radius, SHAPE_MARGIN, self.inner, self.ob_shape)
+                self.base_radius, SHAPE_MARGIN, self.inner, self.ob_shape, self.field, self.field_meta)
 
     def gaps(self, q: np.ndarray, out: np.ndarray, enough: np.ndarray | None = None) -> np.ndarray:
         """(P,) lower bounds (metres) on each pair's distance at one state q (dof,) float64,

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armfilter.errors import ArmfilterError
-from armfilter.exact.broadphase import BASE, OBSTACLE, SELF, SPHERE, Broadphase
+from armfilter.exact.broadphase import BASE, CLOUD, OBSTACLE, SELF, SPHERE, Broadphase
 from armfilter.exact.bullet import PybulletWorld, pb
 from armfilter.exact.certifier import (
     END,
@@ -32,6 +32,7 @@ from armfilter.exact.certifier import (
     start_walk,
     touching,
 )
+from armfilter.exact.cloud import cloud_depth, cloud_shapes
 from armfilter.exact.depth import FREE_DEPTH
 from armfilter.exact.hulls import HullBounds
 from armfilter.exact.motion_bound import (
@@ -165,11 +166,17 @@ class ExactChecker:
                             for b in range(n_bodies)]
         obs = scene.obstacles
         base_bodies = [b for b in range(n_bodies) if self._base_pairs[b]]
-        self.broadphase = Broadphase(self.robot, obs, self._self_keys, base_bodies)
-        obstacle_shapes = self.hulls.set_obstacles(obs)
+        self.cloud = cloud = cloud_shapes(scene.clouds)
+        cloud_bodies = [b for b in range(n_bodies) if any(la in has_geometry for la in body_links[b])]
+        self.broadphase = Broadphase(self.robot, obs, self._self_keys, base_bodies, cloud, cloud_bodies)
+        obstacle_shapes = self.hulls.set_obstacles(obs, cloud)
         queries, shapes = [], []
         for kind, first, second in self.broadphase.pairs:
-            if kind in (OBSTACLE, SPHERE):
+            if kind == CLOUD:  # every hull of the body against every patch (far ones answered without GJK)
+                links = [la for la in body_links[first] if la in has_geometry]
+                queries.append([])
+                shapes.append([(self.hulls.link(name_of[la]), s) for la in links for s in self.hulls.patches])
+            elif kind in (OBSTACLE, SPHERE):
                 links = [la for la in body_links[first] if la in has_geometry]
                 queries.append([(la, second, -1) for la in links])
                 shapes.append([(self.hulls.link(name_of[la]), obstacle_shapes[second]) for la in links])
@@ -246,15 +253,24 @@ class ExactChecker:
             depth = out[k]
             for p in candidates:
                 kind, first, second = pairs[p]
-                d = -self._distance(p, -FREE_DEPTH)
+                d = -self._distance(p, -FREE_DEPTH, qs[k])
                 depth[first] = max(depth[first], d)
                 if kind == SELF:
                     depth[second] = max(depth[second], d)
 
     # ------------------------------------------------------------------ fast yes/no
-    def _distance(self, pair: int, cap: float) -> float:
-        """The exact distance of a broadphase pair at the world's current state, or `cap` when
-        it is at least that (pybullet's closest points within cap)."""
+    def _distance(self, pair: int, cap: float, q: np.ndarray) -> float:
+        """The exact distance of a broadphase pair at state q (the world's current state), or `cap`
+        when it is at least that (pybullet's closest points within cap). A body against a cloud is
+        measured by the hull bound run to convergence (GJK to within HULL_TOLERANCE, less the
+        balls' radius: never above the distance), and a body whose hull meets a ball reads the
+        depth armfilter.exact.cloud.cloud_depth gives, negated."""
+        if self.broadphase.kinds[pair] == CLOUD:
+            self.pair_queries += 1
+            d = float(self.hulls.bounds(q, np.array([pair]), np.array([cap]), np.array([-np.inf]))[0])
+            if d == -np.inf:
+                return -max(cloud_depth(self.robot, q, int(self.broadphase.first[pair]), self.cloud), 1e-9)
+            return min(d, cap)
         world, d = self.world, cap
         cid, rid = world.client, world.robot_id
         for la, obstacle, lb in self._queries[pair]:  # obstacle -1: the robot itself
@@ -271,7 +287,7 @@ class ExactChecker:
         if n < 0:
             return True
         self.world.set_state(q.tolist())
-        return any(self._distance(p, 0.0) < 0.0 for p in self._work.close[:n])
+        return any(self._distance(p, 0.0, q) < 0.0 for p in self._work.close[:n])
 
     def _colliding(self, qs: np.ndarray, order: np.ndarray, first_only: bool) -> list[int]:
         """The states of qs (N, dof) float64 that collide, in `order` (only the first with
@@ -394,7 +410,7 @@ class ExactChecker:
             if bound[p] >= reach:  # this and every later pair certify `reach` already
                 break
             cap = float(pair_travel(reach, speed[p], rate[p], rise[p], corner_rate[p], corner_rise[p]))
-            d = self._distance(p, cap)
+            d = self._distance(p, cap, q)
             if d < 0.0:
                 return -1.0
             if d < cap:

@@ -25,8 +25,16 @@ import numpy as np
 
 from armfilter.exact.broadphase import body_frames
 
-HULL, BOX, BALL, CYLINDER = 0, 1, 2, 3
-"""Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis z)."""
+HULL, BOX, BALL, CYLINDER, POINTS, GROUP = 0, 1, 2, 3, 4, 5
+"""Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis
+z), a cloud's patch (the hull of its points, scanned). Every shape's params[3:6] is the centre of
+a sphere around it in its own frame and params[6] that sphere's radius: a hull-patch pair whose
+spheres are farther apart than the bound asked for is answered without GJK. A group of patches
+(GROUP: params[1] how many shape pairs after it it covers) is not a shape but a skip in a pair's
+list: far from the hull, every pair it covers is passed over."""
+
+SPHERE_COLUMNS = 7
+"""params' columns: a primitive's three sizes, then the bounding sphere's centre and radius."""
 
 URDF_MESH_MARGIN = 0.001
 """Metres: pybullet's collision margin of the convex hull of a URDF mesh (its URDF importer's
@@ -53,7 +61,7 @@ def _support(s, kinds, verts, starts, ends, nbr_start, nbr, warm, slot, params, 
     lx = rs[s, 0, 0] * dx + rs[s, 1, 0] * dy + rs[s, 2, 0] * dz
     ly = rs[s, 0, 1] * dx + rs[s, 1, 1] * dy + rs[s, 2, 1] * dz
     lz = rs[s, 0, 2] * dx + rs[s, 1, 2] * dy + rs[s, 2, 2] * dz
-    if kind == HULL:
+    if kind == HULL or kind == POINTS:
         k = warm[slot]
         best = verts[k, 0] * lx + verts[k, 1] * ly + verts[k, 2] * lz
         if nbr_start[start] == nbr_start[end]:  # no edge graph: every vertex
@@ -353,13 +361,31 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     sub_start, subs, sub_margin, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params = geometry
     w, v, pa, pb_, g, rhs, lam, idx = work
     best = 1e300
-    for k in range(sub_start[p], sub_start[p + 1]):
+    k, end = sub_start[p], sub_start[p + 1]
+    while k < end:
         m = sub_margin[k] + HULL_TOLERANCE
-        d = _shape_bound(subs[k, 0], subs[k, 1], kinds, verts, starts, ends, nbr_start, nbr, warm, k, params, cs, rs,
+        a, b = subs[k, 0], subs[k, 1]
+        kind = kinds[b]
+        if kind == POINTS or kind == GROUP:  # a cloud's patch or group: bounding spheres first
+            far = params[a, 6] + params[b, 6] + m + max(stop_at, 0.0)
+            ox, oy, oz = params[a, 3], params[a, 4], params[a, 5]
+            dx = cs[a, 0] + rs[a, 0, 0] * ox + rs[a, 0, 1] * oy + rs[a, 0, 2] * oz - cs[b, 0]
+            dy = cs[a, 1] + rs[a, 1, 0] * ox + rs[a, 1, 1] * oy + rs[a, 1, 2] * oz - cs[b, 1]
+            dz = cs[a, 2] + rs[a, 2, 0] * ox + rs[a, 2, 1] * oy + rs[a, 2, 2] * oz - cs[b, 2]
+            squared = dx * dx + dy * dy + dz * dz
+            if squared >= far * far:
+                best = min(best, math.sqrt(squared) - params[a, 6] - params[b, 6] - m)
+                k += 1 + (int(params[b, 1]) if kind == GROUP else 0)
+                continue
+            if kind == GROUP:  # near: into its members
+                k += 1
+                continue
+        d = _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, k, params, cs, rs,
                          stop_at + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
         best = min(best, d)
         if best == -np.inf:  # intersecting hulls: the other shape pairs cannot change the answer
             break
+        k += 1
     return best
 
 
@@ -421,45 +447,91 @@ class HullBounds:
         self.n_bodies = len(robot.bodies)
         shapes, starts, self.verts, self.nbr_start, self.nbr = _robot_hulls(robot)
         self._links = {name: s for s, (name, _) in enumerate(shapes)}
-        self._kinds, self._params = [HULL] * len(shapes), [np.zeros(3)] * len(shapes)
+        spheres = []
+        for a, b in zip(starts[:-1], starts[1:]):
+            v = self.verts[a:b]
+            c = (v.min(axis=0) + v.max(axis=0)) / 2
+            spheres.append(np.array([0.0, 0.0, 0.0, *c, float(np.linalg.norm(v - c, axis=1).max())]))
+        self._kinds, self._params = [HULL] * len(shapes), spheres
         self._frame = [b for _, b in shapes]
         self._starts, self._ends = list(starts[:-1]), list(starts[1:])
         self._fixed_c, self._fixed_r = [np.zeros(3)] * len(shapes), [np.eye(3)] * len(shapes)
         self._robot_shapes = len(shapes)
+        self._robot_verts, self._robot_nbr_start = self.verts, self.nbr_start
+        self._margins = [URDF_MESH_MARGIN] * len(shapes)
 
     def link(self, name: str) -> int:
         """The shape index of a link (a body link or a base link) with geometry."""
         return self._links[name]
 
-    def set_obstacles(self, obstacles) -> list[int]:
+    def set_obstacles(self, obstacles, cloud=None) -> list[int]:
         """Replace the obstacles; returns their shape indices (as `obstacles`). An obstacle is a
-        primitive: no vertices, so the robot's vertex arrays stay as they are."""
-        for lst in (self._kinds, self._params, self._frame, self._starts, self._ends, self._fixed_c, self._fixed_r):
+        primitive: no vertices. A cloud's patches (armfilter.exact.cloud.CloudShapes) follow them
+        as POINTS shapes, their points appended to the vertex arrays; `patches` holds their indices."""
+        for lst in (self._kinds, self._params, self._frame, self._starts, self._ends, self._fixed_c, self._fixed_r,
+                    self._margins):
             del lst[self._robot_shapes:]
         kinds = {"box": BOX, "sphere": BALL, "cylinder": CYLINDER}
-        no_vertices = len(self.verts) - 1
+        robot_verts = len(self._robot_verts) - 1  # the last row is the primitives' (no vertices)
+        extra = 0 if cloud is None else cloud.n_points
+        no_vertices = robot_verts + extra
         for o in obstacles:
             kind = kinds[o.kind]
             self._kinds.append(kind)
-            self._params.append(o.half_extents() if kind == BOX else np.array([o.size[0], 0.0, 0.0]) if kind == BALL
-                                else np.array([o.size[0], o.size[1] / 2, 0.0]))
+            size = (o.half_extents() if kind == BOX else np.array([o.size[0], 0.0, 0.0]) if kind == BALL
+                    else np.array([o.size[0], o.size[1] / 2, 0.0]))
+            self._params.append(np.array([*size, 0.0, 0.0, 0.0, float(np.linalg.norm(o.half_extents()))]))
             self._frame.append(-1)
             self._starts.append(no_vertices)
             self._ends.append(no_vertices)
             self._fixed_c.append(np.asarray(o.position, dtype=np.float64))
             self._fixed_r.append(o.rotation())
-        return list(range(self._robot_shapes, len(self._kinds)))
+            self._margins.append(0.0)
+        obstacle_shapes = list(range(self._robot_shapes, len(self._kinds)))
+        self.patches = []
+        if cloud is None:
+            self.verts, self.nbr_start = self._robot_verts, self._robot_nbr_start
+            return obstacle_shapes
+        self.verts = np.ascontiguousarray(np.concatenate([self._robot_verts[:-1], cloud.points, np.zeros((1, 3))]))
+        # no edge graph for a patch's points: their supports are a scan
+        self.nbr_start = np.concatenate([self._robot_nbr_start,
+                                         np.full(extra + 1, self._robot_nbr_start[-1], dtype=np.int64)])
+        first = len(self._kinds)
+        eye = np.eye(3)
+        self._kinds += [POINTS] * len(cloud.centres)
+        self._params += [np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, r]) for r in cloud.reach]
+        self._frame += [-1] * len(cloud.centres)
+        self._starts += (robot_verts + cloud.starts[:-1]).tolist()
+        self._ends += (robot_verts + cloud.starts[1:]).tolist()
+        self._fixed_c += list(cloud.centres)
+        self._fixed_r += [eye] * len(cloud.centres)
+        self._margins += cloud.radius.tolist()
+        # the groups: (shape, members) in the order a pair's list takes them, a group before its members
+        self.patch_order = []
+        for level, (centre, reach, count, member) in enumerate(cloud.groups):
+            self._kinds.append(GROUP)
+            self._params.append(np.array([0.0, count, 0.0, 0.0, 0.0, 0.0, reach]))
+            self._frame.append(-1)
+            self._starts.append(no_vertices)
+            self._ends.append(no_vertices)
+            self._fixed_c.append(centre)
+            self._fixed_r.append(eye)
+            self._margins.append(float(cloud.radius.max()))
+        groups = first + len(cloud.centres)
+        self.patch_order = [first + k if k >= 0 else groups + (-k - 1) for k in cloud.order]
+        self.patches = self.patch_order
+        return obstacle_shapes
 
     def set_pairs(self, pairs: list[list[tuple[int, int]]]) -> None:
         """pairs[p]: the shape pairs (a, b) of pair p; its distance is their smallest."""
         self.starts, self.ends = np.array(self._starts, dtype=np.int64), np.array(self._ends, dtype=np.int64)
         self.kinds = np.array(self._kinds, dtype=np.int64)
-        self.params = np.array(self._params, dtype=np.float64).reshape(-1, 3)
+        self.params = np.array(self._params, dtype=np.float64).reshape(-1, SPHERE_COLUMNS)
         self.frame = np.array(self._frame, dtype=np.int64)
         self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in pairs])]).astype(np.int64)
         self.subs = np.array([ab for s in pairs for ab in s], dtype=np.int64).reshape(-1, 2)
         self._warm = np.ascontiguousarray(self.starts[self.subs].ravel())  # per shape pair: each side's last support
-        margin = np.where(self.kinds == HULL, URDF_MESH_MARGIN, 0.0)
+        margin = np.array(self._margins, dtype=np.float64)  # a robot hull's mesh margin, a patch's ball radius
         self.sub_margin = margin[self.subs].sum(axis=1) if len(self.subs) else np.zeros(0)
         self._pos, self._rot = np.empty((self.n_bodies, 3)), np.empty((self.n_bodies, 3, 3))
         self._cs = np.array(self._fixed_c, dtype=np.float64).reshape(-1, 3)  # shapes on bodies: set per state

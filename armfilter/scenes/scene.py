@@ -4,12 +4,13 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from armfilter.errors import ArmfilterError
+from armfilter.scenes.cloud import POINT_RADIUS, CloudError, PointCloud
 from armfilter.scenes.geometry import boxes_overlap
 from armfilter.util.io import write_json
 
@@ -100,6 +101,37 @@ class Scene:
     workspace: tuple[tuple[float, float, float], tuple[float, float, float]] = PAPER_WORKSPACE
     allowed_pairs: frozenset[frozenset[str]] = field(default_factory=frozenset)
     name: str = ""
+    clouds: tuple[PointCloud, ...] = ()
+    """Point clouds (armfilter.scenes.cloud.PointCloud): each point a ball of its cloud's radius."""
+
+    def __post_init__(self):
+        if not isinstance(self.obstacles, (tuple, list)) or not all(isinstance(o, Obstacle) for o in self.obstacles):
+            raise SceneFormatError(f"scene {self.name!r}: obstacles must be a sequence of Obstacle, got "
+                                   f"{self.obstacles!r:.80}")
+        if isinstance(self.clouds, PointCloud):
+            object.__setattr__(self, "clouds", (self.clouds,))
+        if not isinstance(self.clouds, (tuple, list)) or not all(isinstance(c, PointCloud) for c in self.clouds):
+            raise SceneFormatError(f"scene {self.name!r}: clouds must be a sequence of PointCloud, got {self.clouds!r:.80}")
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        object.__setattr__(self, "clouds", tuple(self.clouds))
+
+    # ------------------------------------------------------------------ clouds
+    @classmethod
+    def from_points(cls, points, radius: float = POINT_RADIUS, name: str = "cloud", obstacles=(), **kwargs) -> Scene:
+        """A scene of one point cloud (points (N, 3) in the base frame, each a ball of `radius`
+        metres), with `obstacles` beside it if given; validated as PointCloud is."""
+        return cls(tuple(obstacles), clouds=(PointCloud(points, radius, name),), name=name, **kwargs)
+
+    def with_cloud(self, cloud: PointCloud) -> Scene:
+        """This scene with `cloud` added to its clouds."""
+        if not isinstance(cloud, PointCloud):
+            raise SceneFormatError(f"with_cloud: expected a PointCloud, got {type(cloud).__name__}")
+        return replace(self, clouds=self.clouds + (cloud,))
+
+    @property
+    def n_points(self) -> int:
+        """The points of all the scene's clouds."""
+        return sum(len(c) for c in self.clouds)
 
     # ------------------------------------------------------------------ generation
     @classmethod
@@ -141,13 +173,17 @@ class Scene:
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict:
-        return {
+        out = {
             "name": self.name,
             "workspace": [list(self.workspace[0]), list(self.workspace[1])],
             "allowed_pairs": sorted(sorted(p) for p in self.allowed_pairs),
             "obstacles": [{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(o).items()}
                           for o in self.obstacles],
         }
+        if self.clouds:
+            out["clouds"] = [{"name": c.name, "radius": c.radius, "points": np.asarray(c.points).tolist()}
+                             for c in self.clouds]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "scene") -> Scene:
@@ -173,7 +209,19 @@ class Scene:
             raise SceneFormatError(f"{source}: allowed_pairs must be a list of pairs of two different link names")
         if not isinstance(data.get("name", ""), str):
             raise SceneFormatError(f"{source}: name must be a string, got {data['name']!r}")
-        return cls(obstacles, (corners[0], corners[1]), frozenset(frozenset(p) for p in pairs), data.get("name", ""))
+        clouds = data.get("clouds", [])
+        if not isinstance(clouds, list):
+            raise SceneFormatError(f"{source}: clouds must be a list of clouds, got {type(clouds).__name__}")
+        made = []
+        for i, c in enumerate(clouds):
+            if not isinstance(c, dict) or "points" not in c or set(c) - {"name", "radius", "points"}:
+                raise SceneFormatError(f"{source}: clouds[{i}] must be an object with points (and radius, name)")
+            try:
+                made.append(PointCloud(c["points"], c.get("radius", POINT_RADIUS), c.get("name", "")))
+            except CloudError as e:
+                raise SceneFormatError(f"{source}: clouds[{i}]: {e}") from None
+        return cls(obstacles, (corners[0], corners[1]), frozenset(frozenset(p) for p in pairs), data.get("name", ""),
+                   tuple(made))
 
     def save(self, path: str | os.PathLike) -> None:
         """Write as JSON (to a temporary name, then renamed)."""
@@ -190,7 +238,7 @@ class Scene:
     # ------------------------------------------------------------------ MoveIt
 
 
-SCENE_FIELDS = {"name", "workspace", "allowed_pairs", "obstacles"}
+SCENE_FIELDS = {"name", "workspace", "allowed_pairs", "obstacles", "clouds"}
 OBSTACLE_FIELDS = {"kind": True, "size": True, "position": True, "orientation": False, "name": False}
 """An obstacle's JSON fields, and whether each is required."""
 
