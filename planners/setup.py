@@ -8,12 +8,13 @@ import numpy as np
 
 from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
+from armfilter.exact.cloud import cloud_shapes
 from armfilter.exact.motion_bound import pair_stretch, pair_travel
 from armfilter.exact.paths import DENSE_STEP, PathCheck, check_path, path_length
 from armfilter.network import Prefilter
 from armfilter.network.features import require_robot
 from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
-from armfilter.scenes import Scene
+from armfilter.scenes import PointCloud, Scene
 
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
@@ -94,6 +95,7 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
         free = q[checker.is_valid(q)]
         if exact:
             checker.depths(free[:2])
+            cloud_shapes([PointCloud([[1.5, 1.5, 1.5], [1.5, 1.5, 1.6]])])  # a cloud's field and patches
             pair_stretch(0.01, 1.0, 1.0, 0.0, 1.0, 0.0)  # called from Python where the gate measures a
             pair_travel(0.5, 1.0, 1.0, 0.0, 1.0, 0.0)  # close pair with pybullet (an empty scene has none)
         modes = (["exact"] if exact else []) + (["lazy", "prefilter"] if prefilter else [])

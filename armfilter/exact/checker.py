@@ -259,13 +259,13 @@ class ExactChecker:
                     depth[second] = max(depth[second], d)
 
     # ------------------------------------------------------------------ fast yes/no
-    def _distance(self, pair: int, cap: float, q: np.ndarray) -> float:
+    def _distance(self, pair: int, cap: float, q: np.ndarray | None = None) -> float:
         """The exact distance of a broadphase pair at state q (the world's current state), or `cap`
         when it is at least that (pybullet's closest points within cap). A body against a cloud is
         measured by the hull bound run to convergence (GJK to within HULL_TOLERANCE, less the
         balls' radius: never above the distance), and a body whose hull meets a ball reads the
         depth armfilter.exact.cloud.cloud_depth gives, negated."""
-        if self.broadphase.kinds[pair] == CLOUD:
+        if self.broadphase.kinds[pair] == CLOUD:  # q: required for a cloud's pair (not in pybullet's world)
             self.pair_queries += 1
             d = float(self.hulls.bounds(q, np.array([pair]), np.array([cap]), np.array([-np.inf]))[0])
             if d == -np.inf:

@@ -325,6 +325,14 @@ def cloud_depth(robot, q, body: int, cloud: CloudShapes) -> float:
     return deepest
 
 
+def remove_robot(cloud, robot, q, margin: float = 0.01):
+    """The self filter: `cloud` (armfilter.scenes.cloud.PointCloud) less the points within `margin`
+    metres of the robot's collision hulls at joint state q, or of its base (points_near_robot): a
+    camera that sees the arm would otherwise see it as obstacles."""
+    q = robot.validate(np.asarray(q, dtype=np.float64)[None], check_limits=False)[0]
+    return cloud.without(points_near_robot(robot, q, cloud.points, margin), f"remove_robot(margin {margin:g} m)")
+
+
 def points_near_robot(robot, q, points, margin: float) -> np.ndarray:
     """(N,) bool: the points within `margin` metres of a collision hull of the robot at state q or
     of its base, by the hulls' face planes (the largest signed plane distance is never above the

@@ -105,6 +105,7 @@ class VoxelGrid:
         self.probes = 0
         """Number of voxel values computed so far (each one probe test)."""
         self._scene, self._primitives = scene, primitive_arrays(scene)
+        self._trees = None
         self._world: PybulletWorld | None = None
         self._probe_id = None
         self.clear()
@@ -122,6 +123,7 @@ class VoxelGrid:
         """A new scene empties the cache."""
         if scene != self._scene:
             self._scene, self._primitives = scene, primitive_arrays(scene)
+            self._trees = None
             if self.method == "pybullet":
                 self._close_world()
             self.clear()
@@ -258,12 +260,30 @@ class VoxelGrid:
             reach = r + self.clearance + 0.02  # the clearance band, the probe and pybullet's margins
             near_base = (np.all(centres >= box[0] - reach, axis=-1) & np.all(centres <= box[1] + reach, axis=-1)
                          if box is not None else np.zeros(len(centres), dtype=bool))
+        if self.scene.clouds:  # a ball of each cloud: the probe's depth into the nearest one
+            depth = np.maximum(depth, self._cloud_depths(centres))
         if near_base.any():
             targets = self._base_targets()
             if self.method == "pybullet":
                 targets += [(oid, -1) for oid in self._pybullet().obstacle_ids]
             depth[near_base] = np.maximum(depth[near_base], self._pybullet_probes(centres[near_base], targets))
         return depth
+
+    def _cloud_depths(self, centres: np.ndarray) -> np.ndarray:
+        """The probe's depth at `centres` into the balls of the scene's clouds: the probe's and a
+        ball's radii less the distance to the nearest point (a k-d tree per cloud, scipy's, built on
+        the first voxel asked for: a query of the voxels a plan needs, not a probe per voxel of the
+        grid), floored at -clearance."""
+        from scipy.spatial import cKDTree
+
+        if self._trees is None:
+            self._trees = [(cKDTree(np.asarray(c.points)), c.radius) for c in self.scene.clouds]
+        out = np.full(len(centres), -self.clearance)
+        reach = self.probe_radius + self.clearance
+        for tree, radius in self._trees:
+            d, _ = tree.query(centres, distance_upper_bound=reach + radius)
+            out = np.maximum(out, np.where(np.isfinite(d), self.probe_radius + radius - d, -self.clearance))
+        return out
 
     def _pybullet(self) -> PybulletWorld:
         """The probe's pybullet world: the robot alone (analytic), or with the obstacles."""

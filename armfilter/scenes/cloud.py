@@ -5,7 +5,7 @@ A cloud is a set of points, each standing for a ball of the cloud's `radius` (VA
 most MAX_CLOUD_POINTS), read from the files users have (`.npy`, `.ply`, `.pcd`, through
 trimesh and numpy), made from a depth image (pinhole intrinsics, the camera's pose in the base
 frame), and filtered (voxel downsampling, cropping to the arm's reach, removing the points on
-the robot itself). Every filter returns a new cloud whose `notes` say what it removed.
+the robot itself: armfilter.exact.cloud.remove_robot). Every filter returns a new cloud whose `notes` say what it removed.
 
 How the exact checker certifies against a cloud: armfilter.exact.cloud.
 """
@@ -142,15 +142,13 @@ class PointCloud:
         bound from its kinematics) plus `margin` metres of the base."""
         return self.crop((0.0, 0.0, 0.0), robot_reach(robot) + margin)
 
-    def remove_robot(self, robot, q, margin: float = 0.01) -> PointCloud:
-        """The points that do not lie on the robot at joint state q: a point within `margin` metres
-        of a collision hull of the robot at q (or of its base) is removed (a self filter: a camera
-        that sees the arm sees it as obstacles)."""
-        from armfilter.exact.cloud import points_near_robot  # the robot's hulls live with the checker
-
-        q = robot.validate(np.asarray(q, dtype=np.float64)[None], check_limits=False)[0]
-        near = points_near_robot(robot, q, self.points, margin)
-        return self._with(~near, f"remove_robot(margin {margin:g} m): removed {int(near.sum()):,} of {len(self):,}")
+    def without(self, remove, note: str) -> PointCloud:
+        """The cloud less the points where `remove` (N,) bool is True, `note` saying why (the self
+        filter, armfilter.exact.cloud.remove_robot, is made with it)."""
+        remove = np.asarray(remove, dtype=bool)
+        if remove.shape != (len(self),):
+            raise CloudError(f"without: expected {len(self)} booleans, got shape {remove.shape}")
+        return self._with(~remove, f"{note}: removed {int(remove.sum()):,} of {len(self):,}")
 
     # ------------------------------------------------------------------ files
     @classmethod

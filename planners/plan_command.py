@@ -1,0 +1,170 @@
+"""`armfilter plan`: plan one query and write the certified path as JSON.
+
+The scene comes from a MoveIt scene or armfilter JSON file (`--scene`), a point cloud file
+(`--cloud`: .npy, .ply, .pcd) or a depth image (`--depth` with `--intrinsics` and
+`--camera-pose`), or a scene file and sensed points together; the query from a MoveIt request
+(`--request`) or `--start` and `--goal`. Every input is read and checked before any planning.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "armfilter.plan/1"
+"""The `format` field of the JSON `armfilter plan` writes."""
+
+
+def _numbers(text: str, n: int | None, what: str) -> np.ndarray:
+    from armfilter.errors import ArmfilterError
+
+    try:
+        values = np.array([float(v) for v in text.replace(",", " ").split()], dtype=np.float64)
+    except ValueError:
+        raise ArmfilterError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if (n is not None and len(values) != n) or not np.isfinite(values).all():
+        raise ArmfilterError(f"{what}: expected {n} finite numbers, got {text!r}")
+    return values
+
+
+def _camera_pose(text: str) -> np.ndarray:
+    """A 4x4 pose: 16 numbers (row-major), 7 (x y z qx qy qz qw) or a .npy / .json file."""
+    from armfilter.errors import ArmfilterError
+    from armfilter.scenes.scene import quaternion_to_matrix
+
+    path = Path(text)
+    if path.suffix.lower() in (".npy", ".json"):
+        if not path.is_file():
+            raise ArmfilterError(f"--camera-pose: {path}: no such file")
+        try:
+            pose = np.load(path) if path.suffix.lower() == ".npy" else np.array(json.loads(path.read_text()), float)
+        except (ValueError, OSError) as e:
+            raise ArmfilterError(f"--camera-pose: {path}: not a 4x4 matrix: {e}") from None
+        return np.asarray(pose, dtype=np.float64)
+    values = _numbers(text, None, "--camera-pose")
+    if len(values) == 16:
+        return values.reshape(4, 4)
+    if len(values) == 7:
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = quaternion_to_matrix(values[3:]), values[:3]
+        return pose
+    raise ArmfilterError(f"--camera-pose: expected 16 numbers (a 4x4 matrix), 7 (x y z qx qy qz qw) or a file, "
+                         f"got {len(values)} numbers")
+
+
+def register(subparsers) -> None:
+    from armfilter.cli import add_robot_arguments, positive_float
+    from armfilter.scenes.cloud import POINT_RADIUS
+
+    from .config import MODES
+
+    p = subparsers.add_parser("plan", help="plan one query (a MoveIt scene, a point cloud or a depth image) and "
+                                           "write the certified path as JSON")
+    add_robot_arguments(p)
+    p.add_argument("--scene", help="obstacles: a MoveIt planning-scene YAML or an armfilter scene JSON")
+    p.add_argument("--cloud", help="sensed points: .npy (N x 3), .ply or .pcd, metres, robot base frame")
+    p.add_argument("--depth", help="a depth image: 16-bit .png or .npy (see --depth-scale)")
+    p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="with --depth: pinhole intrinsics in pixels")
+    p.add_argument("--camera-pose", metavar="POSE", help="with --depth: the camera (OpenCV frame) in the base frame: "
+                                                          "16 numbers, x,y,z,qx,qy,qz,qw, or a .npy/.json 4x4")
+    p.add_argument("--depth-scale", type=positive_float, default=0.001,
+                   help="with --depth: metres per depth unit (0.001: millimetres)")
+    p.add_argument("--radius", type=positive_float, default=POINT_RADIUS, help="each sensed point's ball, metres")
+    p.add_argument("--voxel", type=positive_float, help="downsample the points to one per cube of this side (m)")
+    p.add_argument("--no-crop", action="store_true", help="keep points beyond the robot's reach")
+    p.add_argument("--self-filter", type=positive_float, metavar="MARGIN",
+                   help="remove the points within MARGIN metres of the robot at the start state")
+    p.add_argument("--request", help="a MoveIt motion-plan request YAML (start and goal)")
+    p.add_argument("--start", help="the start joint values, comma-separated (radians; --start=-0.1,... when the "
+                                   "first is negative)")
+    p.add_argument("--goal", help="the goal joint values, comma-separated (radians)")
+    p.add_argument("--mode", default="exact", choices=sorted(MODES))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timeout", type=positive_float, default=30.0)
+    p.add_argument("--out", default="path.json", help="the certified path as JSON")
+    p.set_defaults(func=run, output_files=("out",))
+
+
+def read_inputs(args, robot):
+    """(scene, start, goal, notes) from the arguments, every input checked before planning."""
+    from armfilter.errors import ArmfilterError
+    from armfilter.exact.cloud import remove_robot
+    from armfilter.scenes import PointCloud, Scene, read_request, read_scene
+
+    if args.seed < 0:
+        raise ArmfilterError(f"--seed must be >= 0, got {args.seed}")
+    if not (args.scene or args.cloud or args.depth):
+        raise ArmfilterError("give the scene: --scene FILE, --cloud FILE or --depth FILE (or a scene and sensed points)")
+    if args.cloud and args.depth:
+        raise ArmfilterError("give --cloud or --depth, not both")
+    if args.depth and not (args.intrinsics and args.camera_pose):
+        raise ArmfilterError("--depth needs --intrinsics FX,FY,CX,CY and --camera-pose")
+    if args.request and (args.start or args.goal):
+        raise ArmfilterError("give --request or --start and --goal, not both")
+    if not args.request and not (args.start and args.goal):
+        raise ArmfilterError("give the query: --request FILE, or --start and --goal")
+    if args.scene:
+        path = Path(args.scene)
+        scene = Scene.load(path) if path.suffix.lower() == ".json" else read_scene(path)
+    else:
+        scene = Scene((), name="sensed")
+    if args.request:
+        request = read_request(args.request, robot.joint_names)
+        start, goal = request.start, request.goal
+    else:
+        start = _numbers(args.start, robot.dof, "--start")
+        goal = _numbers(args.goal, robot.dof, "--goal")
+    cloud = None
+    if args.cloud:
+        cloud = PointCloud.load(args.cloud, radius=args.radius)
+    elif args.depth:
+        fx, fy, cx, cy = _numbers(args.intrinsics, 4, "--intrinsics")
+        cloud = PointCloud.from_depth_image(args.depth, fx, fy, cx, cy, _camera_pose(args.camera_pose),
+                                            depth_scale=args.depth_scale, radius=args.radius,
+                                            name=Path(args.depth).stem)
+    if cloud is not None:
+        if not args.no_crop:
+            cloud = cloud.crop_to_reach(robot)
+        if args.voxel:
+            cloud = cloud.voxel_downsample(args.voxel)
+        if args.self_filter:
+            cloud = remove_robot(cloud, robot, start, margin=args.self_filter)
+        scene = scene.with_cloud(cloud)
+    return scene, start, goal, (cloud.notes if cloud is not None else ())
+
+
+def run(args) -> int:
+    import time
+
+    from armfilter.cli import robot_from_args
+    from armfilter.util.io import write_json
+    from armfilter.util.machine import this_machine
+
+    from .config import SearchConfig
+    from .setup import plan
+
+    robot = robot_from_args(args)
+    started = time.perf_counter()
+    scene, start, goal, notes = read_inputs(args, robot)
+    read_s = time.perf_counter() - started
+    for note in notes:
+        print(f"cloud: {note}")
+    print(f"{robot.name}: scene {scene.name!r}, {len(scene.obstacles)} obstacles, {scene.n_points:,} points "
+          f"(read in {read_s:.3f} s); mode {args.mode}, seed {args.seed}, timeout {args.timeout:g} s")
+    result = plan(robot, scene, start, goal, mode=args.mode, search=SearchConfig(seed=args.seed), timeout=args.timeout)
+    if not result.solved:
+        print(f"not solved within {args.timeout:g} s; nothing written")
+        return 1
+    write_json(args.out, {
+        "format": FORMAT, "robot": robot.name, "robot_fingerprint": robot.fingerprint,
+        "joint_names": list(robot.joint_names), "path": np.asarray(result.path).tolist(),
+        "certified": bool(result.dense_check.valid), "mode": args.mode, "seed": args.seed,
+        "planning_seconds": result.planning_seconds, "path_length": result.path_length,
+        "scene": {"name": scene.name, "obstacles": len(scene.obstacles), "points": scene.n_points,
+                  "notes": list(notes)},
+        "machine": this_machine().describe(),
+    })
+    print(f"solved in {result.planning_seconds:.3f} s: {len(result.path)} waypoints, length {result.path_length:.3f} "
+          f"rad, certified {'yes' if result.dense_check.valid else 'NO'}; wrote {args.out}")
+    return 0 if result.dense_check.valid else 1
