@@ -75,7 +75,7 @@ def run_problem(args, robot, checker, prefilter, family, i, cloud_path, primitiv
                               timeout=args.timeout, prefilter=prefilter, checker=checker)
             depth = None
             if r.solved and on_cloud:
-                depth = max_cloud_penetration(robot, densify(r.path, REPORT_STEP), cloud.points, cloud.radius)
+                depth = max_cloud_penetration(robot, densify(r.path, args.recheck_step), cloud.points, cloud.radius)
             valid = bool(r.dense_check.valid and (depth is None or depth <= 0)) if r.solved else None
             runs.append({"family": family, "problem": i, "seed": seed, "mode": mode, "points": len(cloud),
                          "solved": r.solved, "seconds": r.planning_seconds, "valid": valid,
@@ -138,6 +138,9 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--out", default="cloud-bench")
     parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--recheck-step", type=float, default=REPORT_STEP,
+                        help="radians between the re-checked states (the default's pybullet probes take ~1-5 min a "
+                             "path on a 2-core EPYC; coarser for a quick run, and say so)")
     args = parser.parse_args(argv)
     root = Path(args.root)
     if not (root / "panda-clouds").is_dir() or not (root / "panda").is_dir():
