@@ -170,7 +170,8 @@ def main(argv=None) -> int:
     summary = summarize(runs, modes)
     split = {f"{lo}-{hi}": summarize([r for r in runs if lo <= r["problem"] <= hi], modes) for lo, hi in ((1, 25), (26, 50))
              if any(lo <= r["problem"] <= hi for r in runs)}
-    write_json(args.out + ".json", {"machine": machine, "arguments": vars(args), "summary": summary, "split": split})
+    arguments = {**vars(args), "root": Path(args.root).name, "out": Path(args.out).name}  # no machine's paths
+    write_json(args.out + ".json", {"machine": machine, "arguments": arguments, "summary": summary, "split": split})
     text = markdown(summary, modes, machine)
     for name, part in split.items():
         text += f"\nProblems {name}:\n\n" + markdown(part, modes, machine)
