@@ -10,7 +10,8 @@ import pytest
 
 from armfilter import ExactChecker, Obstacle, Robot, Scene
 from armfilter.exact.broadphase import CLOUD
-from armfilter.exact.cloud import cloud_shapes, field_bound, max_cloud_penetration, remove_robot
+from armfilter.exact.cloud import cloud_shapes, max_cloud_penetration, remove_robot
+from armfilter.exact.field import field_bound
 from armfilter.exact.paths import densify
 from armfilter.scenes import CloudError, PointCloud, SceneFormatError
 from armfilter.scenes import cloud as cloud_module
@@ -247,22 +248,27 @@ def test_plan_on_motionbenchmaker_clouds_is_certified(panda, family, number):
 def render_depth(scene, width=160, height=120, fov=70.0):
     """A pybullet camera's depth image of a primitive scene (metres along the optical axis), its
     intrinsics and its OpenCV camera pose in the base frame."""
-    from armfilter.exact.bullet import PybulletWorld
-
-    robot = Robot.load("panda")
-    world = PybulletWorld(robot, scene)
+    cid = pb.connect(pb.DIRECT)  # its own client: the checkers' pooled ones keep their robot in place
     try:
-        for m in range(len(scene.obstacles)):
-            world.obstacle_id(m)
-        pb.resetBasePositionAndOrientation(world.robot_id, [0, 0, -20], [0, 0, 0, 1], physicsClientId=world.client)
+        for ob in scene.obstacles:
+            if ob.kind == "box":
+                shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[v / 2 for v in ob.size], physicsClientId=cid)
+                visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[v / 2 for v in ob.size], physicsClientId=cid)
+            else:
+                radius, length = ob.size[0], (ob.size[1] if ob.kind == "cylinder" else 0.0)
+                kind = pb.GEOM_CYLINDER if ob.kind == "cylinder" else pb.GEOM_SPHERE
+                shape = pb.createCollisionShape(kind, radius=radius, height=length, physicsClientId=cid)
+                visual = pb.createVisualShape(kind, radius=radius, length=length, physicsClientId=cid)
+            pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
+                               basePosition=ob.position, baseOrientation=ob.orientation, physicsClientId=cid)
         eye, target, up = np.array([1.8, 0.0, 1.2]), np.array([0.5, 0.0, 0.3]), np.array([0.0, 0.0, 1.0])
         near, far = 0.1, 5.0
         view = pb.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist())
         proj = pb.computeProjectionMatrixFOV(fov, width / height, near, far)
         _, _, _, buffer, _ = pb.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER,
-                                               physicsClientId=world.client)
+                                               physicsClientId=cid)
     finally:
-        world.close()
+        pb.disconnect(cid)
     buffer = np.reshape(buffer, (height, width))
     depth = far * near / (far - (far - near) * buffer)
     depth[depth > 0.99 * far] = 0.0  # background: no return

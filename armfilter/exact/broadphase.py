@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-from armfilter.exact.cloud import EMPTY_FIELD, field_bound
+from armfilter.exact.field import EMPTY_FIELD, field_bound
 from armfilter.exact.inner import BOX_SHAPE, CYLINDER_SHAPE, SPHERE_SHAPE, inner_spheres
 
 SHAPE_MARGIN = 0.005

@@ -175,7 +175,9 @@ class ExactChecker:
             if kind == CLOUD:  # every hull of the body against every patch (far ones answered without GJK)
                 links = [la for la in body_links[first] if la in has_geometry]
                 queries.append([])
-                shapes.append([(self.hulls.link(name_of[la]), s) for la in links for s in self.hulls.patches])
+                hulls = np.array([self.hulls.link(name_of[la]) for la in links], dtype=np.int64)
+                patches = self.hulls.patches
+                shapes.append(np.column_stack([np.repeat(hulls, len(patches)), np.tile(patches, len(hulls))]))
             elif kind in (OBSTACLE, SPHERE):
                 links = [la for la in body_links[first] if la in has_geometry]
                 queries.append([(la, second, -1) for la in links])

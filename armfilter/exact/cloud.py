@@ -5,14 +5,10 @@ A cloud's point is a ball of the cloud's radius; a body collides with the cloud 
 collision hulls meets a ball. The checker sees the cloud as one pair per body (kind CLOUD in
 armfilter.exact.broadphase), answered at two levels:
 
-- **A distance field** (the sphere level, one look-up): on a grid of FIELD_CELL cells around the
-  cloud, a lower bound on the distance from anywhere in a cell to any ball. The cells that any
-  cluster's box (below) reaches are marked; the exact Euclidean distance transform of the marks
-  (Felzenszwalb and Huttenlocher, "Distance transforms of sampled functions", 2012, one pass per
-  axis) gives each cell the distance D between its centre and the nearest marked cell's centre,
-  and D - sqrt(3) FIELD_CELL is a lower bound from any point of the one to any point of the other.
-  Outside the grid the bound is the distance to the cloud's box. A body whose bounding sphere the
-  field keeps clear of the cloud costs one look-up, however many points there are.
+- **A distance field** (the sphere level, one look-up: armfilter.exact.field) on a grid of
+  FIELD_CELL cells around the cloud: a lower bound on the distance from anywhere in a cell to any
+  ball. A body whose bounding sphere the field keeps clear of the cloud costs one look-up, however
+  many points there are.
 - **Clusters** (the hull level): the points are grouped into small patches, each the convex hull
   of its points with the radius as its margin (a hull shape of armfilter.exact.hulls, whose GJK
   bound is taken less the radius), so a pair's bound is the smallest over the patches near the
@@ -28,13 +24,13 @@ that certified paths are checked against (pybullet's closest points to a probe b
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numba
 import numpy as np
 
+from armfilter.exact.broadphase import body_frames
+from armfilter.exact.field import marked_field
 
 CLUSTER_CELL = 0.1
 """Metres: the side of the cubes that group a cloud's points into patches (the first level)."""
@@ -52,95 +48,6 @@ distance; finer cells cost set-up time (the transform is linear in the cells).""
 FIELD_REACH = 0.3
 """Metres: how far the field's grid reaches beyond the cloud's box (farther, the box's distance
 is the bound: a Panda body's bounding sphere is at most ~0.2 m)."""
-BIG = 1e12
-"""The transform's stand-in for an infinite squared distance (cells squared are below 1e7)."""
-
-
-@numba.njit(cache=True)
-def _transform_line(f, n, out, v, z):
-    """out[:n]: the 1-D squared distance transform of f[:n] (Felzenszwalb and Huttenlocher): min
-    over p of (q - p)^2 + f[p]. v (n,) int and z (n + 1,) are scratch."""
-    k = 0
-    v[0] = 0
-    z[0] = -1e30
-    z[1] = 1e30
-    for q in range(1, n):
-        while True:
-            p = v[k]
-            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * q - 2.0 * p)
-            if s <= z[k] and k > 0:
-                k -= 1
-                continue
-            if s <= z[k]:  # k == 0 and z[0] = -inf: cannot happen, kept for safety
-                break
-            break
-        k += 1
-        v[k] = q
-        z[k] = s
-        z[k + 1] = 1e30
-    k = 0
-    for q in range(n):
-        while z[k + 1] < q:
-            k += 1
-        out[q] = (q - v[k]) ** 2 + f[v[k]]
-
-
-@numba.njit(cache=True)
-def _mark_and_transform(lo_cells, hi_cells, shape, cell):
-    """The field (shape) of lower bounds: cells [lo_cells[c], hi_cells[c]] (inclusive) of each
-    cluster marked, then the exact Euclidean distance transform, in metres, less sqrt(3) cells."""
-    nx, ny, nz = shape[0], shape[1], shape[2]
-    d = np.full((nx, ny, nz), BIG)
-    for c in range(lo_cells.shape[0]):
-        for i in range(lo_cells[c, 0], hi_cells[c, 0] + 1):
-            for j in range(lo_cells[c, 1], hi_cells[c, 1] + 1):
-                for k in range(lo_cells[c, 2], hi_cells[c, 2] + 1):
-                    d[i, j, k] = 0.0
-    m = max(nx, ny, nz)
-    f, out, v, z = np.empty(m), np.empty(m), np.empty(m, dtype=np.int64), np.empty(m + 1)
-    for j in range(ny):
-        for k in range(nz):
-            for i in range(nx):
-                f[i] = d[i, j, k]
-            _transform_line(f, nx, out, v, z)
-            for i in range(nx):
-                d[i, j, k] = out[i]
-    for i in range(nx):
-        for k in range(nz):
-            for j in range(ny):
-                f[j] = d[i, j, k]
-            _transform_line(f, ny, out, v, z)
-            for j in range(ny):
-                d[i, j, k] = out[j]
-    loss = math.sqrt(3.0)
-    for i in range(nx):
-        for j in range(ny):
-            for k in range(nz):
-                f[k] = d[i, j, k]
-            _transform_line(f, nz, out, v, z)
-            for k in range(nz):
-                d[i, j, k] = max(0.0, (math.sqrt(out[k]) - loss) * cell)
-    return d
-
-
-@numba.njit(cache=True, inline="always")
-def field_bound(x, y, z, field, meta) -> float:
-    """A lower bound on the distance from point (x, y, z) to any ball of the cloud: the field's cell
-    (meta: origin x, y, z, cell, then the balls' box lo x, y, z, hi x, y, z), or outside the grid
-    the distance to the balls' box."""
-    cell = meta[3]
-    i = int(math.floor((x - meta[0]) / cell))
-    j = int(math.floor((y - meta[1]) / cell))
-    k = int(math.floor((z - meta[2]) / cell))
-    if 0 <= i < field.shape[0] and 0 <= j < field.shape[1] and 0 <= k < field.shape[2]:
-        return field[i, j, k]
-    s = 0.0
-    for a, v in ((0, x), (1, y), (2, z)):
-        e = max(meta[4 + a] - v, v - meta[7 + a], 0.0)
-        s += e * e
-    return math.sqrt(s)
-
-
 @dataclass(frozen=True, eq=False)
 class CloudShapes:
     """The clouds of a scene as the checker takes them: patches (each its points about its centre,
@@ -181,8 +88,11 @@ class CloudShapes:
         return np.repeat(self.radius, np.diff(self.starts))
 
 
-EMPTY_FIELD = (np.zeros((1, 1, 1)), np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
-"""The field arguments of a scene without a cloud (no CLOUD pair reads them)."""
+def _cell_keys(points: np.ndarray, size: float) -> np.ndarray:
+    """(N,) int64: one number per cube of side `size` holding each point (the cubes' indices
+    packed in 21 bits each: points lie within MAX_CLOUD_DISTANCE, 100 m, of the base)."""
+    cells = np.floor(points / size).astype(np.int64) + (1 << 20)
+    return (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
 
 
 def _patches(points: np.ndarray) -> np.ndarray:
@@ -191,9 +101,7 @@ def _patches(points: np.ndarray) -> np.ndarray:
     pending, size, n_patches = np.arange(len(points)), CLUSTER_CELL, 0
     while len(pending):
         p = points[pending]
-        _, group, counts = np.unique(np.floor(p / size).astype(np.int64), axis=0, return_inverse=True,
-                                     return_counts=True)
-        group = group.ravel()
+        _, group, counts = np.unique(_cell_keys(p, size), return_inverse=True, return_counts=True)
         order = np.argsort(group, kind="stable")
         bounds = np.concatenate([[0], np.cumsum(counts)])
         sorted_p = p[order]
@@ -215,9 +123,14 @@ def _patches(points: np.ndarray) -> np.ndarray:
 
 
 def cloud_shapes(clouds) -> CloudShapes | None:
-    """The CloudShapes of a scene's clouds (armfilter.scenes.cloud.PointCloud), None when it has none."""
-    if not clouds:
-        return None
+    """The CloudShapes of a scene's clouds (armfilter.scenes.cloud.PointCloud, immutable), None when
+    it has none; remembered for the last few (a benchmark or a planner that switches a checker
+    between scenes builds each cloud's structure once)."""
+    return _cloud_shapes(tuple(clouds)) if clouds else None
+
+
+@lru_cache(maxsize=4)
+def _cloud_shapes(clouds: tuple) -> CloudShapes:
     pts = np.concatenate([np.asarray(c.points, dtype=np.float64) for c in clouds])
     ball = np.concatenate([np.full(len(c), c.radius) for c in clouds])
     label, offset = np.empty(len(pts), dtype=np.int64), 0
@@ -242,40 +155,53 @@ def cloud_shapes(clouds) -> CloudShapes | None:
     shape = np.ceil((box_hi + FIELD_REACH - origin) / FIELD_CELL).astype(np.int64) + 1
     lo_cells = np.clip(np.floor((lo_all - origin) / FIELD_CELL).astype(np.int64), 0, shape - 1)
     hi_cells = np.clip(np.floor((hi_all - origin) / FIELD_CELL).astype(np.int64), 0, shape - 1)
-    field = _mark_and_transform(lo_cells, hi_cells, shape, FIELD_CELL)
+    field = marked_field(lo_cells, hi_cells, shape, FIELD_CELL)
     meta = np.concatenate([origin, [FIELD_CELL], box_lo, box_hi])
     groups, order = _groups(centres, reach)
     return CloudShapes(np.ascontiguousarray(centres), np.ascontiguousarray(rel), starts, reach, radius, field, meta,
                        groups, order)
 
 
+def _runs(keys: np.ndarray) -> np.ndarray:
+    """The starts of the runs of equal keys (sorted), and their end."""
+    return np.concatenate([[0], np.flatnonzero(np.diff(keys)) + 1, [len(keys)]])
+
+
+def _spheres(centres: np.ndarray, reach: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per run of patches [starts[i], starts[i + 1]): the middle of their centres' box and the
+    radius of the sphere there that holds every patch."""
+    lo, hi = np.minimum.reduceat(centres, starts[:-1], axis=0), np.maximum.reduceat(centres, starts[:-1], axis=0)
+    middle = (lo + hi) / 2
+    counts = np.diff(starts)
+    far = np.linalg.norm(centres - np.repeat(middle, counts, axis=0), axis=1) + reach
+    return middle, np.maximum.reduceat(far, starts[:-1])
+
+
 def _groups(centres: np.ndarray, reach: np.ndarray) -> tuple[tuple, tuple]:
-    """CloudShapes.groups and .order: the patches sorted by their cubes of GROUP_CELLS, a group per
-    occupied cube of each level before its members (a group of one patch is left out)."""
-    keys = [np.floor(centres / size).astype(np.int64) for size in GROUP_CELLS]
-    order = np.lexsort(tuple(k[:, a] for k in reversed(keys) for a in (2, 1, 0)))
-    groups, entries = [], []
-
-    def emit(members: np.ndarray, level: int) -> None:
-        if level == len(GROUP_CELLS) or len(members) == 1:
-            entries.extend(int(m) for m in members)
-            return
-        cells = keys[level][members]
-        change = np.flatnonzero((np.diff(cells, axis=0) != 0).any(axis=1)) + 1
-        for part in np.split(members, change):
-            if len(part) == 1:
-                entries.append(int(part[0]))
-                continue
-            lo, hi = centres[part].min(axis=0), centres[part].max(axis=0)
-            centre = (lo + hi) / 2
-            g = len(groups)
-            groups.append([centre, float((np.linalg.norm(centres[part] - centre, axis=1) + reach[part]).max()), 0, level])
-            entries.append(-g - 1)
-            before = len(entries)
-            emit(part, level + 1)
-            groups[g][2] = len(entries) - before
-
-    emit(order, 0)
+    """CloudShapes.groups and .order: the patches sorted by their cubes of GROUP_CELLS (coarse,
+    then fine), a group before the members of each occupied cube that holds more than one patch."""
+    coarse, fine = (_cell_keys(centres, size) for size in GROUP_CELLS)
+    order = np.lexsort((fine, coarse))
+    c, r = centres[order], reach[order]
+    outer, inner = _runs(coarse[order]), _runs(np.unique(np.c_[coarse[order], fine[order]], axis=0,
+                                                          return_inverse=True)[1].ravel())
+    spheres = [_spheres(c, r, outer), _spheres(c, r, inner)]
+    groups, entries, patches = [], [], order.tolist()
+    j = 0  # the next inner run
+    for i in range(len(outer) - 1):
+        if outer[i + 1] - outer[i] > 1:
+            entries.append(-len(groups) - 1)
+            groups.append([spheres[0][0][i], float(spheres[0][1][i]), 0, 0])
+        first = len(entries)
+        while j < len(inner) - 1 and inner[j] < outer[i + 1]:
+            lo, hi = inner[j], inner[j + 1]
+            if hi - lo > 1:
+                entries.append(-len(groups) - 1)
+                groups.append([spheres[1][0][j], float(spheres[1][1][j]), hi - lo, 1])
+            entries += patches[lo:hi]
+            j += 1
+        if outer[i + 1] - outer[i] > 1:
+            groups[-entries[first - 1] - 1][2] = len(entries) - first
     return tuple(tuple(g) for g in groups), tuple(entries)
 
 
@@ -299,13 +225,12 @@ def _hull_planes(robot) -> list[tuple[int, np.ndarray]]:
 
 
 def _placed(robot, q) -> tuple[np.ndarray, np.ndarray]:
-    """Each body's frame position (n, 3) and rotation (n, 3, 3) at state q (Robot.fk's frames)."""
-    poses = robot.fk(np.asarray(q, dtype=np.float64)[None], reference=False)[0]
-    x, y, z, w = poses[:, 3], poses[:, 4], poses[:, 5], poses[:, 6]
-    rot = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-                    np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-                    np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], 1)
-    return poses[:, :3], rot
+    """Each body's frame position (n, 3) and rotation (n, 3, 3) at state q."""
+    offsets, terms, _, tool = robot.kinematic_arrays()
+    n = len(robot.bodies)
+    pos, rot = np.empty((n, 3)), np.empty((n, 3, 3))
+    body_frames(np.ascontiguousarray(q, dtype=np.float64), offsets, terms, tool, n, pos, rot)
+    return pos, rot
 
 
 def cloud_depth(robot, q, body: int, cloud: CloudShapes) -> float:
@@ -333,6 +258,11 @@ def remove_robot(cloud, robot, q, margin: float = 0.01):
     return cloud.without(points_near_robot(robot, q, cloud.points, margin), f"remove_robot(margin {margin:g} m)")
 
 
+CANDIDATE_GAP = 0.002
+"""Metres: max_cloud_penetration probes the balls that may come this near a hull (more than
+pybullet's 1 mm collision margin on URDF meshes)."""
+
+
 def points_near_robot(robot, q, points, margin: float) -> np.ndarray:
     """(N,) bool: the points within `margin` metres of a collision hull of the robot at state q or
     of its base, by the hulls' face planes (the largest signed plane distance is never above the
@@ -349,10 +279,11 @@ def points_near_robot(robot, q, points, margin: float) -> np.ndarray:
 
 def max_cloud_penetration(robot, qs, points, radius) -> float:
     """Metres: the deepest a ball of the cloud (centres `points` (M, 3), radius a number or (M,))
-    reaches into the robot's collision geometry at any of the states qs (N, dof), measured by
-    pybullet's closest points to a probe ball (independent of the checker's bounds); <= 0 when no
-    ball penetrates. Candidates come from the hulls' face planes (a ball whose centre is farther
-    than its radius plus 2 mm from some face's plane cannot touch the hull)."""
+    reaches into the robot's bodies at any of the states qs (N, dof), measured by pybullet's
+    closest points to a probe ball (independent of the checker's bounds); <= 0 when no ball
+    penetrates (-CANDIDATE_GAP when none comes that near). Only the balls whose centre lies within
+    their radius plus CANDIDATE_GAP of every face plane of some hull are probed (the largest plane
+    distance is never above the distance to the hull)."""
     from scipy.spatial import cKDTree
 
     from armfilter.exact.bullet import PybulletWorld, pb
@@ -360,45 +291,39 @@ def max_cloud_penetration(robot, qs, points, radius) -> float:
 
     pts = np.asarray(points, dtype=np.float64)
     radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(pts),))
-    qs = np.atleast_2d(np.asarray(qs, dtype=np.float64))
     tree = cKDTree(pts)
-    planes = _hull_planes(robot)
-    per_body = [max([float(np.linalg.norm(h, axis=1).max()) for h in body.hulls if len(h)] + [0.0])
-                for body in robot.bodies]
+    hulls = [(b, planes) for b, planes in _hull_planes(robot) if b >= 0]  # the base does not move
+    reach = [max([float(np.linalg.norm(h, axis=1).max()) for h in body.hulls if len(h)] + [0.0])
+             for body in robot.bodies]
     world = PybulletWorld(robot, Scene(()))
-    links = [world.link_index[name] for body in robot.bodies for name, hull in zip(body.links, body.hulls) if len(hull)]
-    deepest, probes = -np.inf, {}
+    cid, probes, deepest = world.client, {}, -CANDIDATE_GAP
     try:
-        cid = world.client
-        for q in qs:
+        body_links = {world.link_index[name] for body in robot.bodies for name, hull in zip(body.links, body.hulls)
+                      if len(hull)}
+        for q in np.atleast_2d(np.asarray(qs, dtype=np.float64)):
             pos, rot = _placed(robot, q)
-            candidates = set()
-            for b, eq in planes:
-                if b < 0:  # the base: not checked against obstacles (it does not move)
-                    continue
-                idx = tree.query_ball_point(pos[b], per_body[b] + radii.max() + 0.002)
-                if not idx:
-                    continue
-                idx = np.asarray(idx)
-                local = (pts[idx] - pos[b]) @ rot[b]
-                inside = (local @ eq[:, :3].T + eq[:, 3]).max(axis=1) <= radii[idx] + 0.002
-                candidates.update(int(i) for i in idx[inside])
-            if not candidates:
+            near = set()
+            for b, planes in hulls:
+                idx = np.asarray(tree.query_ball_point(pos[b], reach[b] + radii.max() + CANDIDATE_GAP), dtype=np.int64)
+                if len(idx):
+                    local = (pts[idx] - pos[b]) @ rot[b]
+                    outside = (local @ planes[:, :3].T + planes[:, 3]).max(axis=1)
+                    near.update(idx[outside <= radii[idx] + CANDIDATE_GAP].tolist())
+            if not near:
                 continue
             world.set_state(q.tolist())
-            for i in sorted(candidates):
+            for i in near:
                 r = float(radii[i])
                 if r not in probes:
                     shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=cid)
                     probes[r] = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape,
                                                    basePosition=[0, 0, -100], physicsClientId=cid)
                 pb.resetBasePositionAndOrientation(probes[r], pts[i].tolist(), [0, 0, 0, 1], physicsClientId=cid)
-                for link in links:
-                    for c in pb.getClosestPoints(probes[r], world.robot_id, 0.002, linkIndexB=link,
-                                                 physicsClientId=cid):
+                for c in pb.getClosestPoints(probes[r], world.robot_id, CANDIDATE_GAP, physicsClientId=cid):
+                    if c[4] in body_links:
                         deepest = max(deepest, -c[8])
+    finally:
         for body in probes.values():
             pb.removeBody(body, physicsClientId=cid)
-    finally:
         world.close()
-    return float(deepest) if deepest > -np.inf else -0.002
+    return float(deepest)

@@ -362,16 +362,20 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     w, v, pa, pb_, g, rhs, lam, idx = work
     best = 1e300
     k, end = sub_start[p], sub_start[p + 1]
+    placed, cx, cy, cz = -1, 0.0, 0.0, 0.0  # the hull whose sphere centre (cx, cy, cz) is placed
     while k < end:
         m = sub_margin[k] + HULL_TOLERANCE
         a, b = subs[k, 0], subs[k, 1]
         kind = kinds[b]
         if kind == POINTS or kind == GROUP:  # a cloud's patch or group: bounding spheres first
+            if a != placed:  # once per hull: a pair's list runs through one hull's patches at a time
+                ox, oy, oz = params[a, 3], params[a, 4], params[a, 5]
+                cx = cs[a, 0] + rs[a, 0, 0] * ox + rs[a, 0, 1] * oy + rs[a, 0, 2] * oz
+                cy = cs[a, 1] + rs[a, 1, 0] * ox + rs[a, 1, 1] * oy + rs[a, 1, 2] * oz
+                cz = cs[a, 2] + rs[a, 2, 0] * ox + rs[a, 2, 1] * oy + rs[a, 2, 2] * oz
+                placed = a
             far = params[a, 6] + params[b, 6] + m + max(stop_at, 0.0)
-            ox, oy, oz = params[a, 3], params[a, 4], params[a, 5]
-            dx = cs[a, 0] + rs[a, 0, 0] * ox + rs[a, 0, 1] * oy + rs[a, 0, 2] * oz - cs[b, 0]
-            dy = cs[a, 1] + rs[a, 1, 0] * ox + rs[a, 1, 1] * oy + rs[a, 1, 2] * oz - cs[b, 1]
-            dz = cs[a, 2] + rs[a, 2, 0] * ox + rs[a, 2, 1] * oy + rs[a, 2, 2] * oz - cs[b, 2]
+            dx, dy, dz = cx - cs[b, 0], cy - cs[b, 1], cz - cs[b, 2]
             squared = dx * dx + dy * dy + dz * dz
             if squared >= far * far:
                 best = min(best, math.sqrt(squared) - params[a, 6] - params[b, 6] - m)
@@ -467,7 +471,9 @@ class HullBounds:
     def set_obstacles(self, obstacles, cloud=None) -> list[int]:
         """Replace the obstacles; returns their shape indices (as `obstacles`). An obstacle is a
         primitive: no vertices. A cloud's patches (armfilter.exact.cloud.CloudShapes) follow them
-        as POINTS shapes, their points appended to the vertex arrays; `patches` holds their indices."""
+        as POINTS shapes, their points appended to the vertex arrays, then their groups (GROUP);
+        `patches` holds both in the order a hull's list of shape pairs takes them
+        (CloudShapes.order)."""
         for lst in (self._kinds, self._params, self._frame, self._starts, self._ends, self._fixed_c, self._fixed_r,
                     self._margins):
             del lst[self._robot_shapes:]
@@ -488,7 +494,8 @@ class HullBounds:
             self._fixed_r.append(o.rotation())
             self._margins.append(0.0)
         obstacle_shapes = list(range(self._robot_shapes, len(self._kinds)))
-        self.patches = []
+        self.patches = np.zeros(0, dtype=np.int64)
+        self._cloud = None
         if cloud is None:
             self.verts, self.nbr_start = self._robot_verts, self._robot_nbr_start
             return obstacle_shapes
@@ -496,46 +503,44 @@ class HullBounds:
         # no edge graph for a patch's points: their supports are a scan
         self.nbr_start = np.concatenate([self._robot_nbr_start,
                                          np.full(extra + 1, self._robot_nbr_start[-1], dtype=np.int64)])
-        first = len(self._kinds)
-        eye = np.eye(3)
-        self._kinds += [POINTS] * len(cloud.centres)
-        self._params += [np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, r]) for r in cloud.reach]
-        self._frame += [-1] * len(cloud.centres)
-        self._starts += (robot_verts + cloud.starts[:-1]).tolist()
-        self._ends += (robot_verts + cloud.starts[1:]).tolist()
-        self._fixed_c += list(cloud.centres)
-        self._fixed_r += [eye] * len(cloud.centres)
-        self._margins += cloud.radius.tolist()
-        # the groups: (shape, members) in the order a pair's list takes them, a group before its members
-        self.patch_order = []
-        for level, (centre, reach, count, member) in enumerate(cloud.groups):
-            self._kinds.append(GROUP)
-            self._params.append(np.array([0.0, count, 0.0, 0.0, 0.0, 0.0, reach]))
-            self._frame.append(-1)
-            self._starts.append(no_vertices)
-            self._ends.append(no_vertices)
-            self._fixed_c.append(centre)
-            self._fixed_r.append(eye)
-            self._margins.append(float(cloud.radius.max()))
-        groups = first + len(cloud.centres)
-        self.patch_order = [first + k if k >= 0 else groups + (-k - 1) for k in cloud.order]
-        self.patches = self.patch_order
+        # the patches, then their groups (each a skip over what it covers in `patches`), as arrays
+        n, g = len(cloud.centres), len(cloud.groups)
+        first, groups = len(self._kinds), len(self._kinds) + n
+        params = np.zeros((n + g, SPHERE_COLUMNS))
+        params[:n, 6] = cloud.reach
+        if g:
+            params[n:, 1] = [count for _, _, count, _ in cloud.groups]
+            params[n:, 6] = [reach for _, reach, _, _ in cloud.groups]
+        centres = np.concatenate([cloud.centres, np.array([c for c, _, _, _ in cloud.groups]).reshape(-1, 3)])
+        self._cloud = (np.r_[np.full(n, POINTS), np.full(g, GROUP)], params, np.full(n + g, -1),
+                       np.r_[robot_verts + cloud.starts[:-1], np.full(g, no_vertices)],
+                       np.r_[robot_verts + cloud.starts[1:], np.full(g, no_vertices)], centres,
+                       np.broadcast_to(np.eye(3), (n + g, 3, 3)), np.r_[cloud.radius, np.full(g, cloud.radius.max())])
+        order = np.asarray(cloud.order, dtype=np.int64)
+        self.patches = np.where(order >= 0, first + order, groups - order - 1)
         return obstacle_shapes
 
     def set_pairs(self, pairs: list[list[tuple[int, int]]]) -> None:
-        """pairs[p]: the shape pairs (a, b) of pair p; its distance is their smallest."""
-        self.starts, self.ends = np.array(self._starts, dtype=np.int64), np.array(self._ends, dtype=np.int64)
-        self.kinds = np.array(self._kinds, dtype=np.int64)
-        self.params = np.array(self._params, dtype=np.float64).reshape(-1, SPHERE_COLUMNS)
-        self.frame = np.array(self._frame, dtype=np.int64)
-        self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in pairs])]).astype(np.int64)
-        self.subs = np.array([ab for s in pairs for ab in s], dtype=np.int64).reshape(-1, 2)
+        """pairs[p]: the shape pairs (a, b) of pair p (a list, or a (k, 2) array); its distance is their
+        smallest."""
+        listed = (self._kinds, self._params, self._frame, self._starts, self._ends, self._fixed_c, self._fixed_r,
+                  self._margins)
+        shapes = [np.array(lst) for lst in listed]  # the robot's and the obstacles' shapes, then the cloud's
+        if self._cloud is not None:
+            shapes = [np.concatenate([own, block]) for own, block in zip(shapes, self._cloud)]
+        kinds, params, frame, starts, ends, fixed_c, fixed_r, margin = shapes
+        self.starts, self.ends = starts.astype(np.int64), ends.astype(np.int64)
+        self.kinds, self.frame = kinds.astype(np.int64), frame.astype(np.int64)
+        self.params = np.ascontiguousarray(params.reshape(-1, SPHERE_COLUMNS), dtype=np.float64)
+        subs = [np.asarray(s, dtype=np.int64).reshape(-1, 2) for s in pairs]  # lists, or (k, 2) arrays
+        self.sub_start = np.concatenate([[0], np.cumsum([len(s) for s in subs])]).astype(np.int64)
+        self.subs = np.concatenate(subs) if subs else np.zeros((0, 2), dtype=np.int64)
         self._warm = np.ascontiguousarray(self.starts[self.subs].ravel())  # per shape pair: each side's last support
-        margin = np.array(self._margins, dtype=np.float64)  # a robot hull's mesh margin, a patch's ball radius
+        margin = margin.astype(np.float64)  # a robot hull's mesh margin, a patch's ball radius
         self.sub_margin = margin[self.subs].sum(axis=1) if len(self.subs) else np.zeros(0)
         self._pos, self._rot = np.empty((self.n_bodies, 3)), np.empty((self.n_bodies, 3, 3))
-        self._cs = np.array(self._fixed_c, dtype=np.float64).reshape(-1, 3)  # shapes on bodies: set per state
-        self._rs = np.array(self._fixed_r, dtype=np.float64).reshape(-1, 3, 3)
+        self._cs = np.ascontiguousarray(fixed_c.reshape(-1, 3), dtype=np.float64)  # shapes on bodies: set per state
+        self._rs = np.ascontiguousarray(fixed_r.reshape(-1, 3, 3), dtype=np.float64)
         self._dirs = np.zeros((len(self.subs), 3))  # each shape pair's last GJK iterate
 
     def forget_warm_starts(self) -> None:

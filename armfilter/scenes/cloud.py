@@ -110,7 +110,10 @@ class PointCloud:
     def voxel_downsample(self, size: float) -> PointCloud:
         """One point per occupied cube of side `size` metres (the first of the cube's points in the
         cloud's order: a point of the cloud, not an average, so no point moves)."""
-        size = _radius(size, "voxel_downsample: size") if size <= MAX_POINT_RADIUS else float(size)
+        if isinstance(size, bool) or not isinstance(size, (int, float, np.integer, np.floating)) or not (
+                math.isfinite(size) and size > 0):
+            raise CloudError(f"voxel_downsample: size must be a positive number (metres), got {size!r}")
+        size = float(size)
         cells = np.floor(self.points / size).astype(np.int64)
         _, first = np.unique(cells, axis=0, return_index=True)
         keep = np.zeros(len(self), dtype=bool)
