@@ -28,8 +28,10 @@ from armfilter.exact.broadphase import body_frames
 HULL, BOX, BALL, CYLINDER, POINTS, GROUP = 0, 1, 2, 3, 4, 5
 """Shape kinds: vertex hull, box (half sizes), sphere (radius), cylinder (radius, half height; axis
 z), a cloud's patch (the hull of its points, scanned). Every shape's params[3:6] is the centre of
-a sphere around it in its own frame and params[6] that sphere's radius: a hull-patch pair whose
-spheres are farther apart than the bound asked for is answered without GJK. A group of patches
+a sphere around it in its own frame and params[6] that sphere's radius, and a hull's params[:3] the
+half sizes of its box about that centre (its frame's axes): a hull-patch pair whose spheres, or
+the hull's box and the patch's sphere, are farther apart than the bound asked for is answered
+without GJK. A group of patches
 (GROUP: params[1] how many shape pairs after it it covers) is not a shape but a skip in a pair's
 list: far from the hull, every pair it covers is passed over."""
 
@@ -367,25 +369,39 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
         m = sub_margin[k] + HULL_TOLERANCE
         a, b = subs[k, 0], subs[k, 1]
         kind = kinds[b]
+        limit = stop_at
         if kind == POINTS or kind == GROUP:  # a cloud's patch or group: bounding spheres first
+            # the pair's bound is the smallest over its patches: one no nearer than the smallest so
+            # far need not be refined past it
+            limit = min(stop_at, best)
             if a != placed:  # once per hull: a pair's list runs through one hull's patches at a time
                 ox, oy, oz = params[a, 3], params[a, 4], params[a, 5]
                 cx = cs[a, 0] + rs[a, 0, 0] * ox + rs[a, 0, 1] * oy + rs[a, 0, 2] * oz
                 cy = cs[a, 1] + rs[a, 1, 0] * ox + rs[a, 1, 1] * oy + rs[a, 1, 2] * oz
                 cz = cs[a, 2] + rs[a, 2, 0] * ox + rs[a, 2, 1] * oy + rs[a, 2, 2] * oz
                 placed = a
-            far = params[a, 6] + params[b, 6] + m + max(stop_at, 0.0)
-            dx, dy, dz = cx - cs[b, 0], cy - cs[b, 1], cz - cs[b, 2]
+            far = params[a, 6] + params[b, 6] + m + max(limit, 0.0)
+            dx, dy, dz = cs[b, 0] - cx, cs[b, 1] - cy, cs[b, 2] - cz
             squared = dx * dx + dy * dy + dz * dz
             if squared >= far * far:
                 best = min(best, math.sqrt(squared) - params[a, 6] - params[b, 6] - m)
+                k += 1 + (int(params[b, 1]) if kind == GROUP else 0)
+                continue
+            # then the hull's box (its frame's axes) against the patch's or group's sphere
+            ex = max(abs(rs[a, 0, 0] * dx + rs[a, 1, 0] * dy + rs[a, 2, 0] * dz) - params[a, 0], 0.0)
+            ey = max(abs(rs[a, 0, 1] * dx + rs[a, 1, 1] * dy + rs[a, 2, 1] * dz) - params[a, 1], 0.0)
+            ez = max(abs(rs[a, 0, 2] * dx + rs[a, 1, 2] * dy + rs[a, 2, 2] * dz) - params[a, 2], 0.0)
+            far = params[b, 6] + m + max(limit, 0.0)
+            squared = ex * ex + ey * ey + ez * ez
+            if squared >= far * far:
+                best = min(best, math.sqrt(squared) - params[b, 6] - m)
                 k += 1 + (int(params[b, 1]) if kind == GROUP else 0)
                 continue
             if kind == GROUP:  # near: into its members
                 k += 1
                 continue
         d = _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, k, params, cs, rs,
-                         stop_at + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
+                         limit + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
         best = min(best, d)
         if best == -np.inf:  # intersecting hulls: the other shape pairs cannot change the answer
             break
@@ -455,7 +471,7 @@ class HullBounds:
         for a, b in zip(starts[:-1], starts[1:]):
             v = self.verts[a:b]
             c = (v.min(axis=0) + v.max(axis=0)) / 2
-            spheres.append(np.array([0.0, 0.0, 0.0, *c, float(np.linalg.norm(v - c, axis=1).max())]))
+            spheres.append(np.array([*((v.max(axis=0) - v.min(axis=0)) / 2), *c, float(np.linalg.norm(v - c, axis=1).max())]))
         self._kinds, self._params = [HULL] * len(shapes), spheres
         self._frame = [b for _, b in shapes]
         self._starts, self._ends = list(starts[:-1]), list(starts[1:])
