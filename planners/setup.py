@@ -18,7 +18,7 @@ from armfilter.scenes import PointCloud, Scene
 
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
-from .compiled import PROOF_CUTS, CompiledRRTConnect, search_path
+from .compiled import PROOF_CUTS, CompiledRRTConnect, note_proven, search_path
 from .config import COMPILED_CHECKS, COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
@@ -96,6 +96,8 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
         if exact:
             checker.depths(free[:2])
             cloud_shapes([PointCloud([[1.5, 1.5, 1.5], [1.5, 1.5, 1.6]])])  # a cloud's field and patches
+            if len(free) >= 2:  # the proof of a path a search hands back unproven (its cuts used up): a
+                note_proven(checker, free[:2], certified=False)  # demo shelf cloud's plan compiled it
             pair_stretch(0.01, 1.0, 1.0, 0.0, 1.0, 0.0)  # called from Python where the gate measures a
             pair_travel(0.5, 1.0, 1.0, 0.0, 1.0, 0.0)  # close pair with pybullet (an empty scene has none)
         modes = (["exact"] if exact else []) + (["lazy", "prefilter"] if prefilter else [])

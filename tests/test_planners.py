@@ -607,8 +607,8 @@ def test_path_length_is_the_sum_of_the_waypoints_distances(panda):
 def test_the_first_plan_of_a_process_finds_its_kernels_compiled(tmp_path):
     """load_kernels (which plan and make_setup run before their clocks start) compiles every
     kernel a plan uses, with the argument types a real scene gives them: in a new process, after
-    it, planning the demo problem (and a MotionBenchMaker problem where present) compiles nothing
-    more, and after its network part neither do the lazy and prefilter modes using the network
+    it, planning the demo problem, the demo shelf as a point cloud (and a MotionBenchMaker problem
+    where present) compiles nothing more, and after its network part neither do the lazy and prefilter modes using the network
     from the start, so numba's compilation never eats into a timeout (on a fresh install the
     README's plan(timeout=10) used to come back unsolved)."""
     script = tmp_path / "kernels.py"
@@ -642,6 +642,13 @@ if mbm != "None":
     from armfilter.scenes import read_request, read_scene
     request = read_request(Path(mbm) / "box" / "request0001.yaml", robot.joint_names)
     problems.append((read_scene(Path(mbm) / "box" / "scene0001.yaml"), request.start, request.goal))
+import numpy as np, trimesh
+from armfilter import PointCloud, Scene
+boxes = [trimesh.creation.box(ob.size, trimesh.transformations.translation_matrix(ob.position))
+         for ob in DEMO_SCENE.obstacles if ob.kind == "box"]
+points = np.concatenate([trimesh.sample.sample_surface(box, 2000, seed=0)[0] for box in boxes])
+cloud_scene = Scene((), clouds=(PointCloud(points, radius=0.0005),), name="demo-cloud")  # the shelf as points
+problems.append((cloud_scene, DEMO_START, DEMO_GOAL))
 for scene, start, goal in problems:
     assert plan(robot, scene, start, goal, mode="exact", timeout=60).solved
 after = kernels()
@@ -650,8 +657,9 @@ assert not grew, grew
 assert load_kernels(robot, network=True) > 0 and load_kernels(robot, network=True) == 0.0
 loaded = kernels()
 for mode in ("lazy", "prefilter"):
-    assert plan(robot, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode=mode, timeout=60,
-                search=SearchConfig(seed=0, network_after=0)).solved
+    for scene in (DEMO_SCENE, cloud_scene):
+        assert plan(robot, scene, DEMO_START, DEMO_GOAL, mode=mode, timeout=60,
+                    search=SearchConfig(seed=0, network_after=0)).solved
 grew = {{k: (loaded.get(k, 0), v) for k, v in kernels().items() if v > loaded.get(k, 0)}}
 assert not grew, grew
 print("kernels", sum(v > 0 for v in loaded.values()))
