@@ -17,10 +17,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
-
-import numpy as np
 
 import planners
 from armfilter import Robot
@@ -97,8 +94,8 @@ def summarize(runs: list[dict], modes: list[str]) -> dict:
                      "invalid": sum(r["valid"] is False for r in mine),
                      **(time_statistics([r["seconds"] for r in mine]) if mine else {})}
         families = sorted({r["family"] for r in mine})
-        out[mode]["per_family_median_s"] = {f: time_statistics([r["seconds"] for r in mine if r["family"] == f])["median_s"]
-                                            for f in families}
+        out[mode]["per_family_median_s"] = {
+            f: time_statistics([r["seconds"] for r in mine if r["family"] == f])["median_s"] for f in families}
     first = [r for r in runs if r["mode"] == modes[0] and r["seed"] == 0]
     if first:
         out["setup"] = {"points": time_statistics([r["points"] for r in first]),
@@ -110,7 +107,8 @@ def summarize(runs: list[dict], modes: list[str]) -> dict:
 
 
 def markdown(summary: dict, modes: list[str], machine: str) -> str:
-    lines = [f"Machine: {machine}", "", "| mode | solved | invalid | median s | mean s | p95 s |", "|---|---|---|---|---|---|"]
+    lines = [f"Machine: {machine}", "", "| mode | solved | invalid | median s | mean s | p95 s |",
+             "|---|---|---|---|---|---|"]
     for mode in modes:
         s = summary[mode]
         lines.append(f"| {mode} | {s['solved']}/{s['runs']} | {s['invalid']} | {s['median_s']:.4f} | {s['mean_s']:.4f} "
@@ -168,10 +166,11 @@ def main(argv=None) -> int:
                                                               for r in mine if r["seed"] == 0), flush=True)
     modes = args.modes + ["exact@primitives"]
     summary = summarize(runs, modes)
-    split = {f"{lo}-{hi}": summarize([r for r in runs if lo <= r["problem"] <= hi], modes) for lo, hi in ((1, 25), (26, 50))
-             if any(lo <= r["problem"] <= hi for r in runs)}
+    split = {f"{lo}-{hi}": summarize([r for r in runs if lo <= r["problem"] <= hi], modes)
+             for lo, hi in ((1, 25), (26, 50)) if any(lo <= r["problem"] <= hi for r in runs)}
     arguments = {**vars(args), "root": Path(args.root).name, "out": Path(args.out).name}  # no machine's paths
-    write_json(args.out + ".json", {"machine": machine, "arguments": arguments, "summary": summary, "split": split})
+    write_json(args.out + ".json", {"machine": machine, "arguments": arguments, "summary": summary,
+                                    "split": split})
     text = markdown(summary, modes, machine)
     for name, part in split.items():
         text += f"\nProblems {name}:\n\n" + markdown(part, modes, machine)

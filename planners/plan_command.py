@@ -95,7 +95,8 @@ def read_inputs(args, robot):
     if args.seed < 0:
         raise ArmfilterError(f"--seed must be >= 0, got {args.seed}")
     if not (args.scene or args.cloud or args.depth):
-        raise ArmfilterError("give the scene: --scene FILE, --cloud FILE or --depth FILE (or a scene and sensed points)")
+        raise ArmfilterError("give the scene: --scene FILE, --cloud FILE or --depth FILE (or a scene and sensed "
+                             "points)")
     if args.cloud and args.depth:
         raise ArmfilterError("give --cloud or --depth, not both")
     if args.depth and not (args.intrinsics and args.camera_pose):

@@ -3,11 +3,11 @@ force and pybullet, and certified plans re-checked ball by ball."""
 import os
 from pathlib import Path
 
-import planners  # noqa: F401  (first: makes ompl safe to import)
 import numpy as np
 import pybullet as pb
 import pytest
 
+import planners  # noqa: F401  (first: makes ompl safe to import)
 from armfilter import ExactChecker, Obstacle, Robot, Scene
 from armfilter.exact.broadphase import CLOUD
 from armfilter.exact.cloud import cloud_shapes, max_cloud_penetration, remove_robot
@@ -284,8 +284,9 @@ def render_depth(scene, width=160, height=120, fov=70.0):
 
 
 def test_depth_image_points_lie_on_the_scene_and_plan_certified(panda, tmp_path):
-    from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
     from PIL import Image
+
+    from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 
     depth, (fx, fy, cx, cy), pose = render_depth(DEMO_SCENE)
     cloud = PointCloud.from_depth_image(depth, fx, fy, cx, cy, pose, radius=0.005)
@@ -311,8 +312,9 @@ def test_armfilter_plan_from_a_depth_image(tmp_path):
     import subprocess
     import sys
 
-    from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
     from PIL import Image
+
+    from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 
     depth, (fx, fy, cx, cy), pose = render_depth(DEMO_SCENE)
     Image.fromarray(np.round(depth * 1000).astype(np.uint16)).save(tmp_path / "depth.png")

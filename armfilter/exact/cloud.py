@@ -25,7 +25,7 @@ that certified paths are checked against (pybullet's closest points to a probe b
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -77,12 +77,12 @@ class CloudShapes:
     def n_points(self) -> int:
         return len(self.points)
 
-    @property
+    @cached_property
     def world_points(self) -> np.ndarray:
         """(M, 3) every point in the base frame, patch by patch."""
         return self.points + np.repeat(self.centres, np.diff(self.starts), axis=0)
 
-    @property
+    @cached_property
     def point_radius(self) -> np.ndarray:
         """(M,) each point's ball radius, as world_points."""
         return np.repeat(self.radius, np.diff(self.starts))

@@ -471,7 +471,8 @@ class HullBounds:
         for a, b in zip(starts[:-1], starts[1:]):
             v = self.verts[a:b]
             c = (v.min(axis=0) + v.max(axis=0)) / 2
-            spheres.append(np.array([*((v.max(axis=0) - v.min(axis=0)) / 2), *c, float(np.linalg.norm(v - c, axis=1).max())]))
+            half, reach = (v.max(axis=0) - v.min(axis=0)) / 2, float(np.linalg.norm(v - c, axis=1).max())
+            spheres.append(np.array([*half, *c, reach]))
         self._kinds, self._params = [HULL] * len(shapes), spheres
         self._frame = [b for _, b in shapes]
         self._starts, self._ends = list(starts[:-1]), list(starts[1:])

@@ -5,7 +5,8 @@ A cloud is a set of points, each standing for a ball of the cloud's `radius` (VA
 most MAX_CLOUD_POINTS), read from the files users have (`.npy`, `.ply`, `.pcd`, through
 trimesh and numpy), made from a depth image (pinhole intrinsics, the camera's pose in the base
 frame), and filtered (voxel downsampling, cropping to the arm's reach, removing the points on
-the robot itself: armfilter.exact.cloud.remove_robot). Every filter returns a new cloud whose `notes` say what it removed.
+the robot itself: armfilter.exact.cloud.remove_robot). Every filter returns a new cloud whose
+`notes` say what it removed.
 
 How the exact checker certifies against a cloud: armfilter.exact.cloud.
 """
@@ -99,7 +100,8 @@ class PointCloud:
         return len(self.points)
 
     def __repr__(self) -> str:
-        return f"PointCloud({len(self):,} points, radius {self.radius:g} m{', ' + repr(self.name) if self.name else ''})"
+        name = f", {self.name!r}" if self.name else ""
+        return f"PointCloud({len(self):,} points, radius {self.radius:g} m{name})"
 
     def _with(self, keep: np.ndarray, note: str) -> PointCloud:
         if not keep.any():
@@ -118,7 +120,8 @@ class PointCloud:
         _, first = np.unique(cells, axis=0, return_index=True)
         keep = np.zeros(len(self), dtype=bool)
         keep[first] = True
-        return self._with(keep, f"voxel_downsample({size:g} m): removed {len(self) - int(keep.sum()):,} of {len(self):,}")
+        removed = len(self) - int(keep.sum())
+        return self._with(keep, f"voxel_downsample({size:g} m): removed {removed:,} of {len(self):,}")
 
     def crop(self, centre=(0.0, 0.0, 0.0), radius: float = 1.19) -> PointCloud:
         """The points within `radius` metres of `centre` (default: VAMP's 1.19 m around the base,
@@ -134,7 +137,8 @@ class PointCloud:
         """The points inside the axis-aligned box [lower, upper] (base frame)."""
         lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
         if lo.shape != (3,) or hi.shape != (3,) or not (lo < hi).all():
-            raise CloudError(f"crop_box: lower and upper must be 3 numbers each with lower < upper, got {lower}, {upper}")
+            raise CloudError(f"crop_box: lower and upper must be 3 numbers each with lower < upper, got {lower}, "
+                             f"{upper}")
         keep = ((self.points >= lo) & (self.points <= hi)).all(axis=1)
         return self._with(keep, f"crop_box({lo.tolist()}, {hi.tolist()}): removed {len(self) - int(keep.sum()):,} of "
                                 f"{len(self):,}")
@@ -227,7 +231,8 @@ class PointCloud:
         if pose.shape != (4, 4) or not np.isfinite(pose).all():
             raise CloudError(f"depth image: camera_pose must be a finite 4x4 matrix, got shape {pose.shape}")
         r = pose[:3, :3]
-        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0 or not np.allclose(pose[3], [0, 0, 0, 1]):
+        rigid = np.allclose(r @ r.T, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0
+        if not rigid or not np.allclose(pose[3], [0, 0, 0, 1]):
             raise CloudError("depth image: camera_pose must be a rigid transform (a rotation and a translation)")
         z = d.astype(np.float64) * float(depth_scale)
         seen = np.isfinite(z) & (z > 0) & (z <= max_depth)

@@ -111,7 +111,8 @@ class Scene:
         if isinstance(self.clouds, PointCloud):
             object.__setattr__(self, "clouds", (self.clouds,))
         if not isinstance(self.clouds, (tuple, list)) or not all(isinstance(c, PointCloud) for c in self.clouds):
-            raise SceneFormatError(f"scene {self.name!r}: clouds must be a sequence of PointCloud, got {self.clouds!r:.80}")
+            raise SceneFormatError(f"scene {self.name!r}: clouds must be a sequence of PointCloud, got "
+                                   f"{self.clouds!r:.80}")
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         object.__setattr__(self, "clouds", tuple(self.clouds))
 
