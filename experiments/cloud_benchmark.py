@@ -157,8 +157,17 @@ def main(argv=None) -> int:
     done = {(r["family"], r["problem"]) for r in runs}
     todo = [p for p in problems(root, args.families, id_list(args.ids), robot) if (p[0], p[1]) not in done]
     with ExactChecker(robot, Scene(())) as checker, open(journal, "a" if args.resume else "w") as log:
+        for problem in todo[:1]:  # one untimed round first, as plan_benchmark: first calls load what they use
+            try:
+                run_problem(argparse.Namespace(**{**vars(args), "seeds": 1}), robot, checker, prefilter, *problem)
+            except planners.PlanningInputError:
+                pass
         for n, (family, i, cloud_path, primitives, request) in enumerate(todo, 1):
-            mine = run_problem(args, robot, checker, prefilter, family, i, cloud_path, primitives, request)
+            try:
+                mine = run_problem(args, robot, checker, prefilter, family, i, cloud_path, primitives, request)
+            except planners.PlanningInputError as e:  # as plan_benchmark: table_pick 49's goal is past a limit
+                print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
+                continue
             runs += mine
             log.write("".join(json.dumps(r) + "\n" for r in mine))
             log.flush()

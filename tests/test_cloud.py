@@ -12,6 +12,7 @@ from armfilter import ExactChecker, Obstacle, Robot, Scene
 from armfilter.exact.broadphase import CLOUD
 from armfilter.exact.cloud import cloud_shapes, max_cloud_penetration, remove_robot
 from armfilter.exact.field import field_bound
+from armfilter.exact.hulls import PATCH_MET
 from armfilter.exact.paths import densify
 from armfilter.scenes import CloudError, PointCloud, SceneFormatError
 from armfilter.scenes import cloud as cloud_module
@@ -183,13 +184,10 @@ def test_cloud_bounds_are_never_above_pybullet(panda):
                 body = int(checker.broadphase.first[p])
                 truth = pybullet_ball_distance(checker, body, cloud.points, cloud.radius)
                 assert gaps[p] <= truth + 1e-9, (q, body, gaps[p], truth)
-                if hull == -np.inf:
-                    assert truth < 0.002, (q, body, truth)  # intersecting hulls: pybullet finds contact too
-                else:
-                    assert hull <= truth + 1e-9, (q, body, hull, truth)
+                assert hull <= truth + 1e-9, (q, body, hull, truth)
+                if truth < 1.0 and hull > -PATCH_MET:  # pybullet's cap; a patch's hull met reads -PATCH_MET
                     # a patch's hull lies within its diameter of its points: the bound is near
-                    if truth < 1.0:  # pybullet's cap
-                        assert hull >= truth - 2 * checker.cloud.reach.max() - 0.002, (q, body, hull, truth)
+                    assert hull >= truth - 2 * checker.cloud.reach.max() - 0.002, (q, body, hull, truth)
 
 
 def test_is_valid_agrees_with_the_cloud_as_sphere_obstacles(panda):

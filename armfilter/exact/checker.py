@@ -32,7 +32,7 @@ from armfilter.exact.certifier import (
     start_walk,
     touching,
 )
-from armfilter.exact.cloud import cloud_depth, cloud_shapes
+from armfilter.exact.cloud import BallProbe, cloud_shapes
 from armfilter.exact.depth import FREE_DEPTH
 from armfilter.exact.hulls import HullBounds
 from armfilter.exact.motion_bound import (
@@ -166,7 +166,11 @@ class ExactChecker:
                             for b in range(n_bodies)]
         obs = scene.obstacles
         base_bodies = [b for b in range(n_bodies) if self._base_pairs[b]]
+        if getattr(self, "_balls", None) is not None:
+            self._balls.close()
         self.cloud = cloud = cloud_shapes(scene.clouds)
+        self._balls = None if cloud is None else BallProbe(self.world, self.robot, cloud.world_points,
+                                                           cloud.point_radius)
         cloud_bodies = [b for b in range(n_bodies) if any(la in has_geometry for la in body_links[b])]
         self.broadphase = Broadphase(self.robot, obs, self._self_keys, base_bodies, cloud, cloud_bodies)
         obstacle_shapes = self.hulls.set_obstacles(obs, cloud)
@@ -224,6 +228,9 @@ class ExactChecker:
         self.close()
 
     def close(self) -> None:
+        if getattr(self, "_balls", None) is not None:
+            self._balls.close()  # the probes leave the pooled pybullet client with the checker
+            self._balls = None
         self.world.close()
 
     def depths(self, q, check_limits: bool = True) -> np.ndarray:
@@ -264,15 +271,10 @@ class ExactChecker:
     def _distance(self, pair: int, cap: float, q: np.ndarray | None = None) -> float:
         """The exact distance of a broadphase pair at state q (the world's current state), or `cap`
         when it is at least that (pybullet's closest points within cap). A body against a cloud is
-        measured by the hull bound run to convergence (GJK to within HULL_TOLERANCE, less the
-        balls' radius: never above the distance), and a body whose hull meets a ball reads the
-        depth armfilter.exact.cloud.cloud_depth gives, negated."""
-        if self.broadphase.kinds[pair] == CLOUD:  # q: required for a cloud's pair (not in pybullet's world)
+        measured ball by ball (armfilter.exact.cloud.BallProbe: a probe ball at each ball near it)."""
+        if self.broadphase.kinds[pair] == CLOUD:  # q: required for a cloud's pair (its balls are probed)
             self.pair_queries += 1
-            d = float(self.hulls.bounds(q, np.array([pair]), np.array([cap]), np.array([-np.inf]))[0])
-            if d == -np.inf:
-                return -max(cloud_depth(self.robot, q, int(self.broadphase.first[pair]), self.cloud), 1e-9)
-            return min(d, cap)
+            return self._balls.distance(q, int(self.broadphase.first[pair]), cap)
         world, d = self.world, cap
         cid, rid = world.client, world.robot_id
         for la, obstacle, lb in self._queries[pair]:  # obstacle -1: the robot itself

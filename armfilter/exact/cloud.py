@@ -19,8 +19,11 @@ armfilter.exact.broadphase), answered at two levels:
   hull inflated by the radius is clear of every ball: the answer is never less safe than the balls,
   and is conservative only inside a patch's hull.
 
-points_near_robot is the self filter's test; max_cloud_penetration the independent reference
-that certified paths are checked against (pybullet's closest points to a probe ball).
+A patch's hull meeting a body's is not a collision with a ball: the hull bound there is only a
+lower bound (never -inf, as intersecting primitives give), and the checker measures such a pair
+with pybullet ball by ball (BallProbe), as it measures primitives' close pairs.
+points_near_robot is the self filter's test; max_cloud_penetration the reference certified paths
+are re-checked against (BallProbe at every state given, not the bounds).
 """
 from __future__ import annotations
 
@@ -233,23 +236,6 @@ def _placed(robot, q) -> tuple[np.ndarray, np.ndarray]:
     return pos, rot
 
 
-def cloud_depth(robot, q, body: int, cloud: CloudShapes) -> float:
-    """Metres: how deep the cloud's balls reach into body `body`'s hulls at state q, by the hulls'
-    face planes: the largest radius less signed plane distance over the points (exact for a centre
-    inside a hull, never less than the depth for one outside). The depth ExactChecker.depths
-    reports for a body whose hull meets a ball (its labels are the network's; a cloud's are not
-    trained on)."""
-    pos, rot = _placed(robot, q)
-    pts, radii = cloud.world_points, cloud.point_radius
-    deepest = -np.inf
-    for b, planes in _hull_planes(robot):
-        if b != body:
-            continue
-        local = (pts - pos[b]) @ rot[b]
-        deepest = max(deepest, float((radii - (local @ planes[:, :3].T + planes[:, 3]).max(axis=1)).max()))
-    return deepest
-
-
 def remove_robot(cloud, robot, q, margin: float = 0.01):
     """The self filter: `cloud` (armfilter.scenes.cloud.PointCloud) less the points within `margin`
     metres of the robot's collision hulls at joint state q, or of its base (points_near_robot): a
@@ -259,7 +245,7 @@ def remove_robot(cloud, robot, q, margin: float = 0.01):
 
 
 CANDIDATE_GAP = 0.002
-"""Metres: max_cloud_penetration probes the balls that may come this near a hull (more than
+"""Metres: max_cloud_penetration measures the balls that may come this near a body (more than
 pybullet's 1 mm collision margin on URDF meshes)."""
 
 
@@ -277,53 +263,87 @@ def points_near_robot(robot, q, points, margin: float) -> np.ndarray:
     return near
 
 
+class BallProbe:
+    """pybullet's distances from the robot's bodies to a cloud's balls, in a pybullet world that
+    holds the robot: a probe ball of each radius is placed at each ball near the body (those whose
+    centre lies within their radius plus the distance asked about of every face plane of one of the
+    body's hulls: the largest plane distance is never above the distance to the hull) and its
+    closest points to the body's links are measured. The checker measures a cloud's close pairs
+    with it (the hull bound of a patch bounds its points' hull, not its balls); `close` removes the
+    probes from the world."""
+
+    def __init__(self, world, robot, points: np.ndarray, radii: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        from armfilter.exact.bullet import pb
+
+        self.world, self.points, self.radii = world, np.asarray(points, dtype=np.float64), np.asarray(radii, float)
+        self.tree, self.robot = cKDTree(self.points), robot
+        self.hulls = [(b, planes) for b, planes in _hull_planes(robot) if b >= 0]  # the base does not move
+        self.reach = [max([float(np.linalg.norm(h, axis=1).max()) for h in body.hulls if len(h)] + [0.0])
+                      for body in robot.bodies]
+        self.links = [[world.link_index[name] for name, hull in zip(body.links, body.hulls) if len(hull)]
+                      for body in robot.bodies]
+        cid = world.client
+        self.probes = {}
+        for r in np.unique(self.radii).tolist():
+            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=cid)
+            self.probes[r] = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape, basePosition=[0, 0, -100],
+                                                physicsClientId=cid)
+
+    def near(self, pos, rot, body: int, gap: float) -> np.ndarray:
+        """The balls that may come within `gap` of the body placed at pos, rot (body frames)."""
+        idx = np.asarray(self.tree.query_ball_point(pos[body], self.reach[body] + self.radii.max() + gap), dtype=np.int64)
+        keep = np.zeros(len(idx), dtype=bool)
+        if len(idx):
+            local = (self.points[idx] - pos[body]) @ rot[body]
+            for b, planes in self.hulls:
+                if b == body:
+                    keep |= (local @ planes[:, :3].T + planes[:, 3]).max(axis=1) <= self.radii[idx] + gap
+        return idx[keep]
+
+    def distance(self, q: np.ndarray, body: int, cap: float) -> float:
+        """pybullet's distance from body `body` to the nearest ball at state q (the world's robot
+        must be at q), or `cap` when it is at least that; negative: the deepest penetration."""
+        from armfilter.exact.bullet import pb
+
+        pos, rot = _placed(self.robot, q)
+        cid, rid, best = self.world.client, self.world.robot_id, cap
+        for i in self.near(pos, rot, body, max(cap, 0.0)).tolist():
+            probe = self.probes[float(self.radii[i])]
+            pb.resetBasePositionAndOrientation(probe, self.points[i].tolist(), [0, 0, 0, 1], physicsClientId=cid)
+            for link in self.links[body]:
+                for c in pb.getClosestPoints(probe, rid, best, linkIndexB=link, physicsClientId=cid):
+                    best = min(best, c[8])
+        return best
+
+    def close(self) -> None:
+        from armfilter.exact.bullet import pb
+
+        if self.world.client is not None:
+            for body in self.probes.values():
+                pb.removeBody(body, physicsClientId=self.world.client)
+        self.probes = {}
+
+
 def max_cloud_penetration(robot, qs, points, radius) -> float:
     """Metres: the deepest a ball of the cloud (centres `points` (M, 3), radius a number or (M,))
-    reaches into the robot's bodies at any of the states qs (N, dof), measured by pybullet's
-    closest points to a probe ball (independent of the checker's bounds); <= 0 when no ball
-    penetrates (-CANDIDATE_GAP when none comes that near). Only the balls whose centre lies within
-    their radius plus CANDIDATE_GAP of every face plane of some hull are probed (the largest plane
-    distance is never above the distance to the hull)."""
-    from scipy.spatial import cKDTree
-
-    from armfilter.exact.bullet import PybulletWorld, pb
+    reaches into the robot's bodies at any of the states qs (N, dof), by pybullet's closest points
+    to a probe ball (BallProbe, in a world of its own), independent of the checker's bounds; <= 0
+    when no ball penetrates (-CANDIDATE_GAP when none comes that near)."""
+    from armfilter.exact.bullet import PybulletWorld
     from armfilter.scenes.scene import Scene
 
     pts = np.asarray(points, dtype=np.float64)
-    radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(pts),))
-    tree = cKDTree(pts)
-    hulls = [(b, planes) for b, planes in _hull_planes(robot) if b >= 0]  # the base does not move
-    reach = [max([float(np.linalg.norm(h, axis=1).max()) for h in body.hulls if len(h)] + [0.0])
-             for body in robot.bodies]
     world = PybulletWorld(robot, Scene(()))
-    cid, probes, deepest = world.client, {}, -CANDIDATE_GAP
+    probe = BallProbe(world, robot, pts, np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(pts),)))
+    deepest = -CANDIDATE_GAP
     try:
-        body_links = {world.link_index[name] for body in robot.bodies for name, hull in zip(body.links, body.hulls)
-                      if len(hull)}
         for q in np.atleast_2d(np.asarray(qs, dtype=np.float64)):
-            pos, rot = _placed(robot, q)
-            near = set()
-            for b, planes in hulls:
-                idx = np.asarray(tree.query_ball_point(pos[b], reach[b] + radii.max() + CANDIDATE_GAP), dtype=np.int64)
-                if len(idx):
-                    local = (pts[idx] - pos[b]) @ rot[b]
-                    outside = (local @ planes[:, :3].T + planes[:, 3]).max(axis=1)
-                    near.update(idx[outside <= radii[idx] + CANDIDATE_GAP].tolist())
-            if not near:
-                continue
             world.set_state(q.tolist())
-            for i in near:
-                r = float(radii[i])
-                if r not in probes:
-                    shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=cid)
-                    probes[r] = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape,
-                                                   basePosition=[0, 0, -100], physicsClientId=cid)
-                pb.resetBasePositionAndOrientation(probes[r], pts[i].tolist(), [0, 0, 0, 1], physicsClientId=cid)
-                for c in pb.getClosestPoints(probes[r], world.robot_id, CANDIDATE_GAP, physicsClientId=cid):
-                    if c[4] in body_links:
-                        deepest = max(deepest, -c[8])
+            for body in range(len(robot.bodies)):
+                deepest = max(deepest, -probe.distance(q, body, CANDIDATE_GAP))
     finally:
-        for body in probes.values():
-            pb.removeBody(body, physicsClientId=cid)
+        probe.close()
         world.close()
     return float(deepest)

@@ -35,6 +35,11 @@ without GJK. A group of patches
 (GROUP: params[1] how many shape pairs after it it covers) is not a shape but a skip in a pair's
 list: far from the hull, every pair it covers is passed over."""
 
+PATCH_MET = 1.0
+"""Metres: the bound of a hull that meets a patch's hull, a lower bound on the distance to its
+balls (no ball reaches a metre into a link), not -inf: the hulls meeting proves nothing about the
+balls, so the pair is measured (the checker's pybullet probes), not taken as colliding."""
+
 SPHERE_COLUMNS = 7
 """params' columns: a primitive's three sizes, then the bounding sphere's centre and radius."""
 
@@ -359,7 +364,8 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
     """A lower bound (pybullet's margins taken off) on pair p's distance, the smallest over its
     shape pairs; refined only until it reaches stop_at, and only while the distance may be
     above floor. -inf: two of its hulls intersect, so the pair collides for pybullet too (it
-    inflates hulls by their margin, so its distance is then at most minus that margin). geometry: HullBounds.geometry; cs, rs: the shapes' poses; work: scratch()."""
+    inflates hulls by their margin, so its distance is then at most minus that margin); a cloud's
+    patch met gives -PATCH_MET instead. geometry: HullBounds.geometry; cs, rs: the shapes' poses; work: scratch()."""
     sub_start, subs, sub_margin, dirs, kinds, verts, starts, ends, nbr_start, nbr, warm, params = geometry
     w, v, pa, pb_, g, rhs, lam, idx = work
     best = 1e300
@@ -402,6 +408,8 @@ def pair_bound(p, stop_at, floor, geometry, cs, rs, work):
                 continue
         d = _shape_bound(a, b, kinds, verts, starts, ends, nbr_start, nbr, warm, k, params, cs, rs,
                          limit + m, floor + m, dirs[k], w, v, pa, pb_, g, rhs, lam, idx) - m
+        if d == -np.inf and kind == POINTS:  # a patch's hull met: its balls may not be; to be measured
+            d = -PATCH_MET
         best = min(best, d)
         if best == -np.inf:  # intersecting hulls: the other shape pairs cannot change the answer
             break
