@@ -8,7 +8,7 @@ import numpy as np
 
 from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
-from armfilter.exact.cloud import cloud_shapes
+from armfilter.exact.cloud import cloud_shapes, points_near_robot
 from armfilter.exact.motion_bound import pair_stretch, pair_travel
 from armfilter.exact.paths import DENSE_STEP, PathCheck, check_path, path_length
 from armfilter.network import Prefilter
@@ -95,7 +95,8 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
         free = q[checker.is_valid(q)]
         if exact:
             checker.depths(free[:2])
-            cloud_shapes([PointCloud([[1.5, 1.5, 1.5], [1.5, 1.5, 1.6]])])  # a cloud's field and patches
+            cloud_shapes([PointCloud([[1.5, 1.5, 1.5], [1.5, 1.5, 1.6]])])  # a cloud's field and patches, and
+            points_near_robot(robot, q[0], np.zeros((1, 3)), 0.0)  # the body frames its ball probes place
             if len(free) >= 2:  # the proof of a path a search hands back unproven (its cuts used up): a
                 note_proven(checker, free[:2], certified=False)  # demo shelf cloud's plan compiled it
             pair_stretch(0.01, 1.0, 1.0, 0.0, 1.0, 0.0)  # called from Python where the gate measures a
