@@ -23,6 +23,17 @@ def positive_int(text: str) -> int:
     return value
 
 
+def seed_int(text: str) -> int:
+    """argparse type: a seed, an integer >= 0 (numpy's generators refuse negative ones)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
+    return value
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     try:
@@ -306,14 +317,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_robots)
     p = sub.add_parser("check", help="check random states exactly in a scene and time it")
     add_robot_arguments(p)
-    p.add_argument("--seed", type=int, default=0, help="scene and state seed")
+    p.add_argument("--seed", type=seed_int, default=0, help="scene and state seed")
     p.add_argument("--states", type=positive_int, default=4096)
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--json", help="write the report to this JSON file")
     p.set_defaults(func=cmd_check, output_files=("json",))
     p = sub.add_parser("show-voxels", help="draw one body's voxel patch in a scene (the paper's Fig. 2) to a PNG")
     add_robot_arguments(p)
-    p.add_argument("--seed", type=int, default=0, help="scene and state seed")
+    p.add_argument("--seed", type=seed_int, default=0, help="scene and state seed")
     p.add_argument("--scene", help="a scene file (.json, or MoveIt .yaml); default: Scene.random(seed)")
     p.add_argument("--body", default="tool")
     p.add_argument("--out", default="voxels.png")
@@ -325,7 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=positive_int, help="environments (overrides the preset)")
     p.add_argument("--states", type=positive_int, help="states per environment (overrides the preset)")
     p.add_argument("--out", required=True, help="dataset folder; re-running resumes")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1)
     p.add_argument("--executor", choices=["local", "ray"], default="local")
     p.add_argument("--scenes", default="paper", metavar="MIX",
@@ -339,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--split", choices=["all", "train", "test"], default="all")
-    p.add_argument("--split-seed", type=int, default=0)
+    p.add_argument("--split-seed", type=seed_int, default=0)
     p.set_defaults(func=cmd_export_raw, output_files=("out",))
     p = sub.add_parser("train", help="train the collision-depth network on a generated dataset")
     p.add_argument("--data", required=True)
@@ -362,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", metavar="MODEL",
                    help="start from this model's weights (a checkpoint or a shipped model's name) instead of "
                         "random ones: fine-tuning; its architecture is used")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
     add_robot_arguments(p, builtin=False)
     p.set_defaults(func=cmd_train)
@@ -370,10 +381,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="panda", help="a checkpoint, or the name of a shipped model")
     p.add_argument("--data", help="a generated dataset")
     p.add_argument("--split", choices=["all", "train", "test"], default="test")
-    p.add_argument("--split-seed", type=int, default=0)
+    p.add_argument("--split-seed", type=seed_int, default=0)
     p.add_argument("--scenes", help="a folder of MoveIt scene YAML: states sampled there, labelled exactly")
     p.add_argument("--states-per-scene", type=positive_int, default=256)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--threshold", type=finite_float, default=0.0,
                    help="metres: a link predicted deeper than this counts as flagged")
     p.add_argument("--precision", choices=["float32", "bfloat16"], help="default: the model's own")

@@ -177,3 +177,39 @@ def scene_with_paths(scene: Scene, paths: dict[str, tuple[np.ndarray, np.ndarray
         ax.set_title(label)
     fig.suptitle(title)
     save_figure(fig, path)
+
+
+def plan_figure(scene: Scene, arm_frames: np.ndarray, tool_path: np.ndarray, times: np.ndarray,
+                positions: np.ndarray, waypoint_times: np.ndarray, joint_names, path: str | Path,
+                title: str = "") -> None:
+    """One plan drawn: the scene (obstacles, and up to 5,000 of its clouds' points) with the arm at
+    its waypoints ((K, n_bodies, 3) link-frame positions) and the tool's path (M, 3), beside the
+    joint positions over time (times (N,), positions (N, dof)) with the waypoints' times marked."""
+    plt = _pyplot()
+    fig = plt.figure(figsize=(11, 4.5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for ob in scene.obstacles:
+        _draw_obstacle(ax, ob, alpha=0.25)
+    for cloud in scene.clouds:
+        points = cloud.points[:: max(1, len(cloud.points) // 5000)]
+        ax.scatter(*points.T, s=0.5, color="tab:blue", alpha=0.3)
+    for k, frames in enumerate(arm_frames):
+        chain = np.concatenate([np.zeros((1, 3)), frames])
+        shade = 0.25 + 0.6 * k / max(len(arm_frames) - 1, 1)
+        ax.plot(*chain.T, "-o", color=(shade, shade, shade), markersize=2, linewidth=1.5)
+    ax.plot(*tool_path.T, "-", color="red", linewidth=2)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title("the arm at the waypoints, the tool's path (red)", fontsize=9)
+    ax2 = fig.add_subplot(1, 2, 2)
+    for j, name in enumerate(joint_names):
+        ax2.plot(times, positions[:, j], label=name)
+    for t in waypoint_times:
+        ax2.axvline(t, color="0.8", linewidth=0.8, zorder=0)
+    ax2.set_xlabel("time [s]")
+    ax2.set_ylabel("joint position [rad]")
+    ax2.set_title("joint positions (each motion from rest to rest)", fontsize=9)
+    ax2.legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=9)
+    save_figure(fig, path)

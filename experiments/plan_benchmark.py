@@ -219,21 +219,80 @@ def figure(runs: list[dict], modes: list[str], path: str) -> None:
     save_figure(fig, path)
 
 
-def variants(args) -> list[tuple[str, str, SearchConfig]]:
-    """(label, mode, search config for seed 0) of each run per problem and seed: the modes asked
-    for, with --exact-step an exact mode whose search checks motions every STEP rad per joint
-    (how much of a lazy mode's gain a coarser exact search gets by itself), and with --exact-batch
-    the exact mode with OMPL's own RRTConnect and compiled batch motion checks (the search
-    before the compiled one)."""
+RAW, SIMPLIFIER = "exact-raw", "exact+simplifier"
+"""The shortening's baselines: the exact mode's raw certified path (plan(shorten=False)) and OMPL's
+simplifier on it (plan(simplify=True), the gate after it)."""
+
+
+def variants(args) -> list[tuple[str, str, SearchConfig, dict]]:
+    """(label, mode, search config for seed 0, plan's other options) of each run per problem and
+    seed: the modes asked for (plan's defaults: paths shortened, except exact-default's), with
+    --shortening compare (the default, where "exact" runs) the exact mode's raw path and OMPL's
+    simplifier on the same problems and seeds, with --exact-step an exact mode whose search
+    checks motions every STEP rad per joint, and with --exact-batch the exact mode with OMPL's
+    own RRTConnect and compiled batch motion checks (the search before the compiled one)."""
     common = dict(planner=args.planner, range=args.range, guarantee=args.guarantee)
-    out = [(m, m, SearchConfig(**common, sampler=args.sampler_config if planners.MODES[m].sampler else SamplerConfig()))
-           for m in args.modes]
+    out = [(m, m, SearchConfig(**common, sampler=args.sampler_config if planners.MODES[m].sampler else SamplerConfig()),
+            {}) for m in args.modes]
+    if args.shortening == "compare" and "exact" in args.modes:
+        out.append((RAW, "exact", SearchConfig(**common), {"shorten": False}))
+        out.append((SIMPLIFIER, "exact", SearchConfig(**common), {"simplify": True}))
     if args.exact_step:
         out.append((f"exact-step{args.exact_step:g}", "exact",
-                    SearchConfig(**common, search_check="step", max_step=args.exact_step)))
+                    SearchConfig(**common, search_check="step", max_step=args.exact_step), {}))
     if args.exact_batch:
-        out.append(("exact-batch", "exact", SearchConfig(**common, search_check="batch")))
+        out.append(("exact-batch", "exact", SearchConfig(**common, search_check="batch"), {}))
     return out
+
+
+def shortening_summary(runs: list[dict]) -> dict | None:
+    """The exact mode's shortened paths against its raw ones and OMPL's simplifier's, on the same
+    problems and seeds: times (median, mean, p95), the ratio of the median times to the raw
+    plan's, path lengths (median, and the median of the per-run ratios), trajectory durations."""
+    by = {(r["family"], r["problem"], r["seed"], r["mode"]): r for r in runs}
+    keys = sorted({k[:3] for k in by if k[3] == "exact"})
+    keys = [k for k in keys if all(k + (m,) in by for m in ("exact", RAW, SIMPLIFIER))]
+    if not keys:
+        return None
+    out = {"runs": len(keys)}
+    for mode in ("exact", RAW, SIMPLIFIER):
+        mine = [by[k + (mode,)] for k in keys]
+        solved = [r for r in mine if r["solved"]]
+        out[mode] = {**time_statistics([r["seconds"] for r in mine]), "solved": len(solved),
+                     "invalid": sum(1 for r in solved if not r["dense_valid"]),
+                     "median_length": statistics.median(r["path_length"] for r in solved) if solved else None,
+                     "median_waypoints": statistics.median(r["waypoints"] for r in solved) if solved else None,
+                     "median_trajectory_s": statistics.median(r["trajectory_s"] for r in solved) if solved else None}
+    both = [k for k in keys if all(by[k + (m,)]["solved"] for m in ("exact", RAW, SIMPLIFIER))]
+    for mode in ("exact", SIMPLIFIER):
+        out[mode]["median_time_vs_raw"] = out[mode]["median_s"] / out[RAW]["median_s"]
+        out[mode]["median_length_ratio_vs_raw"] = statistics.median(
+            by[k + (mode,)]["path_length"] / max(by[k + (RAW,)]["path_length"], 1e-12) for k in both)
+    out["exact"]["median_length_ratio_vs_simplifier"] = statistics.median(
+        by[k + ("exact",)]["path_length"] / max(by[k + (SIMPLIFIER,)]["path_length"], 1e-12) for k in both)
+    out["exact"]["shorter_or_equal_share"] = statistics.fmean(
+        by[k + ("exact",)]["path_length"] <= by[k + (SIMPLIFIER,)]["path_length"] + 1e-9 for k in both)
+    out["exact"]["median_shorten_s"] = statistics.median(by[k + ("exact",)]["shorten_s"] for k in keys)
+    return out
+
+
+def shortening_markdown(summary: dict | None) -> str:
+    if not summary:
+        return ""
+    lines = [f"Shortening ({summary['runs']} runs): | path | solved | invalid | median s | mean s | p95 s | "
+             "median s / raw's | median length (rad) | waypoints | trajectory s |", "|" + "---|" * 9]
+    for mode, label in (("exact", "exact, shortened (default)"), (RAW, "exact, raw"),
+                        (SIMPLIFIER, "exact + OMPL's simplifier")):
+        e = summary[mode]
+        ratio = f"{e['median_time_vs_raw']:.2f}" if "median_time_vs_raw" in e else "1"
+        lines.append(f"| {label} | {e['solved']} | {e['invalid']} | {e['median_s'] * 1e3:.2f} ms | "
+                     f"{e['mean_s'] * 1e3:.2f} ms | {e['p95_s'] * 1e3:.2f} ms | {ratio} | {e['median_length']:.3f} | "
+                     f"{e['median_waypoints']:.0f} | {e['median_trajectory_s']:.2f} |")
+    e = summary["exact"]
+    lines.append(f"\nShortened / simplifier's length, median per run: {e['median_length_ratio_vs_simplifier']:.3f} "
+                 f"(as short or shorter in {e['shorter_or_equal_share']:.0%} of runs); shortening's own median "
+                 f"{e['median_shorten_s'] * 1e3:.2f} ms.")
+    return "\n".join(lines) + "\n"
 
 
 def run_problem(problem: Problem, args, robot, prefilter, checker) -> list[dict]:
@@ -247,14 +306,14 @@ def run_problem(problem: Problem, args, robot, prefilter, checker) -> list[dict]
     checker.scene = scene
     switch_seconds = time.perf_counter() - started
     setup_seconds = 0.0
-    if any(planners.MODES[mode].network for _, mode, _ in variants(args)):
+    if any(planners.MODES[mode].network for _, mode, _, _ in variants(args)):
         prefilter.set_scene(scene)
         setup_seconds = prefilter.warm_up()  # the scene's voxel grid, once per scene, reported apart
     for seed in range(args.seeds):
-        for label, mode, search in variants(args):
+        for label, mode, search, options in variants(args):
             checker.forget()  # each run pays for its own gate
             r = planners.plan(robot, scene, start, goal, mode=mode, search=replace(search, seed=seed),
-                              timeout=args.timeout, prefilter=prefilter, checker=checker)
+                              timeout=args.timeout, prefilter=prefilter, checker=checker, **options)
             # A path is valid when it is certified (continuous) and, independently of the gate, no
             # state at REPORT_STEP along it penetrates (depths: a finer, separate check).
             depth = max_penetration(checker, r.path, REPORT_STEP) if r.solved else None
@@ -263,6 +322,10 @@ def run_problem(problem: Problem, args, robot, prefilter, checker) -> list[dict]
                          "seconds": r.planning_seconds, "exact_checks": r.exact_checks,
                          "network_states": r.network_states, "network_seconds": r.network_seconds,
                          "pruned": r.pruned, "path_length": r.path_length, "dense_valid": valid,
+                         "raw_length": r.raw_length, "shorten_s": r.shorten_seconds,
+                         "waypoints": len(r.path) if r.solved else None,
+                         "trajectory_s": r.trajectory.duration if r.trajectory is not None else None,
+                         "timing_s": r.timing_seconds,
                          "repaired_segments": r.repaired_segments, "scene_setup_s": setup_seconds,
                          "scene_read_s": read_seconds, "checker_scene_s": switch_seconds,
                          "end_to_end_s": read_seconds + switch_seconds + r.planning_seconds
@@ -333,6 +396,9 @@ def main(argv=None) -> int:
                         help="also run the exact mode with motions checked every STEP rad per joint in the search")
     parser.add_argument("--exact-batch", action="store_true",
                         help="also run the exact mode with OMPL's RRTConnect and compiled batch motion checks")
+    parser.add_argument("--shortening", choices=["compare", "off"], default="compare",
+                        help="compare: also run the exact mode's raw path (exact-raw) and OMPL's simplifier "
+                             "(exact+simplifier) on the same problems and seeds")
     parser.add_argument("--planner", default="RRTConnect")
     parser.add_argument("--timeout", type=float, default=30.0)
     parser.add_argument("--range", type=float, default=DEFAULT_RANGE)
@@ -396,7 +462,8 @@ def main(argv=None) -> int:
         print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
     print(file=sys.stderr)
     failures = sum(1 for r in runs if r["dense_valid"] is False and r["mode"] != "exact-default")
-    configs = {label: {"mode": mode, "search": search.to_dict()} for label, mode, search in variants(args)}
+    configs = {label: {"mode": mode, "search": search.to_dict(), "options": options}
+               for label, mode, search, options in variants(args)}
     labels = list(configs)
     if not runs:
         print("no problem could be planned", file=sys.stderr)
@@ -406,13 +473,15 @@ def main(argv=None) -> int:
         parts[f"problems 1-{args.split}"] = [r for r in runs if r["problem"] <= args.split]
         parts[f"problems above {args.split}"] = [r for r in runs if r["problem"] > args.split]
     summaries = {name: (summarize(part, labels), search_summary(part, labels)) for name, part in parts.items() if part}
-    table = "\n".join(f"### {name}\n\n{markdown(summary, labels)}\n{search_markdown(search, labels)}"
-                      for name, (summary, search) in summaries.items())
+    shortening = {name: shortening_summary(part) for name, part in parts.items() if part}
+    table = "\n".join(f"### {name}\n\n{markdown(summary, labels)}\n{search_markdown(search, labels)}\n"
+                      f"{shortening_markdown(shortening[name])}" for name, (summary, search) in summaries.items())
     print(table)
     if args.out:
         summary, search = summaries["all problems"]
         write_json(args.out + ".json", {"args": {**arguments, "split": args.split}, "configs": configs,
                                         "machine": machine, "summary": summary, "search": search,
+                                        "shortening": shortening,
                                         "parts": {k: {"summary": a, "search": b} for k, (a, b) in summaries.items()},
                                         "runs": runs})
         write_atomic(args.out + ".md", table.encode())

@@ -68,15 +68,15 @@ def note_proven(checker: ExactChecker, waypoints: np.ndarray, certified: bool) -
 
 
 def search_path(checker: ExactChecker, start: np.ndarray, goal: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                range: float, seed: int, deadline: float, certified: bool = False, cuts: int = 0
-                ) -> tuple[np.ndarray | None, ConnectSearch | None]:
+                range: float, seed: int, deadline: float, certified: bool = False, cuts: int = 0,
+                prove: bool = True) -> tuple[np.ndarray | None, ConnectSearch | None]:
     """The search a fresh CompiledRRTConnect runs in a SimpleSetup of these bounds from start
     to goal (checked by the caller, as make_setup checks them), without OMPL's objects: with
     cuts=0 the same random numbers, motion-check states and path (tested). Returns the path's
     waypoints, or None when the start lies outside the bounds (OMPL's INVALID_START) or
     time.perf_counter() passes `deadline` first, and the search (None for an invalid start).
     cuts: ConnectSearch's (planners.plan passes PROOF_CUTS). The path's motions are proven, by
-    the search or after it, and noted (note_proven)."""
+    the search or after it, and noted (note_proven); prove=False: only those the search proved."""
     if not ((lower <= start).all() and (start <= upper).all()):
         return None, None
     search = ConnectSearch(start, goal, lower, upper, range, longest_valid_segment(lower, upper), (seed, 0),
@@ -86,7 +86,8 @@ def search_path(checker: ExactChecker, start: np.ndarray, goal: np.ndarray, lowe
             return None, search
         search.run(min(max(search.iterations, SEARCH_FIRST_CALL), MAX_ITERATIONS_PER_CALL), checker)
     waypoints = search.path()
-    note_proven(checker, waypoints, certified or search.proven_path)
+    if prove or certified or search.proven_path:
+        note_proven(checker, waypoints, certified or search.proven_path)
     return waypoints, search
 
 

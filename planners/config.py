@@ -30,6 +30,30 @@ long. A count of work, not seconds, so a seeded run hands over at the same point
 Xeon, the old clock-based hand-over)."""
 
 
+MAX_TIMEOUT = 1e6
+"""Seconds (about 11.6 days): the longest timeout plan takes. OMPL 1.7.0's timed termination
+condition overflows on a very long one: a timeout of 1e10 s came back unsolved at once in the
+modes that run OMPL's planner."""
+
+
+def check_timeout(value) -> float:
+    """value as seconds, if it is a number in (0, MAX_TIMEOUT]; ArmfilterError naming it otherwise."""
+    if not (isinstance(value, (int, float)) or hasattr(value, "__float__")) or isinstance(value, bool) \
+            or not 0 < float(value) <= MAX_TIMEOUT:
+        raise ArmfilterError(f"timeout must be a positive number of seconds up to {MAX_TIMEOUT:g}, got {value!r}")
+    return float(value)
+
+
+def timeout_arg(text: str) -> float:
+    """argparse type: a timeout, as check_timeout takes it."""
+    import argparse
+
+    try:
+        return check_timeout(float(text))
+    except (ValueError, ArmfilterError):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, {MAX_TIMEOUT:g}], got {text!r}") from None
+
+
 def _is_int(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
@@ -163,8 +187,11 @@ class SearchConfig:
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
 
     def __post_init__(self):
-        if not (isinstance(self.planner, str) and self.planner):
-            raise ArmfilterError(f"planner must be an OMPL planner's class name, got {self.planner!r}")
+        from .ompl_compat import OMPL_VERSION, is_planner
+
+        if not is_planner(self.planner):
+            raise ArmfilterError(f"planner must be the class name of an OMPL geometric planner (RRTConnect, RRT, "
+                                 f"PRM, BITstar, ...) in ompl {OMPL_VERSION}, got {self.planner!r}")
         if not (_is_number(self.range) and self.range > 0):
             raise ArmfilterError(f"range must be a positive number of radians, got {self.range!r}")
         if self.guarantee not in GUARANTEES:

@@ -24,9 +24,13 @@ DEMO_MODES = ("exact-default", "exact", "prefilter", "lazy", "lazy+prefilter")
 
 
 def demo_problem(robot, scene: Scene, checker, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """A start and goal for any robot in `scene`: of 512 uniform states, the two free ones whose
-    tool positions lie farthest apart (the Panda's own problem is DEMO_START, DEMO_GOAL)."""
+    """A start and goal for any robot in `scene` that the search has to work for: of 512 uniform
+    states, among the free ones, the two whose tool positions lie farthest apart and whose straight
+    motion collides (the pair farthest apart when every straight motion is free; the Panda's own
+    problem is DEMO_START, DEMO_GOAL). The farthest pair alone was a straight line for the KUKA
+    and the xArm7: two exact checks, and nothing for the network to do."""
     from armfilter.errors import ArmfilterError
+    from armfilter.exact.paths import segment_states
 
     q = robot.sample(512, np.random.default_rng([seed, 7]))
     q = q[checker.is_valid(q)][:128]
@@ -34,19 +38,26 @@ def demo_problem(robot, scene: Scene, checker, seed: int = 0) -> tuple[np.ndarra
         raise ArmfilterError(f"{robot.name} has fewer than 2 free states of 512 in scene {scene.name!r}")
     tip = robot.fk(q, reference=False)[:, -1, :3]
     far = np.linalg.norm(tip[:, None] - tip[None], axis=2)
-    i, j = np.unravel_index(int(np.argmax(far)), far.shape)
+    order = np.argsort(-far, axis=None)[::2][:200]  # each pair once (the matrix is symmetric), farthest first
+    pairs = [np.unravel_index(int(k), far.shape) for k in order]
+    for i, j in pairs:
+        if checker.first_collision(segment_states(q[i], q[j], 0.05), check_limits=False) >= 0:
+            return q[i], q[j]
+    i, j = pairs[0]
     return q[i], q[j]
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="plan a built-in shelf problem with plain OMPL and with the plugin")
-    from armfilter.cli import add_robot_arguments, positive_float, positive_int
+    from armfilter.cli import add_robot_arguments, positive_int
+
+    from .config import timeout_arg
 
     add_robot_arguments(p)
     p.add_argument("--model", help="the network (a checkpoint) for a robot without a shipped model; without one, "
                                    "only the exact modes run")
     p.add_argument("--seeds", type=positive_int, default=3, help="plans per mode (the table shows medians)")
-    p.add_argument("--timeout", type=positive_float, default=20.0)
+    p.add_argument("--timeout", type=timeout_arg, default=20.0)
     p.add_argument("--out", default="demo.png", help="PNG of the scene and each mode's path")
     p.set_defaults(func=run, output_files=("out",))
 
@@ -59,7 +70,7 @@ def run(args) -> int:
     from armfilter.network.prefilter import shipped_models
     from armfilter.util.machine import this_machine
 
-    from .config import MODES, SearchConfig
+    from .config import MODES, NETWORK_AFTER, SearchConfig
     from .setup import load_kernels, plan
 
     robot = robot_from_args(args)
@@ -84,20 +95,30 @@ def run(args) -> int:
         prefilter.set_scene(DEMO_SCENE)
         print(f"network warm-up (the scene's voxel grid, once per scene, not in the times below): "
               f"{prefilter.warm_up():.3f} s")
-    print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'exact checks':>13s} {'network s':>10s} {'dense re-check':>15s}")
+    print("network modes use the network from their first motion here (network_after=0; plan's default hands over "
+          f"after {NETWORK_AFTER} exact motions, so that easy problems never pay for predictions)")
+    print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'states':>8s} {'motions':>8s} {'predicted':>10s} "
+          f"{'network s':>10s} {'length':>7s} {'trajectory s':>13s} {'dense re-check':>15s}")
     drawn = {}
 
     def run_once(mode: str, seed: int):
         checker.forget()  # each run pays for its own gate
+        search = SearchConfig(seed=seed, network_after=0 if MODES[mode].network else NETWORK_AFTER)
         return plan(robot, DEMO_SCENE, start, goal, mode=mode, prefilter=prefilter, checker=checker,
-                    timeout=args.timeout, search=SearchConfig(seed=seed))
+                    timeout=args.timeout, search=search)
 
     for mode in modes:
         results = [run_once(mode, s) for s in range(args.seeds)]
         solved = [r for r in results if r.solved]
         valid = sum(r.dense_check.valid for r in solved)
-        print(f"{mode:20s} {len(solved):>3d}/{len(results):<3d} {np.median([r.planning_seconds for r in results]):8.3f} "
-              f"{np.median([r.exact_checks for r in results]):13.0f} {np.median([r.network_seconds for r in results]):10.3f} "
+        def med(values):
+            return float(np.median(values)) if values else float("nan")
+
+        print(f"{mode:20s} {len(solved):>3d}/{len(results):<3d} {med([r.planning_seconds for r in results]):8.3f} "
+              f"{med([r.search.states for r in results]):8.0f} {med([r.search.motions for r in results]):8.0f} "
+              f"{med([r.network_states for r in results]):10.0f} {med([r.network_seconds for r in results]):10.3f} "
+              f"{med([r.path_length for r in solved]):7.2f} "
+              f"{med([r.trajectory.duration for r in solved if r.trajectory is not None]):13.2f} "
               f"{f'{valid}/{len(solved)} valid':>15s}")
         if solved:
             seed = next(i for i, r in enumerate(results) if r.solved)

@@ -145,12 +145,17 @@ def path_states(path, dof: int) -> list[list[float]]:
     return [read_state(path.getState(i), dof) for i in range(path.getStateCount())]
 
 
+def is_planner(name) -> bool:
+    """Whether `name` is the class name of one of OMPL's geometric planners (RRTConnect, RRT, PRM, ...)."""
+    cls = getattr(og, name, None) if isinstance(name, str) and name.isidentifier() else None
+    return cls is not None and isinstance(cls, type) and issubclass(cls, ob.Planner)
+
+
 def planner(name: str, si):
     """A geometric planner by its OMPL class name (RRTConnect, RRT, PRM, LazyPRM, BITstar, KPIECE1, ...)."""
-    cls = getattr(og, name, None)
-    if cls is None or not isinstance(cls, type) or not issubclass(cls, ob.Planner):
+    if not is_planner(name):
         raise ArmfilterError(f"{name!r} is not an OMPL geometric planner in ompl {OMPL_VERSION}")
-    return cls(si)
+    return getattr(og, name)(si)
 
 
 OMPL_VERSION = "1.7.0"

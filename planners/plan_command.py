@@ -1,4 +1,5 @@
-"""`armfilter plan`: plan one query and write the certified path as JSON.
+"""`armfilter plan`: plan one query and write the certified path and its trajectory (JSON; CSV and a
+figure on request).
 
 The scene comes from a MoveIt scene or armfilter JSON file (`--scene`), a point cloud file
 (`--cloud`: .npy, .ply, .pcd) or a depth image (`--depth` with `--intrinsics` and
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-FORMAT = "armfilter.plan/1"
+FORMAT = "armfilter.plan/2"
 """The `format` field of the JSON `armfilter plan` writes."""
 
 
@@ -54,8 +55,11 @@ def _camera_pose(text: str) -> np.ndarray:
 
 
 def register(subparsers) -> None:
-    from armfilter.cli import add_robot_arguments, positive_float
+    from armfilter.cli import add_robot_arguments, positive_float, seed_int
+
+    from .config import timeout_arg
     from armfilter.scenes.cloud import POINT_RADIUS
+    from armfilter.trajectory import DEFAULT_DT
 
     from .config import MODES
 
@@ -80,10 +84,18 @@ def register(subparsers) -> None:
                                    "first is negative)")
     p.add_argument("--goal", help="the goal joint values, comma-separated (radians)")
     p.add_argument("--mode", default="exact", choices=sorted(MODES))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timeout", type=positive_float, default=30.0)
-    p.add_argument("--out", default="path.json", help="the certified path as JSON")
-    p.set_defaults(func=run, output_files=("out",))
+    p.add_argument("--seed", type=seed_int, default=0)
+    p.add_argument("--timeout", type=timeout_arg, default=30.0)
+    p.add_argument("--out", default="path.json", help="the certified path and its trajectory as JSON")
+    p.add_argument("--csv", help="also the trajectory as CSV: time, then each joint's position, velocity, acceleration")
+    p.add_argument("--draw", metavar="PNG", help="also a figure: the path in the scene and the joints over time")
+    p.add_argument("--raw", action="store_true", help="the search's path as it is, not shortened")
+    p.add_argument("--dt", type=positive_float, default=DEFAULT_DT, help="seconds between the trajectory's samples")
+    p.add_argument("--velocity-scale", type=positive_float, default=1.0,
+                   help="in (0, 1]: the share of each joint's velocity limit the trajectory may use")
+    p.add_argument("--acceleration-scale", type=positive_float, default=1.0,
+                   help="in (0, 1]: the share of each joint's acceleration and jerk limits the trajectory may use")
+    p.set_defaults(func=run, output_files=("out", "csv", "draw"))
 
 
 def read_inputs(args, robot):
@@ -92,8 +104,6 @@ def read_inputs(args, robot):
     from armfilter.exact.cloud import remove_robot
     from armfilter.scenes import PointCloud, Scene, read_request, read_scene
 
-    if args.seed < 0:
-        raise ArmfilterError(f"--seed must be >= 0, got {args.seed}")
     if not (args.scene or args.cloud or args.depth):
         raise ArmfilterError("give the scene: --scene FILE, --cloud FILE or --depth FILE (or a scene and sensed "
                              "points)")
@@ -142,10 +152,14 @@ def run(args) -> int:
     from armfilter.util.io import write_json
     from armfilter.util.machine import this_machine
 
+    from armfilter.trajectory import TrajectoryConfig, time_path
+    from armfilter.util.io import write_atomic
+
     from .config import SearchConfig
     from .setup import plan
 
     robot = robot_from_args(args)
+    timing = TrajectoryConfig(velocity_scale=args.velocity_scale, acceleration_scale=args.acceleration_scale)
     started = time.perf_counter()
     scene, start, goal, notes = read_inputs(args, robot)
     read_s = time.perf_counter() - started
@@ -153,19 +167,38 @@ def run(args) -> int:
         print(f"cloud: {note}")
     print(f"{robot.name}: scene {scene.name!r}, {len(scene.obstacles)} obstacles, {scene.n_points:,} points "
           f"(read in {read_s:.3f} s); mode {args.mode}, seed {args.seed}, timeout {args.timeout:g} s")
-    result = plan(robot, scene, start, goal, mode=args.mode, search=SearchConfig(seed=args.seed), timeout=args.timeout)
+    result = plan(robot, scene, start, goal, mode=args.mode, search=SearchConfig(seed=args.seed), timeout=args.timeout,
+                  shorten=not args.raw, timing=None)
     if not result.solved:
         print(f"not solved within {args.timeout:g} s; nothing written")
         return 1
+    trajectory = time_path(result.path, robot, timing, dt=args.dt)
     write_json(args.out, {
         "format": FORMAT, "robot": robot.name, "robot_fingerprint": robot.fingerprint,
         "joint_names": list(robot.joint_names), "path": np.asarray(result.path).tolist(),
         "certified": bool(result.dense_check.valid), "mode": args.mode, "seed": args.seed,
         "planning_seconds": result.planning_seconds, "path_length": result.path_length,
+        "shortened": not args.raw and result.raw_path is not result.path, "raw_length": result.raw_length,
+        "raw_path": np.asarray(result.raw_path).tolist(), "shorten_seconds": result.shorten_seconds,
+        "trajectory": trajectory.to_dict(),
         "scene": {"name": scene.name, "obstacles": len(scene.obstacles), "points": scene.n_points,
                   "notes": list(notes)},
         "machine": this_machine().describe(),
     })
+    written = [args.out]
+    if args.csv:
+        write_atomic(args.csv, trajectory.csv().encode())
+        written.append(args.csv)
+    if args.draw:
+        from armfilter.exact import densify
+        from armfilter.figures import plan_figure
+
+        plan_figure(scene, robot.fk(result.path, reference=False)[:, :, :3], robot.fk(densify(result.path))[:, -1, :3],
+                    trajectory.times, trajectory.positions, trajectory.waypoint_times, robot.joint_names, args.draw,
+                    title=f"{robot.name}, {scene.name}: {len(result.path)} waypoints, {result.path_length:.2f} rad, "
+                          f"{trajectory.duration:.2f} s")
+        written.append(args.draw)
     print(f"solved in {result.planning_seconds:.3f} s: {len(result.path)} waypoints, length {result.path_length:.3f} "
-          f"rad, certified {'yes' if result.dense_check.valid else 'NO'}; wrote {args.out}")
+          f"rad (raw {result.raw_length:.3f}), certified {'yes' if result.dense_check.valid else 'NO'}; trajectory "
+          f"{trajectory.duration:.2f} s ({trajectory.limits_source}); wrote {', '.join(written)}")
     return 0 if result.dense_check.valid else 1

@@ -13,13 +13,15 @@ from armfilter.exact.motion_bound import pair_stretch, pair_travel
 from armfilter.exact.paths import DENSE_STEP, PathCheck, check_path, path_length
 from armfilter.network import Prefilter
 from armfilter.network.features import require_robot
+from armfilter.planning.shortcut import shorten as shorten_path
 from armfilter.robots.model import LIMIT_TOLERANCE, InvalidStateError, Robot
 from armfilter.scenes import PointCloud, Scene
+from armfilter.trajectory import Trajectory, TrajectoryConfig, time_path
 
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
-from .compiled import PROOF_CUTS, CompiledRRTConnect, note_proven, search_path
-from .config import COMPILED_CHECKS, COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig
+from .compiled import PROOF_CUTS, CompiledRRTConnect, longest_valid_segment, note_proven, search_path
+from .config import COMPILED_CHECKS, COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig, check_timeout
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
 from .sampler import PrefilterSampler, Switch, UniformSampler
@@ -99,6 +101,8 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
             points_near_robot(robot, q[0], np.zeros((1, 3)), 0.0)  # the body frames its ball probes place
             if len(free) >= 2:  # the proof of a path a search hands back unproven (its cuts used up): a
                 note_proven(checker, free[:2], certified=False)  # demo shelf cloud's plan compiled it
+            if len(free) >= 3:  # the certified shortening (plans in an empty scene are straight lines)
+                shorten_path(free[:3], checker, longest_valid_segment(robot.lower, robot.upper))
             pair_stretch(0.01, 1.0, 1.0, 0.0, 1.0, 0.0)  # called from Python where the gate measures a
             pair_travel(0.5, 1.0, 1.0, 0.0, 1.0, 0.0)  # close pair with pybullet (an empty scene has none)
         modes = (["exact"] if exact else []) + (["lazy", "prefilter"] if prefilter else [])
@@ -106,6 +110,20 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
             plan(robot, checker.scene, free[0], free[1], mode=mode, timeout=600.0, checker=checker,
                  prefilter=prefilter, search=SearchConfig(network_after=0))
     return time.perf_counter() - started
+
+
+def _check_robot_and_scene(robot, scene) -> None:
+    """A clear error, before any work, where plan or make_setup get something else than a Robot and a Scene."""
+    import os
+
+    if not isinstance(robot, Robot):
+        hint = (f": Robot.load({robot!r}) for a built-in robot, armfilter.from_urdf(path) for a URDF"
+                if isinstance(robot, (str, os.PathLike)) else "")
+        raise ArmfilterError(f"robot must be an armfilter.Robot, got {type(robot).__name__} {robot!r}{hint}")
+    if not isinstance(scene, Scene):
+        hint = (": read a scene file with armfilter.read_scene(path)" if isinstance(scene, (str, os.PathLike))
+                else ": Scene(()) is an empty one" if scene is None else "")
+        raise ArmfilterError(f"scene must be an armfilter.Scene, got {type(scene).__name__} {scene!r}{hint}")
 
 
 class PlanningInputError(ArmfilterError):
@@ -228,6 +246,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     one; two setups of one query share one). Raises PlanningInputError before planning for a
     bad start or goal, ArmfilterError for options the mode cannot use.
     """
+    _check_robot_and_scene(robot, scene)
     load_kernels(robot, network=find_mode(mode).network)
     return _ompl_setup(robot, scene, _prepare(robot, scene, start, goal, mode, search, prefilter, checker), search, clock)
 
@@ -303,6 +322,22 @@ class PlanResult:
     planner: str
     search: SearchStats | None = None
     """What the (first) search did and where its time went."""
+    raw_path: np.ndarray | None = None
+    """The path as the search (and repairs) left it, before shortening (the same array as `path`
+    when nothing was shortened); certified unless raw_seconds is None."""
+    raw_length: float | None = None
+    raw_seconds: float | None = None
+    """Seconds from the call to the raw certified path (planning_seconds less the shortening), or
+    None where the raw path was never certified: the exact mode's shortening certifies the
+    motions it keeps, not the raw path's (plan with shorten=False for that time)."""
+    shorten_seconds: float = 0.0
+    shortening: dict | None = None
+    """What the certified shortening did (armfilter.planning.shortcut.shorten's counts), or None."""
+    trajectory: Trajectory | None = None
+    """The returned path timed under the robot's joint limits (armfilter.trajectory.time_path:
+    rest to rest on each certified motion), or None (timing=None, or unsolved)."""
+    timing_seconds: float = 0.0
+    """Seconds spent timing the path (not in planning_seconds)."""
 
 
 @dataclass(frozen=True)
@@ -357,13 +392,15 @@ def _repair_search_check(guarantee: str, first_pass: bool) -> str:
     return "compiled" if first_pass and guarantee == "continuous" else _passing_search_check(guarantee)
 
 
-def _compiled_search(problem: _Problem, search: SearchConfig, deadline: float):
+def _compiled_search(problem: _Problem, search: SearchConfig, deadline: float, prove: bool = True):
     """planners.compiled.search_path for a checked query whose search check is compiled: the
     search CompiledRRTConnect runs in make_setup's SimpleSetup, without OMPL's objects (making
     them, ~0.4 ms, and the planner's glue, ~0.3 ms, were a fifth of a median MotionBenchMaker
-    plan, 2-core EPYC)."""
+    plan, 2-core EPYC). prove=False: the path comes back as the discrete search found it, its
+    motions not proven (for plan's shortening, which certifies the motions it keeps)."""
     return search_path(problem.checker, problem.start, problem.goal, problem.lower, problem.upper, search.range,
-                       search.seed, deadline, certified=problem.check == "compiled-certified", cuts=PROOF_CUTS)
+                       search.seed, deadline, certified=problem.check == "compiled-certified",
+                       cuts=PROOF_CUTS if prove else 0, prove=prove)
 
 
 def _exact_search(robot: Robot, scene: Scene, a, b, search: SearchConfig, checker: ExactChecker,
@@ -479,7 +516,8 @@ def _network_search(setup, budget: float) -> tuple[bool, bool, object]:
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
          timeout: float = 10.0, simplify: bool = False, prefilter: Prefilter | None = None,
-         checker: ExactChecker | None = None) -> PlanResult:
+         checker: ExactChecker | None = None, shorten: bool = True,
+         timing: TrajectoryConfig | None = TrajectoryConfig()) -> PlanResult:
     """Plan, verify the path with the exact gate and repair what fails; the path comes back as
     a numpy array with statistics. Every mode but "exact-default" (plain OMPL, returned as
     found) returns only paths that pass armfilter.exact.paths.check_path with the search's
@@ -490,9 +528,12 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
     """
-    if not (isinstance(timeout, (int, float, np.integer, np.floating)) and not isinstance(timeout, bool)
-            and 0 < timeout < float("inf")):
-        raise ArmfilterError(f"timeout must be a positive number of seconds, got {timeout!r}")
+    _check_robot_and_scene(robot, scene)
+    timeout = check_timeout(timeout)
+    if not isinstance(shorten, bool):
+        raise ArmfilterError(f"shorten must be True or False, got {shorten!r}")
+    if timing is not None and not isinstance(timing, TrajectoryConfig):
+        raise ArmfilterError(f"timing must be an armfilter.trajectory.TrajectoryConfig or None, got {timing!r}")
     oc.quiet()
     load_kernels(robot, network=find_mode(mode).network)
     t0 = time.perf_counter()
@@ -505,8 +546,12 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     searching = time.perf_counter()
     network_used = False
+    # the exact mode's compiled discrete search, shortened: its raw path is not proven, the
+    # shortening certifies the motions it keeps (armfilter.planning.shortcut.shorten, proven=False);
+    # when one fails, the raw path is proven, repaired and shortened as any other mode's
+    unproven = direct and shorten and guarantee == "continuous" and problem.check == "compiled"
     if direct:
-        path, found = _compiled_search(problem, search, searching + timeout * (1 - GATE_RESERVE))
+        path, found = _compiled_search(problem, search, searching + timeout * (1 - GATE_RESERVE), prove=not unproven)
         solved = path is not None
         searched = time.perf_counter()
         search_stats = _compiled_stats(found, searched - searching)
@@ -525,7 +570,19 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         search_stats = _search_stats(setup, clock0, searched - searching, net0)
         path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
     repaired, dense, fell_back = 0, None, False
-    if solved and kind.gate:
+    segment = longest_valid_segment(problem.lower, problem.upper)
+    short, shortened, shorten_seconds = None, None, 0.0
+    if solved and unproven:
+        started = time.perf_counter()
+        short, shortened = shorten_path(path, checker, segment, seed, proven=False)
+        if short is not None:
+            dense = check_path(checker, short, guarantee)  # the cache's answers: every motion was certified
+            short = short if dense.valid else None
+        if short is None:
+            dense = None
+            note_proven(checker, path, certified=False)  # the raw path's proof, as the search would have made it
+        shorten_seconds = time.perf_counter() - started
+    if solved and kind.gate and short is None:
         path, repaired, dense = repair(path, robot, scene, checker, t0 + timeout, seed, guarantee)
         solved = path is not None
     remaining = t0 + timeout - time.perf_counter()
@@ -539,11 +596,27 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
             path, more, dense = repair(path, robot, scene, checker, t0 + timeout, seed, guarantee)
             repaired += more
             solved = path is not None
+    raw_path, raw_seconds = path, (None if short is not None else time.perf_counter() - t0)
+    if short is not None:
+        path = short
+    elif solved and kind.gate and shorten and not simplify and len(path) > 2:
+        started = time.perf_counter()
+        again, more = shorten_path(path, checker, segment, seed)
+        shortened = more if shortened is None else {**more, "raw_unproven": shortened}
+        check = check_path(checker, again, guarantee)  # the cache's answers: every motion was certified
+        if check.valid:
+            path, dense = again, check
+        shorten_seconds += time.perf_counter() - started
     seconds = time.perf_counter() - t0
     checks = checker.checks - checks0
     if solved and dense is None:  # plain OMPL's path: re-checked for the report only, not timed
         dense = check_path(checker, path, "continuous")
     dense = dense if solved else None
+    trajectory, timing_seconds = None, 0.0
+    if solved and timing is not None:
+        started = time.perf_counter()
+        trajectory = time_path(path, robot, timing)
+        timing_seconds = time.perf_counter() - started
     return PlanResult(
         solved=solved, path=path, planning_seconds=seconds, exact_checks=checks,
         network_states=(pf.predicted - net0[0]) if pf else 0,
@@ -552,7 +625,10 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         path_length=path_length(path) if solved else None, dense_check=dense, repaired_segments=repaired,
         fell_back=fell_back, mode=mode, planner=search.planner,
         search=replace(search_stats, seconds={**search_stats.seconds, "setup": searching - t0,
-                                              "gate": t0 + seconds - searched}))
+                                              "gate": t0 + seconds - searched - shorten_seconds}),
+        raw_path=raw_path, raw_length=path_length(raw_path) if solved else None,
+        raw_seconds=raw_seconds if solved else None, shorten_seconds=shorten_seconds, shortening=shortened,
+        trajectory=trajectory, timing_seconds=timing_seconds)
 
 
 def _tree_vertices(setup) -> int | None:

@@ -74,10 +74,11 @@ def part(module: str) -> str:
     return module.split(".")[1] if module.count(".") >= 1 else "armfilter"
 
 
-LAYERS = {"errors": 0, "util": 1, "robots": 2, "scenes": 2, "figures": 3, "exact": 3, "planning": 4, "network": 4,
+LAYERS = {"errors": 0, "util": 1, "robots": 2, "scenes": 2, "figures": 3, "exact": 3, "trajectory": 3, "planning": 4, "network": 4,
           "data": 5, "training": 6, "cli": 7}
 """figures (matplotlib drawings of scenes, losses, metrics) sits beside exact: it needs scenes only;
-planning (searches compiled over the exact checker's bounds) beside network."""
+planning (searches compiled over the exact checker's bounds) beside network; trajectory (timing a path
+under joint limits) needs the robot only."""
 
 
 def test_subpackages_form_layers():

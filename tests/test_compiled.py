@@ -287,7 +287,7 @@ def test_the_paths_motions_are_proven_on_the_bounds_and_the_gate_finds_them(pand
         assert (not all(gate)) == grazes and proven.sum() >= len(path) - 2  # near contact the bounds may not prove
         checker.forget()
         result = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=checker,
-                      search=SearchConfig(seed=seed))
+                      search=SearchConfig(seed=seed), shorten=False)  # the raw path, proven by the search
         assert result.solved and result.dense_check.valid and (result.search.paths_cut > 0) == grazes
         checker.forget()
         fresh = check_path(checker, result.path)

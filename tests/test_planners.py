@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 import time
@@ -354,7 +355,7 @@ def test_runs_are_paired_and_independent_of_what_ran_before(panda):
     assert not np.array_equal(first.path, other.path)
     # A new checker: certificates the report-only check of `first` left in the cache would hide the gate's cost.
     safe = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene),
-                search=SearchConfig(seed=4, search_check="batch"))
+                search=SearchConfig(seed=4, search_check="batch"), shorten=False)
     assert safe.repaired_segments == 0 and safe.dense_check.states_checked > 0
     assert np.array_equal(safe.path, first.path)
     assert safe.exact_checks - first.exact_checks == safe.dense_check.states_checked  # the gate's, nothing else
@@ -566,7 +567,7 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     assert parts["setup"] + parts["search"] + parts["gate"] == pytest.approx(exact.planning_seconds, rel=0.02)
     # By default both run the compiled search: the prefilter mode's first phase is the exact mode's.
     compiled = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=ExactChecker(panda, DEMO_SCENE),
-                    search=SearchConfig(seed=1))
+                    search=SearchConfig(seed=1), shorten=False)  # shortened, its raw path is not proven in the search
     first_phase = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter",
                        checker=ExactChecker(panda, DEMO_SCENE), search=SearchConfig(seed=1, network_after=10**9))
     a, b = compiled.search, first_phase.search
@@ -606,9 +607,10 @@ def test_path_length_is_the_sum_of_the_waypoints_distances(panda):
 
 def test_the_first_plan_of_a_process_finds_its_kernels_compiled(tmp_path):
     """load_kernels (which plan and make_setup run before their clocks start) compiles every
-    kernel a plan uses, with the argument types a real scene gives them: in a new process, after
-    it, planning the demo problem, the demo shelf as a point cloud (and a MotionBenchMaker problem
-    where present) compiles nothing more, and after its network part neither do the lazy and prefilter modes using the network
+    kernel a plan uses, with the argument types a real scene gives them: in a new process with an
+    empty numba cache (a fresh install), after it, planning the demo problem, the demo shelf as a
+    point cloud (and, where present, MotionBenchMaker box 1 and bookshelf_tall 2, whose tree
+    outgrows its first allocation: 5.3 s of compiling inside that plan once) compiles nothing more, and after its network part neither do the lazy and prefilter modes using the network
     from the start, so numba's compilation never eats into a timeout (on a fresh install the
     README's plan(timeout=10) used to come back unsolved)."""
     script = tmp_path / "kernels.py"
@@ -642,6 +644,10 @@ if mbm != "None":
     from armfilter.scenes import read_request, read_scene
     request = read_request(Path(mbm) / "box" / "request0001.yaml", robot.joint_names)
     problems.append((read_scene(Path(mbm) / "box" / "scene0001.yaml"), request.start, request.goal))
+    request = read_request(Path(mbm) / "bookshelf_tall" / "request0002.yaml", robot.joint_names)
+    scene = read_scene(Path(mbm) / "bookshelf_tall" / "scene0002.yaml")
+    outgrown = plan(robot, scene, request.start, request.goal, mode="exact", timeout=60)  # seed 0: ~3,800 nodes
+    assert outgrown.solved and outgrown.search.tree_vertices > 1024, outgrown.search  # past the first allocation
 import numpy as np, trimesh
 from armfilter import PointCloud, Scene
 boxes = [trimesh.creation.box(ob.size, trimesh.transformations.translation_matrix(ob.position))
@@ -664,6 +670,7 @@ grew = {{k: (loaded.get(k, 0), v) for k, v in kernels().items() if v > loaded.ge
 assert not grew, grew
 print("kernels", sum(v > 0 for v in loaded.values()))
 """)
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=900)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}  # empty: a fresh install's first process
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=1200, env=env)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "kernels" in done.stdout

@@ -7,6 +7,7 @@ import xml.etree.ElementTree as ET
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 import pybullet_data
 
 from armfilter.errors import ArmfilterError
@@ -22,7 +23,42 @@ class MissingExtraError(ArmfilterError, ImportError):
     """A built-in robot whose model ships in an optional extra that is not installed."""
 
 
+PANDA_ACCELERATION = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
+"""rad/s^2: Franka's published joint acceleration limits (FCI documentation, "Robot and interface
+specifications"); its velocity limits are the URDF's (2.175 rad/s, 2.61 for joints 5-7)."""
+PANDA_JERK = (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)
+"""rad/s^3: Franka's published joint jerk limits (the same page)."""
+IIWA_VELOCITY = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
+"""rad/s: the LBR iiwa 14 R820's rated joint speeds (85, 85, 100, 75, 130, 135, 135 deg/s, KUKA's
+data sheet); pybullet_data's URDF says 10 rad/s for every joint, a placeholder."""
+IIWA_ACCELERATION = (5.0,) * 7
+"""rad/s^2: KUKA publishes no joint acceleration limits; a conservative default of ours (a
+rest-to-rest motion of 1 rad takes ~0.9 s), to be replaced by the cell's own."""
+IIWA_JERK = (50.0,) * 7
+"""rad/s^3: as IIWA_ACCELERATION, ours."""
+XARM7_ACCELERATION = (10.0,) * 7
+"""rad/s^2: a conservative default of ours for the xArm7 (its velocity limit, 3.14 rad/s, is the
+URDF's and UFACTORY's rated 180 deg/s); set the controller's own."""
+XARM7_JERK = (100.0,) * 7
+"""rad/s^3: as XARM7_ACCELERATION, ours."""
+
+
+def _with_timing(robot: Robot, acceleration, jerk, sources: dict, velocity=None) -> Robot:
+    if velocity is not None:
+        robot.velocity_limits = np.array(velocity, dtype=np.float64)
+    robot.acceleration_limits = np.array(acceleration, dtype=np.float64)
+    robot.jerk_limits = np.array(jerk, dtype=np.float64)
+    robot.limit_sources = dict(sources)
+    return robot
+
+
 def panda() -> Robot:
+    return _with_timing(_panda(), PANDA_ACCELERATION, PANDA_JERK, {
+        "velocity": "URDF (= Franka's published limits)", "acceleration": "Franka's published limits",
+        "jerk": "Franka's published limits"})
+
+
+def _panda() -> Robot:
     urdf = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
     return from_urdf(
         urdf,
@@ -36,7 +72,11 @@ def panda() -> Robot:
 
 def kuka_iiwa() -> Robot:
     """pybullet_data's KUKA LBR iiwa 14 (kuka_iiwa/model.urdf): 7 joints, 7 bodies, no tool."""
-    return from_urdf(Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model.urdf", name="kuka_iiwa")
+    robot = from_urdf(Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model.urdf", name="kuka_iiwa")
+    return _with_timing(robot, IIWA_ACCELERATION, IIWA_JERK, {
+        "velocity": "KUKA's rated joint speeds (the URDF's 10 rad/s is a placeholder)",
+        "acceleration": "armfilter's conservative default (KUKA publishes none)",
+        "jerk": "armfilter's conservative default"}, velocity=IIWA_VELOCITY)
 
 
 def xarm7() -> Robot:
@@ -51,7 +91,10 @@ def xarm7() -> Robot:
     arm_urdf = share / "example-robot-data" / "robots" / "xarm_description" / "urdf" / "xarm7.urdf"
     if not arm_urdf.is_file():
         raise MissingExtraError(f"example-robot-data is installed but has no xArm7 at {arm_urdf}")
-    return from_urdf(_compose_xarm7(arm_urdf, share), name="xarm7", tip_link="link7")
+    robot = from_urdf(_compose_xarm7(arm_urdf, share), name="xarm7", tip_link="link7")
+    return _with_timing(robot, XARM7_ACCELERATION, XARM7_JERK, {
+        "velocity": "URDF (UFACTORY's rated 180 deg/s)", "acceleration": "armfilter's conservative default",
+        "jerk": "armfilter's conservative default"})
 
 
 def _compose_xarm7(arm_urdf: Path, share: Path) -> Path:

@@ -75,6 +75,13 @@ class JointStep:
     axis: np.ndarray  # (3,) unit joint axis a, in the child frame (which rotates about it)
 
 
+GENERIC_TIMING_LIMITS = {"velocity": 1.0, "acceleration": 2.0, "jerk": 20.0}
+"""rad/s, rad/s^2, rad/s^3: the limits a trajectory keeps on a joint whose robot gives none (a URDF
+without <limit velocity>; any URDF, for acceleration and jerk). Slow on purpose: an arm of
+unknown limits should move gently until its user says how fast it may
+(armfilter.trajectory.TrajectoryConfig)."""
+
+
 class Robot:
     """A fixed-base serial arm. Build with `Robot.load(name)` or `armfilter.robots.from_urdf(path, ...)`."""
 
@@ -94,6 +101,7 @@ class Robot:
         base_box: np.ndarray | None,
         base_hulls: tuple[np.ndarray, ...] = (),
         identity: dict[str, str] | None = None,
+        velocity_limits: np.ndarray | None = None,
     ):
         self.name = name
         self.urdf_path = Path(urdf_path)
@@ -114,6 +122,15 @@ class Robot:
         """What defines the robot for a model, part by part ("kinematics", "limits of <joint>",
         "collision geometry of <link>", ...) -> a digest of that part's content: never of where
         its files are installed. See `fingerprint` and `differences`."""
+        self.velocity_limits = velocity_limits
+        """(dof,) rad/s per joint from the URDF (<limit velocity>; NaN where it gives none), or None.
+        Not part of `identity`: a model does not see how fast the arm moves."""
+        self.acceleration_limits: np.ndarray | None = None
+        """(dof,) rad/s^2 per joint: a URDF has none; the built-in robots set documented defaults."""
+        self.jerk_limits: np.ndarray | None = None
+        """(dof,) rad/s^3 per joint, as acceleration_limits."""
+        self.limit_sources: dict[str, str] = {}
+        """Where the built-in robots' timing limits come from, per kind ("velocity", ...)."""
         self._torch_cache: dict[torch.device, tuple] = {}
         self.source: dict | None = None
         """How the robot was built, as armfilter.robots.spec.RobotSpec.to_dict() says it (set by
@@ -122,6 +139,25 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, dof={self.dof}, bodies={[b.name for b in self.bodies]})"
+
+    def timing_limits(self, kind: str) -> tuple[np.ndarray, str]:
+        """The (dof,) limits of `kind` ("velocity", "acceleration" or "jerk") a trajectory keeps,
+        and where they come from: the robot's own (the URDF's velocities, the built-in robots'
+        documented defaults), GENERIC_TIMING_LIMITS for the joints that have none."""
+        if kind not in GENERIC_TIMING_LIMITS:
+            raise ValueError(f"kind must be one of {sorted(GENERIC_TIMING_LIMITS)}, got {kind!r}")
+        own = {"velocity": self.velocity_limits, "acceleration": self.acceleration_limits,
+               "jerk": self.jerk_limits}[kind]
+        values = np.full(self.dof, np.nan) if own is None else np.array(own, dtype=np.float64)
+        missing = ~(np.isfinite(values) & (values > 0))
+        values[missing] = GENERIC_TIMING_LIMITS[kind]
+        where = self.limit_sources.get(kind, "URDF" if kind == "velocity" else "")
+        if missing.all():
+            where = f"armfilter's generic default {GENERIC_TIMING_LIMITS[kind]:g} (give your arm's)"
+        elif missing.any():
+            where += (f"; armfilter's generic default {GENERIC_TIMING_LIMITS[kind]:g} for "
+                      f"{[n for n, m in zip(self.joint_names, missing) if m]}")
+        return values, where
 
     @property
     def dof(self) -> int:

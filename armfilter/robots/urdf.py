@@ -34,13 +34,40 @@ def from_urdf(path: str | os.PathLike, name: str | None = None, tip_link: str | 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"URDF not found: {path}")
-    urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False, load_collision_meshes=False)
+    urdf = _read_urdf(path)
     robot = _RobotBuilder(urdf, path, joint_values or {}).build(name or urdf.robot.name, tip_link, allowed_pairs,
                                                                tool_name)
     robot.source = {"urdf": str(path.resolve()), "tip_link": tip_link,
                     "joint_values": [[str(k), float(v)] for k, v in (joint_values or {}).items()],
                     "allowed_pairs": [list(p) for p in allowed_pairs]}
     return robot
+
+
+def _read_urdf(path: Path) -> yourdfpy.URDF:
+    """The URDF at path, read by yourdfpy after a check that it is well-formed XML with a <robot>
+    root (ArmfilterError naming the file, and the line and column of a syntax error): yourdfpy
+    answers an empty file, a file that is not XML or a truncated one with a parser exception or
+    with a half-read robot and log noise."""
+    import logging
+    import xml.etree.ElementTree as ET
+
+    if path.stat().st_size == 0:
+        raise ArmfilterError(f"{path}: the URDF file is empty")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise ArmfilterError(f"{path}: not a URDF: not well-formed XML ({e})") from None
+    if root.tag != "robot":
+        raise ArmfilterError(f"{path}: not a URDF: the root element is <{root.tag}>, not <robot>")
+    log = logging.getLogger("yourdfpy")
+    level = log.level
+    log.setLevel(logging.CRITICAL)  # its warnings about missing meshes and the like: our errors say what matters
+    try:
+        return yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False, load_collision_meshes=False)
+    except Exception as e:  # noqa: BLE001 - any parser failure is the file's fault: say which file
+        raise ArmfilterError(f"{path}: yourdfpy could not read the URDF: {type(e).__name__}: {e}") from None
+    finally:
+        log.setLevel(level)
 
 
 def _digest(*values) -> str:
@@ -227,6 +254,8 @@ class _RobotBuilder:
             base_box=base_box,
             base_hulls=tuple(convex_hull_vertices(self.points_in_frame(root, (n,))) for n in base_links),
             identity=self.identity(arm, steps, tool_transform, bodies, base_links, root, allowed, fixed_values),
+            velocity_limits=np.array([j.limit.velocity if j.limit.velocity is not None else np.nan for j in arm],
+                                     dtype=np.float64),
         )
 
     def identity(self, arm, steps, tool_transform, bodies, base_links, root, allowed, fixed_values) -> dict[str, str]:
