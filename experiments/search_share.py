@@ -36,7 +36,7 @@ def run(robot, scene, start, goal, checker, seed: int, timeout: float) -> dict:
     PlanResult.search), gate and the rest."""
     checker.forget()
     r = plan(robot, scene, start, goal, mode="exact", search=SearchConfig(seed=seed, search_check="batch"),
-             timeout=timeout, checker=checker)
+             timeout=timeout, checker=checker, shorten=False, timing=None)  # the search and the gate, raw
     t = r.search.seconds
     checks_s = t["motions"] + t["states"]
     return {"solved": r.solved, "seconds": r.planning_seconds, "gate_s": t["gate"], "search_checks_s": checks_s,

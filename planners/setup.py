@@ -103,6 +103,10 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
                 note_proven(checker, free[:2], certified=False)  # demo shelf cloud's plan compiled it
             if len(free) >= 3:  # the certified shortening (plans in an empty scene are straight lines)
                 shorten_path(free[:3], checker, longest_valid_segment(robot.lower, robot.upper))
+            if len(free) >= 2:  # the gate's own certificate of a motion not in the cache (a shortened path's
+                checker.forget()  # motions all are: a lazy plan's gate compiled it, on an empty numba cache)
+                checker.certify_motion(free[0], free[1], check_limits=False)
+                checker.certified_fraction(free[0], free[1], check_limits=False)
             pair_stretch(0.01, 1.0, 1.0, 0.0, 1.0, 0.0)  # called from Python where the gate measures a
             pair_travel(0.5, 1.0, 1.0, 0.0, 1.0, 0.0)  # close pair with pybullet (an empty scene has none)
         modes = (["exact"] if exact else []) + (["lazy", "prefilter"] if prefilter else [])

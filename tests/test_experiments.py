@@ -97,7 +97,13 @@ def test_plan_benchmark_tiny(tmp_path):
                                 "--exact-step", "0.1", "--exact-batch", "--out", str(out)])
     assert code == 0
     data = json.loads((tmp_path / "bench.json").read_text())
-    assert {r["mode"] for r in data["runs"]} == {"exact-default", "exact", "prefilter", "exact-step0.1", "exact-batch"}
+    assert {r["mode"] for r in data["runs"]} == {"exact-default", "exact", "prefilter", "exact-step0.1", "exact-batch",
+                                                "exact-raw", "exact+simplifier"}
+    shortening = data["shortening"]["all problems"]  # the default path against the raw one and OMPL's simplifier's
+    by = {r["mode"]: r for r in data["runs"]}
+    assert shortening["exact"]["median_length"] == by["exact"]["path_length"] <= by["exact-raw"]["path_length"]
+    assert shortening["exact"]["median_time_vs_raw"] == pytest.approx(by["exact"]["seconds"] / by["exact-raw"]["seconds"])
+    assert by["exact"]["raw_length"] >= by["exact"]["path_length"] and by["exact"]["trajectory_s"] > 0
     # Every exact path passed the gate; the motions its own search proved come from the cache
     # (checker.forget() between runs: no run is answered from another's certificates).
     assert all(r["certified"] and r["gate_states"] >= 0 for r in data["runs"] if r["mode"] == "exact")
@@ -134,7 +140,7 @@ def test_plan_benchmark_resumes_and_splits(tmp_path, capsys):
     a journal of other arguments is refused, naming the argument."""
     out = tmp_path / "bench"
     args = ["--problems", str(mbm_dir()), "--families", "table_under_pick", "--ids", "1-2", "--seeds", "1",
-            "--modes", "exact", "--timeout", "20", "--out", str(out)]
+            "--modes", "exact", "--shortening", "off", "--timeout", "20", "--out", str(out)]
     assert plan_benchmark.main(args) == 0
     journal = tmp_path / "bench.runs.jsonl"
     lines = journal.read_text().splitlines()
@@ -167,7 +173,8 @@ def test_search_share_takes_apart_the_exact_mode_plan(tmp_path):
     with ExactChecker(robot, scene) as checker:
         timed = search_share.run(robot, scene, start, goal, checker, seed=2, timeout=20)
         checker.forget()
-        result = planners.plan(robot, scene, start, goal, mode="exact", timeout=20, checker=checker, search=SearchConfig(seed=2, search_check="batch"))
+        result = planners.plan(robot, scene, start, goal, mode="exact", timeout=20, checker=checker,
+                               search=SearchConfig(seed=2, search_check="batch"), shorten=False)
     assert timed["solved"] and result.solved and timed["exact_checks"] == result.exact_checks
     assert timed["search_checks"] > 0 and 0 < timed["search_checks_s"] < timed["seconds"]
     assert timed["gate_s"] + timed["search_checks_s"] + timed["rest_s"] == pytest.approx(timed["seconds"])

@@ -569,7 +569,8 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     compiled = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=ExactChecker(panda, DEMO_SCENE),
                     search=SearchConfig(seed=1), shorten=False)  # shortened, its raw path is not proven in the search
     first_phase = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="prefilter",
-                       checker=ExactChecker(panda, DEMO_SCENE), search=SearchConfig(seed=1, network_after=10**9))
+                       checker=ExactChecker(panda, DEMO_SCENE), search=SearchConfig(seed=1, network_after=10**9),
+                       shorten=False)
     a, b = compiled.search, first_phase.search
     assert (a.samples, a.motions, a.states, a.tree_vertices) == (b.samples, b.motions, b.states, b.tree_vertices)
     assert a.motions > 0 and a.samples == 0 and np.array_equal(compiled.path, first_phase.path)
