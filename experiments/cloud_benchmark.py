@@ -78,7 +78,8 @@ def run_problem(args, robot, checker, prefilter, family, i, cloud_path, primitiv
                          "solved": r.solved, "seconds": r.planning_seconds, "valid": valid,
                          "max_depth_mm": None if depth is None else depth * 1000, "read_s": read_s,
                          "setup_s": setup_s, "warm_up_s": warm_s, "states": r.search.states,
-                         "network_states": r.network_states})
+                         "network_states": r.network_states, "network_choice": r.network_choice,
+                         "network_costs": r.network_costs})
             if valid is False:
                 print(f"\nINVALID PATH: {family} {i} seed {seed} {mode}", file=sys.stderr)
     checker.scene = scene

@@ -9,7 +9,9 @@ downsampled to one point per cube of each CELL (armfilter's voxel_downsample sta
 VAMP's filter). Per cloud: its points, points to a ready checker (ms), the network's warm-up
 (ms), and per uniform state the exact check (ExactChecker.is_valid, warm) and a prediction
 (Prefilter.predict at batch 1024) in microseconds, with the share of colliding states the
-network flags. Writes OUT.json and OUT.png (cost per state against points, per cell size).
+network flags; and the exact mode's own search on the problem's query in that cloud (SEEDS
+plans, raw paths): microseconds per state it checked, the state check the network would stand
+in for there. Writes OUT.json and OUT.png (cost per state against points, per cell size).
 """
 from __future__ import annotations
 
@@ -20,14 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-import planners  # noqa: F401  (first: makes ompl safe to import)
+import planners  # first: makes ompl safe to import
 from armfilter import ExactChecker, Prefilter, Robot
 from armfilter.figures import _pyplot, save_figure
-from armfilter.scenes import PointCloud, Scene, read_scene
+from armfilter.scenes import PointCloud, Scene, read_request, read_scene
 from armfilter.util.io import write_json
 from armfilter.util.machine import this_machine
 
 DEFAULT_MBM = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
+SEEDS = 2
+"""Seeds of the exact plans whose search states are timed per cloud."""
 VAMP_CROP = 1.19
 """Metres: VAMP's culling radius around the Panda's base."""
 
@@ -63,6 +67,24 @@ def per_state_us(call, states: np.ndarray, repeats: int = 3) -> float:
     return best / len(states) * 1e6
 
 
+def search_us(robot, scene, request, checker) -> float | None:
+    """Microseconds per state of the exact mode's compiled search (raw paths, SEEDS seeds: its
+    seconds over the states it checked, the proofs' certified states among them), None when the
+    query cannot be planned in this scene (an end inside the sampled surface's balls)."""
+    seconds = states = 0
+    for seed in range(SEEDS):
+        checker.forget()
+        try:
+            r = planners.plan(robot, scene, request.start, request.goal, search=planners.SearchConfig(seed=seed),
+                              checker=checker, timeout=30, shorten=False, timing=None)
+        except planners.PlanningInputError:
+            return None
+        if not r.solved:
+            return None
+        seconds, states = seconds + r.search.seconds["search"], states + r.search.states
+    return seconds / max(states, 1) * 1e6
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--mbm", default=str(DEFAULT_MBM))
@@ -83,11 +105,13 @@ def main(argv=None) -> int:
         for spec in args.problems:
             family, number = spec.split(":")
             primitives = read_scene(Path(args.mbm) / family / f"scene{int(number):04d}.yaml")
+            request = read_request(Path(args.mbm) / family / f"request{int(number):04d}.yaml", robot.joint_names)
             checker.scene = primitives
             colliding = ~checker.is_valid(states)
             prefilter.set_scene(primitives)
             prefilter.warm_up()
             rows.append({"family": family, "problem": int(number), "samples": 0, "cell": 0.0, "points": 0,
+                         "search_us": search_us(robot, primitives, request, checker),
                          "exact_us": per_state_us(checker.is_valid, states),
                          "network_us": per_state_us(prefilter.predict, states),
                          "flagged": float(prefilter.colliding(states)[colliding].mean())})
@@ -106,12 +130,14 @@ def main(argv=None) -> int:
                            "points": len(cloud), "setup_ms": setup * 1000, "warm_up_ms": warm * 1000,
                            "exact_us": per_state_us(checker.is_valid, states),
                            "network_us": per_state_us(prefilter.predict, states),
+                           "search_us": search_us(robot, scene, request, checker),
                            "colliding": float(colliding.mean()),
                            "flagged": float(prefilter.colliding(states)[colliding].mean()) if colliding.any() else None}
                     rows.append(row)
                     print(f"{family} {number}: {samples} a surface, cell {cell * 100:.0f} cm: {len(cloud):,} points, "
                           f"set-up {row['setup_ms']:.1f} ms, warm-up {row['warm_up_ms']:.1f} ms, exact "
-                          f"{row['exact_us']:.1f} us, network {row['network_us']:.1f} us a state", flush=True)
+                          f"{row['exact_us']:.1f} us, network {row['network_us']:.1f} us a state; the search's "
+                          f"states {row['search_us']:.1f} us", flush=True)
     write_json(args.out + ".json", {"machine": machine, "states": args.states, "rows": rows})
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -121,10 +147,13 @@ def main(argv=None) -> int:
         ax.scatter([r["points"] for r in mine], [r["exact_us"] for r in mine], label=f"exact, cell {cell * 100:.0f} cm")
     ax.scatter([r["points"] for r in clouds], [r["network_us"] for r in clouds], marker="x", color="k",
                label="network (batch 1024)")
+    searched = [r for r in clouds if r.get("search_us") is not None]
+    ax.scatter([r["points"] for r in searched], [r["search_us"] for r in searched], marker="^", color="tab:red",
+               label="exact, in the search (per state checked)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("points in the cloud")
-    ax.set_ylabel("microseconds per uniform state")
+    ax.set_ylabel("microseconds per state (uniform, or the search's)")
     ax.set_title(f"Panda, MBM {', '.join(args.problems)}\n{machine}", fontsize=8)
     ax.legend(fontsize=7)
     save_figure(fig, args.out + ".png")

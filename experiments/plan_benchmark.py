@@ -326,6 +326,7 @@ def run_problem(problem: Problem, args, robot, prefilter, checker) -> list[dict]
                          "waypoints": len(r.path) if r.solved else None,
                          "trajectory_s": r.trajectory.duration if r.trajectory is not None else None,
                          "timing_s": r.timing_seconds,
+                         "network_choice": r.network_choice, "network_costs": r.network_costs,
                          "repaired_segments": r.repaired_segments, "scene_setup_s": setup_seconds,
                          "scene_read_s": read_seconds, "checker_scene_s": switch_seconds,
                          "end_to_end_s": read_seconds + switch_seconds + r.planning_seconds

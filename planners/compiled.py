@@ -69,26 +69,35 @@ def note_proven(checker: ExactChecker, waypoints: np.ndarray, certified: bool) -
 
 def search_path(checker: ExactChecker, start: np.ndarray, goal: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                 range: float, seed: int, deadline: float, certified: bool = False, cuts: int = 0,
-                prove: bool = True) -> tuple[np.ndarray | None, ConnectSearch | None]:
+                prove: bool = True, max_motions: int = 0) -> tuple[np.ndarray | None, ConnectSearch | None]:
     """The search a fresh CompiledRRTConnect runs in a SimpleSetup of these bounds from start
     to goal (checked by the caller, as make_setup checks them), without OMPL's objects: with
     cuts=0 the same random numbers, motion-check states and path (tested). Returns the path's
     waypoints, or None when the start lies outside the bounds (OMPL's INVALID_START) or
     time.perf_counter() passes `deadline` first, and the search (None for an invalid start).
     cuts: ConnectSearch's (planners.plan passes PROOF_CUTS). The path's motions are proven, by
-    the search or after it, and noted (note_proven); prove=False: only those the search proved."""
+    the search or after it, and noted (note_proven); prove=False: only those the search proved.
+    max_motions > 0: the search stops unsolved (None, the search, to resume) after that many motions."""
     if not ((lower <= start).all() and (start <= upper).all()):
         return None, None
     search = ConnectSearch(start, goal, lower, upper, range, longest_valid_segment(lower, upper), (seed, 0),
                            certified=certified, cuts=cuts)
+    return resume_search(search, checker, deadline, max_motions, prove), search
+
+
+def resume_search(search: ConnectSearch, checker: ExactChecker, deadline: float, max_motions: int = 0,
+                  prove: bool = True) -> np.ndarray | None:
+    """Run `search` on (search_path's calls) until its trees meet, time.perf_counter() passes
+    `deadline` or, with max_motions > 0, it has checked that many motions; its path's waypoints
+    (proven as search_path says) or None. A search stopped by max_motions resumes where it was."""
     while not search.solved:
-        if time.perf_counter() >= deadline:
-            return None, search
+        if time.perf_counter() >= deadline or 0 < max_motions <= search.motions:
+            return None
         search.run(min(max(search.iterations, SEARCH_FIRST_CALL), MAX_ITERATIONS_PER_CALL), checker)
     waypoints = search.path()
-    if prove or certified or search.proven_path:
-        note_proven(checker, waypoints, certified or search.proven_path)
-    return waypoints, search
+    if prove or search.certified or search.proven_path:
+        note_proven(checker, waypoints, search.certified or search.proven_path)
+    return waypoints
 
 
 class CompiledRRTConnect(ob.Planner):

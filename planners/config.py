@@ -54,6 +54,18 @@ def timeout_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, {MAX_TIMEOUT:g}], got {text!r}") from None
 
 
+NETWORK_PROBE = 20
+"""Motions the network modes' network phase runs after the hand-over (network_after) before its
+cost per motion is compared with the exact search's, measured in the same plan: where the
+network's motions cost more, the exact search goes on with its trees and the network phase is
+dropped (PlanResult.network_choice). The probe is the price of asking. MotionBenchMaker 1-50 x 2
+with the shipped Panda model (2-core EPYC; 39 runs per mode reach the hand-over): an exact
+motion cost 10.3 us (median), one of the network phase's 277 us (lazy) and 298 us (prefilter),
+18-38x, in every run measured; at 100 motions the handed-over runs took 41-43 ms on the mean
+against the exact mode's 22 ms on the same runs, at 20 motions 28-30 ms. 0: no choice, the
+network phase runs on (as before the choice)."""
+
+
 def _is_int(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
@@ -171,7 +183,9 @@ class SearchConfig:
     not depend on what ran before it in the process. network_after: motions the network modes
     check exactly before the network joins in (0: from the start): with search_check None and
     RRTConnect the exact mode's compiled search runs them and the network's search starts a new
-    tree; otherwise OMPL's planner runs them and keeps its trees. sampler: the
+    tree; otherwise OMPL's planner runs them and keeps its trees. network_probe: with the compiled
+    first phase, the network phase's motions after which the two phases' costs per motion are
+    compared and the cheaper goes on (NETWORK_PROBE; 0: the network phase runs on). sampler: the
     PrefilterSampler's options (modes with a sampler only).
     """
 
@@ -184,6 +198,7 @@ class SearchConfig:
     bounds: tuple | None = None
     seed: int = 0
     network_after: int = NETWORK_AFTER
+    network_probe: int = NETWORK_PROBE
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
 
     def __post_init__(self):
@@ -218,6 +233,9 @@ class SearchConfig:
         if not (_is_int(self.network_after) and self.network_after >= 0):
             raise ArmfilterError(f"network_after must be a number of motions >= 0 (an integer), "
                                  f"got {self.network_after!r}")
+        if not (_is_int(self.network_probe) and self.network_probe >= 0):
+            raise ArmfilterError(f"network_probe must be a number of motions >= 0 (an integer), "
+                                 f"got {self.network_probe!r}")
         if not isinstance(self.sampler, SamplerConfig):
             raise ArmfilterError(f"sampler must be a SamplerConfig, got {self.sampler!r}")
 

@@ -20,7 +20,7 @@ from armfilter.trajectory import Trajectory, TrajectoryConfig, time_path
 
 from . import ompl_compat as oc
 from .clock import KINDS, SearchClock
-from .compiled import PROOF_CUTS, CompiledRRTConnect, longest_valid_segment, note_proven, search_path
+from .compiled import PROOF_CUTS, CompiledRRTConnect, longest_valid_segment, note_proven, resume_search, search_path
 from .config import COMPILED_CHECKS, COMPILED_PLANNERS, MODES, Mode, SamplerConfig, SearchConfig, check_timeout
 from .config import mode as find_mode
 from .motion import CertifiedMotionValidator, NetworkMotionValidator, StepMotionValidator
@@ -342,6 +342,14 @@ class PlanResult:
     rest to rest on each certified motion), or None (timing=None, or unsolved)."""
     timing_seconds: float = 0.0
     """Seconds spent timing the path (not in planning_seconds)."""
+    network_choice: str | None = None
+    """The network modes' measured choice (SearchConfig.network_probe): "exact" where the network
+    phase's motions cost more than the exact search's and the exact search went on, "network"
+    where they did not, None where no choice was made (solved before the hand-over, network_after
+    0, network_probe 0, or a mode without the network)."""
+    network_costs: dict | None = None
+    """The two costs the choice compared, seconds per motion: exact_s_per_motion (the first
+    phase's) and network_s_per_motion (the probe's); None where no choice was made."""
 
 
 @dataclass(frozen=True)
@@ -492,7 +500,9 @@ def _network_search(setup, budget: float) -> tuple[bool, bool, object]:
     search_check None and a compiled planner the first phase is the exact mode's compiled
     search (a setup of its own, sharing this one's clock) and the network phase starts a new tree
     of OMPL's planner; otherwise the same OMPL planner goes on, its trees kept. Returns (solved,
-    whether the network took part, the setup that holds the solution)."""
+    whether the network took part, the setup that holds the solution). plan() runs the compiled
+    first phase without OMPL's objects, and chooses after it (_staged_search); this is
+    make_setup's way (and plan's with simplify=True)."""
     ctx = setup.armfilter
     deadline = time.perf_counter() + budget
     network_after, lazy = ctx.search.network_after, ctx.mode.lazy
@@ -516,6 +526,52 @@ def _network_search(setup, budget: float) -> tuple[bool, bool, object]:
         return remaining > 0 and oc.solve(setup, remaining), True, setup
     stop = ctx.motion.motions + LAZY_SEARCH_MOTIONS
     return oc.solve_until(setup, lambda: ctx.motion.motions >= stop or time.perf_counter() >= deadline), True, setup
+
+
+def _setup_path(setup, robot: Robot) -> np.ndarray:
+    return np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
+
+
+def _staged_search(robot: Robot, scene: Scene, problem: _Problem, search: SearchConfig, deadline: float,
+                   unproven: bool):
+    """A network mode's search in plan(): first the exact mode's own search (search_path, without
+    OMPL's objects, its path unproven where plan shortens it) for search.network_after motions;
+    only if it has not solved by then, OMPL's planner with the network (the mode's setup), which
+    after search.network_probe motions is kept only if its seconds per motion are no more than
+    the first phase's, both measured here: otherwise the first phase's search goes on, its trees
+    kept, and the network phase is dropped. Returns (the path or None, the compiled search, the
+    network phase's setup or None, the choice: ("exact" or "network", the two costs measured) or
+    None, whether the network's search found the path, the first phase's seconds)."""
+    started = time.perf_counter()
+    path, found = search_path(problem.checker, problem.start, problem.goal, problem.lower, problem.upper, search.range,
+                              search.seed, deadline, cuts=0 if unproven else PROOF_CUTS, prove=not unproven,
+                              max_motions=search.network_after)
+    first_seconds = time.perf_counter() - started
+    if path is not None or found is None or time.perf_counter() >= deadline:
+        return path, found, None, None, False, first_seconds
+    setup = _ompl_setup(robot, scene, problem, search, None)
+    ctx = setup.armfilter
+    counter, choice = ctx.motion, None
+    if search.network_probe > 0 and found.motions > 0:
+        exact_cost = first_seconds / found.motions
+        begin, probing = counter.motions, time.perf_counter()
+        if oc.solve_until(setup, lambda: counter.motions - begin >= search.network_probe
+                          or time.perf_counter() >= deadline):
+            return _setup_path(setup, robot), found, setup, ("network", None), True, first_seconds
+        done = counter.motions - begin
+        costs = {"exact_s_per_motion": exact_cost,
+                 "network_s_per_motion": (time.perf_counter() - probing) / done if done else None}
+        if done > 0 and costs["network_s_per_motion"] > exact_cost:
+            path = resume_search(found, problem.checker, deadline, prove=not unproven)
+            return path, found, setup, ("exact", costs), False, first_seconds
+        choice = ("network", costs)
+    if ctx.mode.lazy:
+        stop = counter.motions + LAZY_SEARCH_MOTIONS
+        solved = oc.solve_until(setup, lambda: counter.motions >= stop or time.perf_counter() >= deadline)
+    else:
+        remaining = deadline - time.perf_counter()
+        solved = remaining > 0 and oc.solve(setup, remaining)
+    return (_setup_path(setup, robot) if solved else None), found, setup, choice, solved, first_seconds
 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
@@ -545,20 +601,40 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     problem = _prepare(robot, scene, start, goal, mode, search, prefilter, checker)
     kind, checker, pf, guarantee, seed = problem.kind, problem.checker, problem.prefilter, search.guarantee, search.seed
     direct = problem.check in COMPILED_CHECKS and not simplify  # the compiled search, without OMPL's objects
-    setup = None if direct else _ompl_setup(robot, scene, problem, search, None)
-    samplers = [] if direct else setup.armfilter.samplers
+    # a network mode's first phase as the exact mode's direct search (_staged_search); OMPL's objects
+    # only if it hands over
+    staged = (kind.network and not simplify and search.network_after > 0
+              and search.motion_check(MODES["exact"]) == "compiled")
+    setup = None if direct or staged else _ompl_setup(robot, scene, problem, search, None)
+    samplers = [] if setup is None else setup.armfilter.samplers
     net0 = (pf.predicted, pf.feature_seconds + pf.network_seconds) if pf else (0, 0.0)
     searching = time.perf_counter()
+    choice, network_costs = None, None
     network_used = False
     # the exact mode's compiled discrete search, shortened: its raw path is not proven, the
     # shortening certifies the motions it keeps (armfilter.planning.shortcut.shorten, proven=False);
     # when one fails, the raw path is proven, repaired and shortened as any other mode's
-    unproven = direct and shorten and guarantee == "continuous" and problem.check == "compiled"
+    unproven = shorten and guarantee == "continuous" and (staged or (direct and problem.check == "compiled"))
     if direct:
         path, found = _compiled_search(problem, search, searching + timeout * (1 - GATE_RESERVE), prove=not unproven)
         solved = path is not None
         searched = time.perf_counter()
         search_stats = _compiled_stats(found, searched - searching)
+    elif staged:
+        budget = timeout * (LAZY_SEARCH_SHARE if kind.lazy else 1 - GATE_RESERVE)
+        path, found, setup, choice, network_used, first_seconds = _staged_search(
+            robot, scene, problem, search, searching + budget, unproven)
+        solved = path is not None
+        searched = time.perf_counter()
+        choice, network_costs = choice or (None, None)
+        if setup is None or choice == "exact":  # the path is the compiled search's
+            search_stats = _compiled_stats(found, searched - searching)
+        else:
+            samplers = setup.armfilter.samplers
+            unproven = False  # the network phase's path: proven and repaired by the gate
+            fresh = ({k: 0.0 for k in KINDS}, {k: 0 for k in KINDS})  # the network phase's setup is new
+            search_stats = _search_stats(setup, fresh, searched - searching, net0,
+                                         first=found)
     else:
         clock0 = setup.armfilter.clock.snapshot()
         if kind.network:
@@ -632,7 +708,8 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
                                               "gate": t0 + seconds - searched - shorten_seconds}),
         raw_path=raw_path, raw_length=path_length(raw_path) if solved else None,
         raw_seconds=raw_seconds if solved else None, shorten_seconds=shorten_seconds, shortening=shortened,
-        trajectory=trajectory, timing_seconds=timing_seconds)
+        trajectory=trajectory, timing_seconds=timing_seconds, network_choice=choice,
+        network_costs=network_costs)
 
 
 def _tree_vertices(setup) -> int | None:
@@ -647,9 +724,11 @@ def _paths_cut(setup) -> int:
     return planner.search.paths_cut if isinstance(planner, CompiledRRTConnect) and planner.search else 0
 
 
-def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0: tuple[int, float]) -> SearchStats:
+def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0: tuple[int, float],
+                  first=None) -> SearchStats:
     """SearchStats of the solve that just ended (clock counts since `before`; setup and gate
-    times 0 until plan adds them)."""
+    times 0 until plan adds them), with the motions and states of `first`, a compiled first
+    phase's ConnectSearch, where there was one."""
     ctx = setup.armfilter
     seconds0, calls0 = before
     spent = {k: ctx.clock.seconds[k] - seconds0[k] for k in KINDS}
@@ -657,7 +736,9 @@ def _search_stats(setup, before: tuple[dict, dict], search_seconds: float, net0:
     pf = ctx.prefilter
     return SearchStats(
         samples=calls["samples"], pruned=sum(s.stats.pruned for s in ctx.samplers if isinstance(s, PrefilterSampler)),
-        states=calls["states"], motions=calls["motions"], paths_cut=_paths_cut(setup), tree_vertices=_tree_vertices(setup),
+        states=calls["states"] + (first.states if first else 0),
+        motions=calls["motions"] + (first.motions if first else 0),
+        paths_cut=_paths_cut(setup), tree_vertices=_tree_vertices(setup),
         predictions=(pf.predicted - net0[0]) if pf else 0,
         seconds={"search": search_seconds, **spent,
                  "predictions": (pf.feature_seconds + pf.network_seconds - net0[1]) if pf else 0.0,

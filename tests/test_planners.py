@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from conftest import mbm_dir
 
+from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
 from armfilter.exact.paths import check_path, densify, segment_states
 from armfilter.network import LayoutMismatchError, Prefilter
@@ -259,6 +260,7 @@ import sys
 import planners
 from ompl import base as ob, geometric as og
 from armfilter import Robot
+from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
 from armfilter.network import Prefilter
 from armfilter.scenes import Scene
@@ -537,9 +539,8 @@ def test_network_modes_hand_over_to_the_network_only_when_the_exact_search_is_sl
     assert exact.solved and exact.planning_seconds < 1.0
     long_exact_phase = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=ExactChecker(panda, scene), search=SearchConfig(seed=0, network_after=100_000))
     assert np.array_equal(long_exact_phase.path, exact.path) and long_exact_phase.network_states == 0
-    # the first phase's setup checks both ends again, and its CompiledRRTConnect the start (plan's exact mode
-    # runs that search without OMPL's objects, its ends checked once)
-    assert long_exact_phase.exact_checks == exact.exact_checks + 3
+    # plan runs the first phase as the exact mode's own search, without OMPL's objects: the same checks
+    assert long_exact_phase.exact_checks == exact.exact_checks and long_exact_phase.network_choice is None
     # With OMPL's planner in both phases (search_check "batch"), the same tree as the exact mode's batch search.
     batch = plan(panda, scene, start, goal, mode="exact", checker=ExactChecker(panda, scene),
                  search=SearchConfig(seed=0, search_check="batch"))
@@ -675,3 +676,37 @@ print("kernels", sum(v > 0 for v in loaded.values()))
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=1200, env=env)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "kernels" in done.stdout
+
+
+@needs_mbm
+def test_network_modes_measure_both_costs_and_keep_the_cheaper(panda, prefilter):
+    """Past the hand-over the network modes probe the network phase for network_probe motions
+    and compare its cost per motion with the exact search's, measured in the same plan: the
+    path comes from the one kept (PlanResult.network_choice), certified either way; with
+    network_probe=0 no choice is made and the network phase runs on, as before. bookshelf_tall 2
+    (seed 0) needs thousands of motions, so every mode reaches the hand-over."""
+    scene, start, goal = problem(panda, "bookshelf_tall", 2)
+    checker = ExactChecker(panda, scene)
+    for mode in ("lazy", "prefilter"):
+        chosen = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=30,
+                      search=SearchConfig(seed=0))
+        assert chosen.solved and chosen.dense_check.valid and chosen.network_choice in ("exact", "network")
+        assert chosen.network_states > 0  # the probe used the network
+        costs = chosen.network_costs  # the choice follows the two costs it measured (None: the probe solved)
+        assert costs is not None or chosen.network_choice == "network"
+        if costs is not None:
+            assert costs["exact_s_per_motion"] > 0 and costs["network_s_per_motion"] > 0
+            assert (chosen.network_choice == "exact") == (costs["network_s_per_motion"] > costs["exact_s_per_motion"])
+        checker.forget()
+        always = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=30,
+                      search=SearchConfig(seed=0, network_probe=0))
+        assert always.solved and always.dense_check.valid and always.network_choice is None
+        assert always.network_costs is None
+        if chosen.network_choice == "exact":  # the network phase stopped after its probe
+            assert chosen.network_states < always.network_states
+        checker.forget()
+    late = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="lazy", prefilter=prefilter,
+                search=SearchConfig(network_after=10**6))
+    assert late.network_choice is None and late.network_states == 0  # solved before the hand-over
+    with pytest.raises(ArmfilterError, match="network_probe must be a number of motions >= 0"):
+        SearchConfig(network_probe=-1)
