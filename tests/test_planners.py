@@ -15,7 +15,7 @@ from armfilter.network import LayoutMismatchError, Prefilter
 from armfilter.scenes import Scene, read_request, read_scene
 from planners import PlanningInputError, make_setup, plan
 from planners import ompl_compat as oc
-from planners.config import SamplerConfig, SearchConfig
+from planners.config import MODES, SamplerConfig, SearchConfig
 from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 from planners.motion import StepMotionValidator
 from planners.sampler import PrefilterSampler
@@ -338,8 +338,24 @@ def test_the_demo_of_a_built_in_robot_runs_every_mode_with_its_shipped_model(tmp
     assert out.returncode == 0, out.stderr[-2000:]
     assert "kuka_iiwa, scene 'demo-shelf'" in out.stdout and "no model" not in out.stdout
     for mode in DEMO_MODES:
-        assert "1/1 valid" in out.stdout.split(f"\n{mode} ")[1].splitlines()[0], mode
+        row = out.stdout.split(f"\n{mode} ")[1].splitlines()[0]
+        assert "1/1 valid" in row, mode
+        states, motions, predicted = (float(v) for v in row.split()[2:5])
+        assert states > 2, row  # the search worked: not a straight line
+        if MODES[mode].network:
+            assert predicted > 0, row  # and the network modes used the network
     assert f"({len(DEMO_MODES)} modes)" in out.stdout
+
+
+def test_the_demo_problem_of_every_robot_needs_a_search(any_robot):
+    """demo_problem's start and goal are free and the straight motion between them collides (the
+    farthest pair alone was a straight line for the KUKA and the xArm7)."""
+    from planners.demo import DEMO_SCENE, demo_problem
+
+    with ExactChecker(any_robot, DEMO_SCENE) as checker:
+        start, goal = demo_problem(any_robot, DEMO_SCENE, checker)
+        assert checker.is_valid(np.stack([start, goal])).all()
+        assert checker.first_collision(segment_states(start, goal, 0.01), check_limits=False) >= 0
 
 
 @needs_mbm
