@@ -30,10 +30,14 @@ from armfilter.util.borrowed import borrowed
 
 from .rrt_connect import MOTIONS, STATES, _proven, _uniform, motion_free, seed_state, state_scratch
 
-SHORTCUT_TRIES = 12
-"""Partial shortcuts drawn at most per path (move 2)."""
-SHORTCUT_STALL = 4
-"""Partial shortcuts that fail in a row before move 2 stops."""
+SHORTCUT_TRIES = 8
+"""Partial shortcuts drawn at most per path (move 2). Chosen on MotionBenchMaker 1-25 x 2 seeds
+(2-core EPYC, plan() alternated in one process, raw plans 1.52 ms median): tries / stall 12 / 4,
+8 / 3, 6 / 2 gave 2.02 / 1.88 / 1.85 ms median to the short path and 5.115 / 5.145 / 5.154 rad
+(OMPL's simplifier on those runs: 5.53 rad); timed after a raw plan, 20 / 6 and 30 / 10 cost
+0.71 and 0.89 ms against 12 / 4's 0.67 for 5.03 and 4.96 rad."""
+SHORTCUT_STALL = 3
+"""Partial shortcuts that fail in a row before move 2 stops (see SHORTCUT_TRIES)."""
 SNAP = 0.05
 """A drawn point within this fraction of its motion's length of a waypoint is that waypoint (so
 shortcuts do not leave waypoints a hair apart)."""
