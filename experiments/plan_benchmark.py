@@ -373,6 +373,15 @@ class Journal:
             f.write(json.dumps({"family": family, "problem": problem, "runs": runs}) + "\n")
 
 
+def portable(path: str) -> str:
+    """`path` relative to the repository where it lies beside or below it (the shared problems:
+    ../shared/mbm/panda), else its name: results files name no machine's folders."""
+    import os
+
+    relative = os.path.relpath(Path(path).resolve(), Path(__file__).resolve().parents[1])
+    return relative if relative.count("..") <= 1 else Path(path).name
+
+
 def replace_seeds(args, seeds: int) -> argparse.Namespace:
     return argparse.Namespace(**{**vars(args), "seeds": seeds})
 
@@ -480,7 +489,8 @@ def main(argv=None) -> int:
     print(table)
     if args.out:
         summary, search = summaries["all problems"]
-        write_json(args.out + ".json", {"args": {**arguments, "split": args.split}, "configs": configs,
+        write_json(args.out + ".json", {"args": {**arguments, "split": args.split, "problems": portable(args.problems),
+                                                 "out": Path(args.out).name}, "configs": configs,
                                         "machine": machine, "summary": summary, "search": search,
                                         "shortening": shortening,
                                         "parts": {k: {"summary": a, "search": b} for k, (a, b) in summaries.items()},

@@ -54,16 +54,18 @@ def timeout_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, {MAX_TIMEOUT:g}], got {text!r}") from None
 
 
-NETWORK_PROBE = 20
-"""Motions the network modes' network phase runs after the hand-over (network_after) before its
-cost per motion is compared with the exact search's, measured in the same plan: where the
-network's motions cost more, the exact search goes on with its trees and the network phase is
-dropped (PlanResult.network_choice). The probe is the price of asking. MotionBenchMaker 1-50 x 2
-with the shipped Panda model (2-core EPYC; 39 runs per mode reach the hand-over): an exact
-motion cost 10.3 us (median), one of the network phase's 277 us (lazy) and 298 us (prefilter),
-18-38x, in every run measured; at 100 motions the handed-over runs took 41-43 ms on the mean
-against the exact mode's 22 ms on the same runs, at 20 motions 28-30 ms. 0: no choice, the
-network phase runs on (as before the choice)."""
+NETWORK_PROBE = 0
+"""network_probe's default: no measured choice. With network_probe=N > 0 the network modes'
+network phase runs N motions after the hand-over (network_after), and its seconds per motion
+are compared with the exact search's, measured in the same plan: where the network's cost more,
+the exact search goes on with its trees and the network phase is dropped
+(PlanResult.network_choice). That choice is by wall time, so it is opt-in: a seeded run must
+give the same path and counts twice on any machine, and every default hand-over counts work.
+Measured with N = 20 on MotionBenchMaker 1-50 x 2 with the shipped Panda model (2-core EPYC;
+39 runs per mode reached the hand-over): an exact motion 10.3 us (median), a network-phase
+motion 277 us (lazy) and 298 us (prefilter), 18-38x apart in every run, so the choice never
+came near its boundary; the handed-over runs took 28-30 ms on the mean against the exact mode's
+22.7 ms (at N = 100, 41-43 ms: the probe is the price of asking)."""
 
 
 def _is_int(value) -> bool:
@@ -184,8 +186,9 @@ class SearchConfig:
     check exactly before the network joins in (0: from the start): with search_check None and
     RRTConnect the exact mode's compiled search runs them and the network's search starts a new
     tree; otherwise OMPL's planner runs them and keeps its trees. network_probe: with the compiled
-    first phase, the network phase's motions after which the two phases' costs per motion are
-    compared and the cheaper goes on (NETWORK_PROBE; 0: the network phase runs on). sampler: the
+    first phase, the network phase's motions after which the two phases' seconds per motion are
+    compared and the cheaper goes on (0, the default: no choice, the network phase runs on; a
+    choice by wall time, see NETWORK_PROBE). sampler: the
     PrefilterSampler's options (modes with a sampler only).
     """
 

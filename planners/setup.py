@@ -423,7 +423,7 @@ def _exact_search(robot: Robot, scene: Scene, a, b, search: SearchConfig, checke
     if problem.check in COMPILED_CHECKS:
         return _compiled_search(problem, search, time.perf_counter() + seconds)[0]
     setup = _ompl_setup(robot, scene, problem, search, None)
-    return np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if oc.solve(setup, seconds) else None
+    return _setup_path(setup, robot) if oc.solve(setup, seconds) else None
 
 
 def _replan_segment(a, b, robot: Robot, scene: Scene, checker: ExactChecker, deadline: float, seed: int,
@@ -521,14 +521,22 @@ def _network_search(setup, budget: float) -> tuple[bool, bool, object]:
         ctx.switch.on = True
         if solved:
             return True, False, setup
-    if not lazy:
-        remaining = deadline - time.perf_counter()
-        return remaining > 0 and oc.solve(setup, remaining), True, setup
-    stop = ctx.motion.motions + LAZY_SEARCH_MOTIONS
-    return oc.solve_until(setup, lambda: ctx.motion.motions >= stop or time.perf_counter() >= deadline), True, setup
+    return _network_phase(setup, deadline), True, setup
+
+
+def _network_phase(setup, deadline: float) -> bool:
+    """The network's part of a network mode's search, on `setup` until `deadline`: OMPL's solve,
+    and in the lazy modes at most LAZY_SEARCH_MOTIONS network-decided motions more."""
+    ctx = setup.armfilter
+    if ctx.mode.lazy:
+        stop = ctx.motion.motions + LAZY_SEARCH_MOTIONS
+        return oc.solve_until(setup, lambda: ctx.motion.motions >= stop or time.perf_counter() >= deadline)
+    remaining = deadline - time.perf_counter()
+    return remaining > 0 and oc.solve(setup, remaining)
 
 
 def _setup_path(setup, robot: Robot) -> np.ndarray:
+    """The waypoints (K, dof) of the solution path `setup` holds."""
     return np.array(oc.path_states(setup.getSolutionPath(), robot.dof))
 
 
@@ -541,37 +549,30 @@ def _staged_search(robot: Robot, scene: Scene, problem: _Problem, search: Search
     the first phase's, both measured here: otherwise the first phase's search goes on, its trees
     kept, and the network phase is dropped. Returns (the path or None, the compiled search, the
     network phase's setup or None, the choice: ("exact" or "network", the two costs measured) or
-    None, whether the network's search found the path, the first phase's seconds)."""
+    None)."""
     started = time.perf_counter()
     path, found = search_path(problem.checker, problem.start, problem.goal, problem.lower, problem.upper, search.range,
                               search.seed, deadline, cuts=0 if unproven else PROOF_CUTS, prove=not unproven,
                               max_motions=search.network_after)
     first_seconds = time.perf_counter() - started
     if path is not None or found is None or time.perf_counter() >= deadline:
-        return path, found, None, None, False, first_seconds
+        return path, found, None, None
     setup = _ompl_setup(robot, scene, problem, search, None)
-    ctx = setup.armfilter
-    counter, choice = ctx.motion, None
+    counter, choice = setup.armfilter.motion, None
     if search.network_probe > 0 and found.motions > 0:
         exact_cost = first_seconds / found.motions
         begin, probing = counter.motions, time.perf_counter()
         if oc.solve_until(setup, lambda: counter.motions - begin >= search.network_probe
                           or time.perf_counter() >= deadline):
-            return _setup_path(setup, robot), found, setup, ("network", None), True, first_seconds
+            return _setup_path(setup, robot), found, setup, ("network", None)
         done = counter.motions - begin
         costs = {"exact_s_per_motion": exact_cost,
                  "network_s_per_motion": (time.perf_counter() - probing) / done if done else None}
         if done > 0 and costs["network_s_per_motion"] > exact_cost:
             path = resume_search(found, problem.checker, deadline, prove=not unproven)
-            return path, found, setup, ("exact", costs), False, first_seconds
+            return path, found, setup, ("exact", costs)
         choice = ("network", costs)
-    if ctx.mode.lazy:
-        stop = counter.motions + LAZY_SEARCH_MOTIONS
-        solved = oc.solve_until(setup, lambda: counter.motions >= stop or time.perf_counter() >= deadline)
-    else:
-        remaining = deadline - time.perf_counter()
-        solved = remaining > 0 and oc.solve(setup, remaining)
-    return (_setup_path(setup, robot) if solved else None), found, setup, choice, solved, first_seconds
+    return (_setup_path(setup, robot) if _network_phase(setup, deadline) else None), found, setup, choice
 
 
 def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: SearchConfig = SearchConfig(),
@@ -622,7 +623,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         search_stats = _compiled_stats(found, searched - searching)
     elif staged:
         budget = timeout * (LAZY_SEARCH_SHARE if kind.lazy else 1 - GATE_RESERVE)
-        path, found, setup, choice, network_used, first_seconds = _staged_search(
+        path, found, setup, choice = _staged_search(
             robot, scene, problem, search, searching + budget, unproven)
         solved = path is not None
         searched = time.perf_counter()
@@ -648,7 +649,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
             oc.og.PathSimplifier(setup.getSpaceInformation()).reduceVertices(setup.getSolutionPath())
         searched = time.perf_counter()
         search_stats = _search_stats(setup, clock0, searched - searching, net0)
-        path = np.array(oc.path_states(setup.getSolutionPath(), robot.dof)) if solved else None
+        path = _setup_path(setup, robot) if solved else None
     repaired, dense, fell_back = 0, None, False
     segment = longest_valid_segment(problem.lower, problem.upper)
     short, shortened, shorten_seconds = None, None, 0.0

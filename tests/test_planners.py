@@ -696,16 +696,17 @@ print("kernels", sum(v > 0 for v in loaded.values()))
 
 @needs_mbm
 def test_network_modes_measure_both_costs_and_keep_the_cheaper(panda, prefilter):
-    """Past the hand-over the network modes probe the network phase for network_probe motions
-    and compare its cost per motion with the exact search's, measured in the same plan: the
-    path comes from the one kept (PlanResult.network_choice), certified either way; with
-    network_probe=0 no choice is made and the network phase runs on, as before. bookshelf_tall 2
+    """Past the hand-over, with network_probe > 0, the network modes probe the network phase for
+    that many motions and compare its cost per motion with the exact search's, measured in the
+    same plan: the path comes from the one kept (PlanResult.network_choice), certified either
+    way; by default (network_probe=0) no choice is made, the network phase runs on, and a seeded
+    run gives the same path and counts twice. bookshelf_tall 2
     (seed 0) needs thousands of motions, so every mode reaches the hand-over."""
     scene, start, goal = problem(panda, "bookshelf_tall", 2)
     checker = ExactChecker(panda, scene)
     for mode in ("lazy", "prefilter"):
         chosen = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=30,
-                      search=SearchConfig(seed=0))
+                      search=SearchConfig(seed=0, network_probe=20))
         assert chosen.solved and chosen.dense_check.valid and chosen.network_choice in ("exact", "network")
         assert chosen.network_states > 0  # the probe used the network
         costs = chosen.network_costs  # the choice follows the two costs it measured (None: the probe solved)
@@ -715,9 +716,14 @@ def test_network_modes_measure_both_costs_and_keep_the_cheaper(panda, prefilter)
             assert (chosen.network_choice == "exact") == (costs["network_s_per_motion"] > costs["exact_s_per_motion"])
         checker.forget()
         always = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=30,
-                      search=SearchConfig(seed=0, network_probe=0))
+                      search=SearchConfig(seed=0))  # the default: no choice (it would be by wall time)
         assert always.solved and always.dense_check.valid and always.network_choice is None
         assert always.network_costs is None
+        checker.forget()
+        again = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=30,
+                     search=SearchConfig(seed=0))  # a seeded run repeats: the same path and counts
+        assert np.array_equal(again.path, always.path) and again.network_states == always.network_states
+        assert (again.search.motions, again.search.states) == (always.search.motions, always.search.states)
         if chosen.network_choice == "exact":  # the network phase stopped after its probe
             assert chosen.network_states < always.network_states
         checker.forget()
