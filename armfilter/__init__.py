@@ -7,7 +7,7 @@ loads its subpackage on first access (`import armfilter.scenes` needs numpy only
 from importlib import import_module as _import_module
 
 __version__ = "0.1.0"
-_LAZY = {"ArmfilterError": "errors", "Body": "robots", "InvalidStateError": "robots", "Robot": "robots",
+_LAZY = {"ArmfilterError": "errors", "GeometryWarning": "errors", "DepthView": "scenes", "depth_clouds": "scenes", "Body": "robots", "InvalidStateError": "robots", "Robot": "robots",
          "UnknownRobotError": "robots", "from_urdf": "robots", "Obstacle": "scenes", "Scene": "scenes",
          "SceneFormatError": "scenes", "PointCloud": "scenes", "CloudError": "scenes", "read_scene": "scenes",
          "read_request": "scenes", "ExactChecker": "exact", "Prefilter": "network",

@@ -29,9 +29,13 @@ def seed_int(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}] (OMPL's seeds are 32-bit), got {value}")
     return value
+
+
+MAX_SEED = 2**32 - 2
+"""The largest seed a command takes (planners.config.MAX_SEED: OMPL's seed + 1 is 32-bit)."""
 
 
 def positive_float(text: str) -> float:
@@ -311,7 +315,10 @@ def cmd_evaluate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from armfilter import __version__
+
     parser = argparse.ArgumentParser(prog="armfilter", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"armfilter {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("robots", help="list the built-in robots and their bodies")
     p.set_defaults(func=cmd_robots)
@@ -419,6 +426,34 @@ def add_plugin_commands(sub) -> None:
         ep.load()(sub)
 
 
+STDOUT = "-"
+"""An output named "-" goes to standard output (where a command allows it: `stdout_files`)."""
+
+
+def check_outputs(args, check_output) -> None:
+    """Every output a command declares (`output_files`), before it runs: writable, not empty, no two
+    the same file, "-" (standard output) only where the command allows it, at most once."""
+    seen = {}
+    for name in getattr(args, "output_files", ()):
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        flag = "--" + name.replace("_", "-")
+        if value == "":
+            raise ArmfilterError(f"{flag}: an empty file name")
+        if value == STDOUT:
+            if name not in getattr(args, "stdout_files", ()):
+                raise ArmfilterError(f"{flag} -: this output cannot go to standard output; name a file")
+            key = STDOUT
+        else:
+            check_output(value)
+            key = str(Path(value).resolve())
+        if key in seen:
+            raise ArmfilterError(f"{flag} and --{seen[key].replace('_', '-')} name the same file {value!r}: one "
+                                 f"would overwrite the other")
+        seen[key] = name
+
+
 def main(argv: list[str] | None = None) -> int:
     """Refused input (armfilter's own errors, a missing input file) is one line on stderr and
     exit status 2; anything else is a bug and shows its traceback."""
@@ -426,9 +461,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
-        for name in getattr(args, "output_files", ()):  # declared by each command: checked before it runs
-            if getattr(args, name, None):
-                check_output(getattr(args, name))
+        check_outputs(args, check_output)
         return args.func(args)
     except (ArmfilterError, FileNotFoundError) as e:
         print(f"armfilter: error: {e}", file=sys.stderr)

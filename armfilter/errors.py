@@ -8,3 +8,8 @@ lets anything else show its traceback.
 
 class ArmfilterError(ValueError):
     """Bad input refused by armfilter, with a message that says what and where."""
+
+
+class GeometryWarning(UserWarning):
+    """What a plan was certified against may hold less than the cell: a filter opened gaps wider than
+    the robot's thinnest body, or a depth image's points came without the space behind them."""

@@ -19,10 +19,24 @@ def _pyplot():
     return plt
 
 
+FIGURE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg", ".jpg": "jpg", ".jpeg": "jpg"}
+"""What a figure's file name may end in, and the format matplotlib writes for it."""
+
+
+def figure_format(path: str | Path) -> str:
+    """The format for a figure's file name (FIGURE_FORMATS), or an ArmfilterError naming it."""
+    from armfilter.errors import ArmfilterError
+
+    suffix = Path(path).suffix.lower()
+    if suffix not in FIGURE_FORMATS:
+        raise ArmfilterError(f"{path}: a figure is written as {', '.join(FIGURE_FORMATS)}, got {suffix or 'no suffix'!r}")
+    return FIGURE_FORMATS[suffix]
+
+
 def save_figure(fig, path: str | Path) -> None:
-    """Save a matplotlib figure as PNG through a temporary name."""
+    """Save a matplotlib figure through a temporary name, in the format its suffix names."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    fig.savefig(buf, format=figure_format(path), dpi=130, bbox_inches="tight")
     write_atomic(path, buf.getvalue())
     _pyplot().close(fig)
 

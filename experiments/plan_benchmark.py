@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -36,10 +37,12 @@ from armfilter.network import Prefilter
 from armfilter.scenes import Scene, read_request, read_scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
+from armfilter.util.progress import progress
 from experiments.run_statistics import time_statistics
 from planners.config import DEFAULT_RANGE, SamplerConfig, SearchConfig
 
-DEFAULT_PROBLEMS = Path(__file__).resolve().parents[1].parent / "shared" / "mbm" / "panda"
+DEFAULT_PROBLEMS = Path(os.environ.get("ARMFILTER_MBM", Path(__file__).resolve().parents[1].parent / "shared" / "mbm" /
+                                        "panda"))
 DEFAULT_MODES = ["exact-default", "exact", "prefilter", "lazy", "lazy+prefilter"]
 BASELINE = "exact"
 REPORT_STEP = 0.001
@@ -399,7 +402,8 @@ def option_value(text: str):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_problem_arguments(parser, ids="1-5")
-    parser.add_argument("--random", type=int, default=20, help="random problems when --problems is absent")
+    parser.add_argument("--random", type=int, metavar="N",
+                        help="plan N random problems instead of MotionBenchMaker's (--problems, --ids ignored)")
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--modes", nargs="+", default=DEFAULT_MODES, choices=sorted(planners.MODES))
     parser.add_argument("--exact-step", type=float, metavar="STEP",
@@ -422,11 +426,13 @@ def main(argv=None) -> int:
                         help="PrefilterSampler options, e.g. batch=256 keep=16 segment_points=4")
     parser.add_argument("--split", type=int, metavar="N",
                         help="also report problems 1-N and those above N apart (constants chosen on 1-N)")
-    parser.add_argument("--out", help="output path without extension")
+    parser.add_argument("--out", default="results/plan-bench",
+                        help="output path without extension: OUT.json, OUT.md, OUT.png and the journal OUT.runs.jsonl")
     parser.add_argument("--resume", action="store_true", help="skip the problems OUT.runs.jsonl already holds")
     args = parser.parse_args(argv)
-    if args.resume and not args.out:
-        parser.error("--resume needs --out (the runs are kept in OUT.runs.jsonl)")
+    if not args.out:
+        parser.error("--out must name the results' path (without extension)")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     if args.split is not None and args.split < 1:
         parser.error(f"--split must be a problem number >= 1, got {args.split}")
     if args.exact_step is not None and not args.exact_step > 0:
@@ -444,7 +450,12 @@ def main(argv=None) -> int:
     print(machine)
     print(f"model {args.model}, threshold {prefilter.threshold:g} m")
     root = Path(args.problems)
-    problems = list(mbm_problems(root, args.families, id_list(args.ids), robot) if root.is_dir()
+    if args.random is None and not root.is_dir():
+        parser.error(f"--problems {root}: no such folder of MotionBenchMaker problems (set it, or $ARMFILTER_MBM; "
+                     f"--random N plans random problems instead)")
+    if args.random is not None and args.random < 1:
+        parser.error(f"--random must be >= 1, got {args.random}")
+    problems = list(mbm_problems(root, args.families, id_list(args.ids), robot) if args.random is None
                     else random_problems(robot, args.random, 0))
     checker = ExactChecker(robot, Scene(()))
     arguments = {k: v for k, v in vars(args).items() if k not in ("sampler_config", "resume", "split")}
@@ -455,7 +466,7 @@ def main(argv=None) -> int:
             run_problem(todo[0], replace_seeds(args, 1), robot, prefilter, checker)
         except planners.PlanningInputError:
             pass
-    runs = []
+    runs, refused = [], []
     for n, problem in enumerate(problems):
         family, i = problem.family, problem.number
         if journal and (family, i) in journal.done:
@@ -463,14 +474,18 @@ def main(argv=None) -> int:
             continue
         try:
             mine = run_problem(problem, args, robot, prefilter, checker)
-        except planners.PlanningInputError as e:
-            print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
+        except planners.PlanningInputError as e:  # a start or goal past Franka's limits, or in collision
+            print(f"\nrefused {family} {i}: {e}", file=sys.stderr)
+            refused.append({"family": family, "problem": i, "reason": str(e)})
             mine = []
         runs += mine
         if journal:
             journal.add(family, i, mine)
-        print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
+        progress(f"problem {n + 1}/{len(problems)}")
     print(file=sys.stderr)
+    if refused:
+        print(f"{len(refused)} problems refused: " + ", ".join(f"{r['family']} {r['problem']}" for r in refused),
+              file=sys.stderr)
     failures = sum(1 for r in runs if r["dense_valid"] is False and r["mode"] != "exact-default")
     configs = {label: {"mode": mode, "search": search.to_dict(), "options": options}
                for label, mode, search, options in variants(args)}
@@ -484,7 +499,8 @@ def main(argv=None) -> int:
         parts[f"problems above {args.split}"] = [r for r in runs if r["problem"] > args.split]
     summaries = {name: (summarize(part, labels), search_summary(part, labels)) for name, part in parts.items() if part}
     shortening = {name: shortening_summary(part) for name, part in parts.items() if part}
-    table = "\n".join(f"### {name}\n\n{markdown(summary, labels)}\n{search_markdown(search, labels)}\n"
+    named = ", ".join(f"{r['family']} {r['problem']}" for r in refused) or "none"
+    table = f"{len(refused)} of {len(problems)} problems refused as input ({named})\n\n" + "\n".join(f"### {name}\n\n{markdown(summary, labels)}\n{search_markdown(search, labels)}\n"
                       f"{shortening_markdown(shortening[name])}" for name, (summary, search) in summaries.items())
     print(table)
     if args.out:
@@ -492,7 +508,7 @@ def main(argv=None) -> int:
         write_json(args.out + ".json", {"args": {**arguments, "split": args.split, "problems": portable(args.problems),
                                                  "out": Path(args.out).name}, "configs": configs,
                                         "machine": machine, "summary": summary, "search": search,
-                                        "shortening": shortening,
+                                        "shortening": shortening, "refused": refused,
                                         "parts": {k: {"summary": a, "search": b} for k, (a, b) in summaries.items()},
                                         "runs": runs})
         write_atomic(args.out + ".md", table.encode())

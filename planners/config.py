@@ -54,6 +54,10 @@ def timeout_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, {MAX_TIMEOUT:g}], got {text!r}") from None
 
 
+MAX_SEED = 2**32 - 2
+"""The largest seed: OMPL's generator takes seed + 1 as a 32-bit number (0 is its "no seed"), so a
+larger one would plan as another seed (18446744073709551617 planned as 1)."""
+
 NETWORK_PROBE = 0
 """network_probe's default: no measured choice. With network_probe=N > 0 the network modes'
 network phase runs N motions after the hand-over (network_after), and its seconds per motion
@@ -66,6 +70,15 @@ Measured with N = 20 on MotionBenchMaker 1-50 x 2 with the shipped Panda model (
 motion 277 us (lazy) and 298 us (prefilter), 18-38x apart in every run, so the choice never
 came near its boundary; the handed-over runs took 28-30 ms on the mean against the exact mode's
 22.7 ms (at N = 100, 41-43 ms: the probe is the price of asking)."""
+
+
+NETWORK_CHOICES = ("stored", "always")
+"""SearchConfig.network_choice: what decides, at the hand-over (network_after motions), whether the
+network phase starts. "stored" (the default): the machine's per-motion costs of the two phases,
+measured once per machine, robot and model (planners.costs, at load_kernels, before any plan's
+clock) and stored: the network phase starts only where its motion costs less than the exact
+search's, so a seeded run repeats its path and counts on a machine. "always": it starts whatever
+it costs (the paper's reproduction). network_probe > 0 measures instead, in the plan."""
 
 
 def _is_int(value) -> bool:
@@ -187,8 +200,8 @@ class SearchConfig:
     RRTConnect the exact mode's compiled search runs them and the network's search starts a new
     tree; otherwise OMPL's planner runs them and keeps its trees. network_probe: with the compiled
     first phase, the network phase's motions after which the two phases' seconds per motion are
-    compared and the cheaper goes on (0, the default: no choice, the network phase runs on; a
-    choice by wall time, see NETWORK_PROBE). sampler: the
+    compared and the cheaper goes on (0, the default: network_choice decides; a choice by wall
+    time, see NETWORK_PROBE). network_choice: "stored" or "always" (NETWORK_CHOICES). sampler: the
     PrefilterSampler's options (modes with a sampler only).
     """
 
@@ -202,6 +215,7 @@ class SearchConfig:
     seed: int = 0
     network_after: int = NETWORK_AFTER
     network_probe: int = NETWORK_PROBE
+    network_choice: str = "stored"
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
 
     def __post_init__(self):
@@ -231,14 +245,16 @@ class SearchConfig:
             if not all(math.isfinite(v) for v in lower + upper) or not all(lo < hi for lo, hi in zip(lower, upper)):
                 raise ArmfilterError(f"bounds must be finite with lower < upper, got {list(lower)}, {list(upper)}")
             object.__setattr__(self, "bounds", (lower, upper))
-        if not _is_int(self.seed) or self.seed < 0:
-            raise ArmfilterError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not _is_int(self.seed) or not 0 <= self.seed <= MAX_SEED:
+            raise ArmfilterError(f"seed must be an integer in [0, {MAX_SEED}], got {self.seed!r}")
         if not (_is_int(self.network_after) and self.network_after >= 0):
             raise ArmfilterError(f"network_after must be a number of motions >= 0 (an integer), "
                                  f"got {self.network_after!r}")
         if not (_is_int(self.network_probe) and self.network_probe >= 0):
             raise ArmfilterError(f"network_probe must be a number of motions >= 0 (an integer), "
                                  f"got {self.network_probe!r}")
+        if self.network_choice not in NETWORK_CHOICES:
+            raise ArmfilterError(f"network_choice must be one of {NETWORK_CHOICES}, got {self.network_choice!r}")
         if not isinstance(self.sampler, SamplerConfig):
             raise ArmfilterError(f"sampler must be a SamplerConfig, got {self.sampler!r}")
 

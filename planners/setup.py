@@ -113,7 +113,60 @@ def load_kernels(robot: Robot, network: bool = False) -> float:
         for mode in modes if len(free) >= 2 else []:
             plan(robot, checker.scene, free[0], free[1], mode=mode, timeout=600.0, checker=checker,
                  prefilter=prefilter, search=SearchConfig(network_after=0))
+    if prefilter is not None:
+        network_costs(robot, prefilter)  # measured once per machine, stored: later processes read them
     return time.perf_counter() - started
+
+
+COST_MOTIONS = 200
+"""Motions each phase runs when the network modes' per-motion costs are measured (planners.costs):
+in the paper's random scene 0 between the two free states of 256 whose tools lie farthest apart."""
+
+
+def network_costs(robot: Robot, prefilter: Prefilter) -> dict:
+    """{mode: {"exact_s_per_motion", "network_s_per_motion"}} for "lazy" and "prefilter" on this
+    machine: read from planners.costs' file, or measured now (measure_network_costs) and stored."""
+    from .costs import cost_key, read_costs, store_costs
+
+    key = cost_key(robot)
+    costs = read_costs(key)
+    if costs is None or not {"lazy", "prefilter"} <= set(costs):
+        costs = measure_network_costs(robot, prefilter)
+        store_costs(key, costs)
+    return costs
+
+
+def measure_network_costs(robot: Robot, prefilter: Prefilter) -> dict:
+    """Seconds per motion of the exact mode's compiled search and of each network mode's network
+    phase (OMPL's planner with the network from the start), COST_MOTIONS motions each (or until
+    solved), in the paper's random scene 0 between two free states far apart."""
+    scene = Scene.random(0)
+    out = {}
+    with ExactChecker(robot, scene) as checker:
+        q = robot.sample(256, np.random.default_rng(0))
+        free = q[checker.is_valid(q)]
+        if len(free) < 2:
+            free = robot.sample(2, np.random.default_rng(1))
+            scene = Scene(())
+            checker.scene = scene
+        tools = robot.fk(free)[:, -1, :3]
+        far = np.linalg.norm(tools[:, None] - tools[None], axis=2)
+        a, b = np.unravel_index(int(np.argmax(far)), far.shape)
+        start, goal = free[a], free[b]
+        started = time.perf_counter()
+        _, found = search_path(checker, start, goal, robot.lower, robot.upper, SearchConfig().range, 0,
+                               started + 10.0, cuts=0, prove=False, max_motions=COST_MOTIONS)
+        exact = (time.perf_counter() - started) / max(found.motions if found else 0, 1)
+        for mode in ("lazy", "prefilter"):
+            search = SearchConfig(network_after=0)
+            setup = _ompl_setup(robot, scene, _prepare(robot, scene, start, goal, mode, search, prefilter, checker),
+                                search, None)
+            counter = setup.armfilter.motion
+            began = time.perf_counter()
+            oc.solve_until(setup, lambda: counter.motions >= COST_MOTIONS or time.perf_counter() > began + 10.0)
+            network = (time.perf_counter() - began) / max(counter.motions, 1)
+            out[mode] = {"exact_s_per_motion": exact, "network_s_per_motion": network}
+    return out
 
 
 def _check_robot_and_scene(robot, scene) -> None:
@@ -126,7 +179,8 @@ def _check_robot_and_scene(robot, scene) -> None:
         raise ArmfilterError(f"robot must be an armfilter.Robot, got {type(robot).__name__} {robot!r}{hint}")
     if not isinstance(scene, Scene):
         hint = (": read a scene file with armfilter.read_scene(path)" if isinstance(scene, (str, os.PathLike))
-                else ": Scene(()) is an empty one" if scene is None else "")
+                else ": Scene(()) is an empty one" if scene is None
+                else ": Scene((), clouds=(cloud,)) holds a cloud" if isinstance(scene, PointCloud) else "")
         raise ArmfilterError(f"scene must be an armfilter.Scene, got {type(scene).__name__} {scene!r}{hint}")
 
 
@@ -229,13 +283,17 @@ def _prepare(robot: Robot, scene: Scene, start, goal, mode: str, search: SearchC
                              f"(use one of {sorted(m.name for m in MODES.values() if m.sampler)})")
     if checker is None:
         checker = ExactChecker(robot, scene)
+    elif not isinstance(checker, ExactChecker):
+        raise ArmfilterError(f"checker must be an armfilter.ExactChecker, got {type(checker).__name__}")
+    elif checker.robot is not robot and checker.robot.fingerprint != robot.fingerprint:
+        raise ArmfilterError(f"checker was made for robot {checker.robot.name!r}, not this {robot.name!r}: make it "
+                             f"with ExactChecker(robot, scene)")
     elif checker.scene is not scene:
         checker.scene = scene
     start, goal = _check_endpoints(start, goal, robot, checker)
-    if kind.network:
+    if kind.network:  # its scene is set where its network phase is made (_ompl_setup), not before
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
         require_robot(robot, prefilter.robot, "the prefilter")
-        prefilter.set_scene(scene)
     lower, upper = (robot.lower, robot.upper) if search.bounds is None else _check_bounds(search.bounds, robot)
     return _Problem(kind, check, checker, start, goal, lower, upper, prefilter if kind.network else None)
 
@@ -259,6 +317,8 @@ def _ompl_setup(robot: Robot, scene: Scene, problem: _Problem, search: SearchCon
     """make_setup's SimpleSetup for a checked query."""
     kind, check, checker, prefilter = problem.kind, problem.check, problem.checker, problem.prefilter
     start, goal, lower, upper = problem.start, problem.goal, problem.lower, problem.upper
+    if prefilter is not None:
+        prefilter.set_scene(scene)  # the network's voxel grid reads the scene (k-d trees of its clouds)
     compiled, max_step = check in COMPILED_CHECKS, search.max_step
     seed = search.seed
     oc.seed(seed + 1)  # OMPL takes 0 as "no seed"; our own samplers are seeded per setup below
@@ -350,6 +410,11 @@ class PlanResult:
     network_costs: dict | None = None
     """The two costs the choice compared, seconds per motion: exact_s_per_motion (the first
     phase's) and network_s_per_motion (the probe's); None where no choice was made."""
+    certified_against: dict | None = None
+    """What the certificate was made against (Scene.describe: the primitives by kind, meshes, each
+    cloud's points, radius and filters' notes, unknown space), with `warnings` where the scene may
+    hold less than the cell (a filter's gaps wider than the robot's thinnest body: gap_warnings;
+    a depth image's points without the space behind them)."""
 
 
 @dataclass(frozen=True)
@@ -557,8 +622,15 @@ def _staged_search(robot: Robot, scene: Scene, problem: _Problem, search: Search
     first_seconds = time.perf_counter() - started
     if path is not None or found is None or time.perf_counter() >= deadline:
         return path, found, None, None
+    if search.network_probe == 0 and search.network_choice == "stored":
+        costs = network_costs(robot, problem.prefilter)[problem.kind.name.split("+")[0]]
+        if costs["network_s_per_motion"] > costs["exact_s_per_motion"]:  # the exact search goes on, its trees kept
+            return resume_search(found, problem.checker, deadline, prove=not unproven), found, None, ("exact", costs)
+        choice = ("network", costs)
+    else:
+        choice = None
     setup = _ompl_setup(robot, scene, problem, search, None)
-    counter, choice = setup.armfilter.motion, None
+    counter = setup.armfilter.motion
     if search.network_probe > 0 and found.motions > 0:
         exact_cost = first_seconds / found.motions
         begin, probing = counter.motions, time.perf_counter()
@@ -601,6 +673,9 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
     checks0 = checker.checks if checker is not None else 0
     problem = _prepare(robot, scene, start, goal, mode, search, prefilter, checker)
     kind, checker, pf, guarantee, seed = problem.kind, problem.checker, problem.prefilter, search.guarantee, search.seed
+    against = certified_against(robot, scene)
+    if np.array_equal(problem.start, problem.goal):  # nothing to search: the arm is there
+        return _at_goal(problem, mode, search, t0, timing, against)
     direct = problem.check in COMPILED_CHECKS and not simplify  # the compiled search, without OMPL's objects
     # a network mode's first phase as the exact mode's direct search (_staged_search); OMPL's objects
     # only if it hands over
@@ -710,7 +785,36 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         raw_path=raw_path, raw_length=path_length(raw_path) if solved else None,
         raw_seconds=raw_seconds if solved else None, shorten_seconds=shorten_seconds, shortening=shortened,
         trajectory=trajectory, timing_seconds=timing_seconds, network_choice=choice,
-        network_costs=network_costs)
+        network_costs=network_costs, certified_against=against)
+
+
+def certified_against(robot: Robot, scene: Scene) -> dict:
+    """Scene.describe with the warnings of what may be less than the cell (each also a
+    GeometryWarning): a filter's gaps wider than the robot's thinnest body, a depth image's points
+    without the unknown space behind them."""
+    import warnings
+
+    from armfilter.errors import GeometryWarning
+    from armfilter.exact.cloud import gap_warnings
+
+    out = scene.describe()
+    out["warnings"] = out["warnings"] + gap_warnings(scene, robot)
+    for line in out["warnings"]:
+        warnings.warn(line, GeometryWarning, stacklevel=3)
+    return out
+
+
+def _at_goal(problem: _Problem, mode: str, search: SearchConfig, t0: float, timing, against: dict) -> PlanResult:
+    """plan()'s answer where start is goal: the one state (checked free), no search, length 0."""
+    path = np.stack([problem.start, problem.goal])
+    dense = check_path(problem.checker, path, search.guarantee)
+    trajectory = time_path(path, problem.checker.robot, timing) if timing is not None else None
+    stats = _compiled_stats(None, 0.0)
+    return PlanResult(
+        solved=True, path=path, planning_seconds=time.perf_counter() - t0, exact_checks=0, network_states=0,
+        network_seconds=0.0, pruned=0, path_length=0.0, dense_check=dense, repaired_segments=0, fell_back=False,
+        mode=mode, planner=search.planner, search=stats, raw_path=path, raw_length=0.0,
+        raw_seconds=time.perf_counter() - t0, trajectory=trajectory, certified_against=against)
 
 
 def _tree_vertices(setup) -> int | None:

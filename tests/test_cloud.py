@@ -243,7 +243,8 @@ def test_plan_on_motionbenchmaker_clouds_is_certified(panda, family, number):
     assert certified_against_balls(panda, result.path, cloud) <= 0.0
 
 
-def render_depth(scene, width=160, height=120, fov=70.0):
+def render_depth(scene, width=160, height=120, fov=70.0, eye=(1.8, 0.0, 1.2), target=(0.5, 0.0, 0.3),
+                 up=(0.0, 0.0, 1.0)):
     """A pybullet camera's depth image of a primitive scene (metres along the optical axis), its
     intrinsics and its OpenCV camera pose in the base frame."""
     cid = pb.connect(pb.DIRECT)  # its own client: the checkers' pooled ones keep their robot in place
@@ -259,7 +260,7 @@ def render_depth(scene, width=160, height=120, fov=70.0):
                 visual = pb.createVisualShape(kind, radius=radius, length=length, physicsClientId=cid)
             pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
                                basePosition=ob.position, baseOrientation=ob.orientation, physicsClientId=cid)
-        eye, target, up = np.array([1.8, 0.0, 1.2]), np.array([0.5, 0.0, 0.3]), np.array([0.0, 0.0, 1.0])
+        eye, target, up = np.array(eye, float), np.array(target, float), np.array(up, float)
         near, far = 0.1, 5.0
         view = pb.computeViewMatrix(eye.tolist(), target.tolist(), up.tolist())
         proj = pb.computeProjectionMatrixFOV(fov, width / height, near, far)

@@ -108,6 +108,19 @@ def _self_tables(robot: Robot, lower, upper, body_links, name_of, has_geometry, 
     return SelfTables.cached(robot, lower, upper, candidates, hulls, weights)
 
 
+def _check_inputs(robot, scene) -> None:
+    """A clear error where the checker is given something else than a Robot and a Scene."""
+    from armfilter.scenes.cloud import PointCloud
+
+    if not isinstance(robot, Robot):
+        raise ArmfilterError(f"ExactChecker: robot must be an armfilter.Robot, got {type(robot).__name__}")
+    if isinstance(scene, PointCloud):
+        raise ArmfilterError("ExactChecker: scene must be an armfilter.Scene, got a PointCloud: give "
+                             "Scene((), clouds=(cloud,)) or Scene.from_points(points)")
+    if not isinstance(scene, Scene):
+        raise ArmfilterError(f"ExactChecker: scene must be an armfilter.Scene, got {type(scene).__name__}")
+
+
 class ExactChecker:
     """Exact per-body depths and validity of joint states of `robot` in `scene`.
 
@@ -119,6 +132,7 @@ class ExactChecker:
     """
 
     def __init__(self, robot: Robot, scene: Scene):
+        _check_inputs(robot, scene)
         self.robot = robot
         self.world = w = PybulletWorld(robot, scene)
         cid, rid = w.client, w.robot_id

@@ -240,8 +240,68 @@ def remove_robot(cloud, robot, q, margin: float = 0.01):
     """The self filter: `cloud` (armfilter.scenes.cloud.PointCloud) less the points within `margin`
     metres of the robot's collision hulls at joint state q, or of its base (points_near_robot): a
     camera that sees the arm would otherwise see it as obstacles."""
+    margin = _margin(margin)
     q = robot.validate(np.asarray(q, dtype=np.float64)[None], check_limits=False)[0]
     return cloud.without(points_near_robot(robot, q, cloud.points, margin), f"remove_robot(margin {margin:g} m)")
+
+
+MAX_SELF_MARGIN = 0.2
+"""Metres: the largest self-filter margin (a wider one removes what stands near the arm, not the arm)."""
+
+
+def _margin(margin) -> float:
+    from armfilter.scenes.cloud import CloudError
+
+    if isinstance(margin, bool) or not isinstance(margin, (int, float, np.integer, np.floating)) or not (
+            0 <= margin <= MAX_SELF_MARGIN):
+        raise CloudError(f"remove_robot: margin must be a length in [0, {MAX_SELF_MARGIN:g}] m, got {margin!r}")
+    return float(margin)
+
+
+def remove_robot_from_view(view, robot, q, margin: float = 0.01):
+    """The self filter on a depth view (armfilter.scenes.depth.DepthView): its pixels whose points lie
+    within `margin` of the robot at state q become see-through, so neither the arm's points nor the
+    shadow it casts are obstacles (the space behind the arm is not known free: documented)."""
+    margin = _margin(margin)
+    q = robot.validate(np.asarray(q, dtype=np.float64)[None], check_limits=False)[0]
+    measured = view.measured()
+    near = points_near_robot(robot, q, view.pixel_points(measured), margin)
+    mask = np.zeros(view.shape, dtype=bool)
+    mask[measured] = near
+    return view.with_see_through(mask, f"remove_robot(margin {margin:g} m): {int(near.sum()):,} pixels on the robot "
+                                       f"seen through")
+
+
+def thinnest_body(robot) -> tuple[str, float]:
+    """(body name, metres): the robot's thinnest collision hull, by its width across its face normals
+    (an upper bound on its least width): a gap wider than it may let that part through."""
+    from scipy.spatial import ConvexHull
+
+    best = ("", float("inf"))
+    for body in robot.bodies:
+        for hull in body.hulls:
+            if len(hull) < 4:
+                continue
+            try:
+                normals = ConvexHull(hull).equations[:, :3]
+            except Exception:  # a flat hull: no width at all
+                return body.name, 0.0
+            proj = np.asarray(hull) @ normals.T
+            width = float((proj.max(axis=0) - proj.min(axis=0)).min())
+            if width < best[1]:
+                best = (body.name, width)
+    return best
+
+
+def gap_warnings(scene, robot) -> list[str]:
+    """One line per cloud whose filters may have opened a gap wider than the robot's thinnest body
+    (PointCloud.gap against thinnest_body): a body could pass where the sensed surface had none."""
+    if not any(c.gap > 0 for c in scene.clouds):
+        return []
+    name, width = thinnest_body(robot)
+    return [f"cloud {c.name!r}: its filters may have opened gaps up to {c.gap * 1000:.1f} mm between balls, wider than "
+            f"{robot.name}'s thinnest body ({name}, {width * 1000:.1f} mm): a path may pass where the surface was; "
+            f"use a smaller voxel" for c in scene.clouds if c.gap > width]
 
 
 CANDIDATE_GAP = 0.002

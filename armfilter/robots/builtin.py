@@ -52,8 +52,22 @@ def _with_timing(robot: Robot, acceleration, jerk, sources: dict, velocity=None)
     return robot
 
 
+PANDA_LOWER = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)
+PANDA_UPPER = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
+"""rad: Franka's published joint position limits (FCI documentation, "Robot and interface
+specifications"), the range the built-in Panda plans in. pybullet_data's URDF is wider (joint 1
++-2.9671, joint 4 up to 0): a goal with joint 4 = 0 passed and the real arm would refuse the
+trajectory. The robot's identity keeps the URDF's limits: the shipped model was trained on states
+within them, a superset of these, and sees states, not limits (docs/design.md)."""
+
+
 def panda() -> Robot:
-    return _with_timing(_panda(), PANDA_ACCELERATION, PANDA_JERK, {
+    robot = _panda()
+    lower, upper = np.array(PANDA_LOWER), np.array(PANDA_UPPER)
+    assert (lower >= robot.lower).all() and (upper <= robot.upper).all(), "Franka's limits lie inside the URDF's"
+    robot.lower, robot.upper = lower, upper
+    return _with_timing(robot, PANDA_ACCELERATION, PANDA_JERK, {
+        "position": "Franka's published limits (inside the URDF's, which the robot's identity keeps)",
         "velocity": "URDF (= Franka's published limits)", "acceleration": "Franka's published limits",
         "jerk": "Franka's published limits"})
 

@@ -21,6 +21,10 @@ class MotionRequest:
     goal: np.ndarray
     start_other: dict[str, float]
     """Values the start state gives to joints that are not arm joints (e.g. fingers)."""
+    velocity_scale: float = 1.0
+    """max_velocity_scaling_factor in (0, 1] (MoveIt: absent or 0 means 1)."""
+    acceleration_scale: float = 1.0
+    """max_acceleration_scaling_factor in (0, 1] (as velocity_scale)."""
 
 
 class _UntaggedLoader(getattr(yaml, "CBaseLoader", yaml.BaseLoader)):
@@ -220,8 +224,16 @@ def read_request(path: Path, joint_names: tuple[str, ...]) -> MotionRequest:
         missing = [j for j in joint_names if j not in values]
         if missing:
             raise SceneFormatError(f"{path}: {label} lacks joints {missing}")
+    scales = {}
+    for key in ("max_velocity_scaling_factor", "max_acceleration_scaling_factor"):
+        value = _number(data[key], path, key) if isinstance(data, dict) and key in data else 0.0
+        if not 0 <= value <= 1:
+            raise SceneFormatError(f"{path}: {key} must be in [0, 1] (0: MoveIt's default, 1), got {value!r}")
+        scales[key] = value or 1.0
     return MotionRequest(
         start=np.array([start_map[j] for j in joint_names]),
         goal=np.array([goal_map[j] for j in joint_names]),
         start_other={k: v for k, v in start_map.items() if k not in joint_names},
+        velocity_scale=scales["max_velocity_scaling_factor"],
+        acceleration_scale=scales["max_acceleration_scaling_factor"],
     )

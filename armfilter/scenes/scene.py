@@ -115,6 +115,13 @@ class Scene:
                                    f"{self.clouds!r:.80}")
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         object.__setattr__(self, "clouds", tuple(self.clouds))
+        from armfilter.scenes import cloud as cloud_module
+
+        for c in self.clouds:
+            if len(c) > cloud_module.MAX_CLOUD_POINTS:
+                raise CloudError(f"scene {self.name!r}: cloud {c.name!r} has {len(c):,} points, more than "
+                                 f"MAX_CLOUD_POINTS ({cloud_module.MAX_CLOUD_POINTS:,}); downsample it first "
+                                 f"(PointCloud.voxel_downsample, armfilter plan --voxel)")
 
     # ------------------------------------------------------------------ clouds
     @classmethod
@@ -128,6 +135,21 @@ class Scene:
         if not isinstance(cloud, PointCloud):
             raise SceneFormatError(f"with_cloud: expected a PointCloud, got {type(cloud).__name__}")
         return replace(self, clouds=self.clouds + (cloud,))
+
+    def describe(self) -> dict:
+        """What a certificate in this scene is made against: the primitives by kind, meshes (none
+        yet), each cloud of measured points and each of unknown space (points, radius, the filters'
+        notes), and warnings where what was given may be less than the cell (a depth image's
+        points without the unknown space behind them)."""
+        kinds = {}
+        for ob in self.obstacles:
+            kinds[ob.kind] = kinds.get(ob.kind, 0) + 1
+        warnings = [f"cloud {c.name!r}: the space behind a depth image's points is not in the scene"
+                    for c in self.clouds if any("is not in this cloud" in n for n in c.notes)]
+        return {"scene": self.name, "primitives": kinds, "meshes": 0,
+                "clouds": [c.describe() for c in self.clouds if c.kind == "points"],
+                "unknown_space": [c.describe() for c in self.clouds if c.kind == "unknown"],
+                "warnings": warnings}
 
     @property
     def n_points(self) -> int:
@@ -182,8 +204,8 @@ class Scene:
                           for o in self.obstacles],
         }
         if self.clouds:
-            out["clouds"] = [{"name": c.name, "radius": c.radius, "points": np.asarray(c.points).tolist()}
-                             for c in self.clouds]
+            out["clouds"] = [{"name": c.name, "radius": c.radius, "points": np.asarray(c.points).tolist(),
+                              **({"kind": c.kind} if c.kind != "points" else {})} for c in self.clouds]
         return out
 
     @classmethod
@@ -215,10 +237,11 @@ class Scene:
             raise SceneFormatError(f"{source}: clouds must be a list of clouds, got {type(clouds).__name__}")
         made = []
         for i, c in enumerate(clouds):
-            if not isinstance(c, dict) or "points" not in c or set(c) - {"name", "radius", "points"}:
-                raise SceneFormatError(f"{source}: clouds[{i}] must be an object with points (and radius, name)")
+            if not isinstance(c, dict) or "points" not in c or set(c) - {"name", "radius", "points", "kind"}:
+                raise SceneFormatError(f"{source}: clouds[{i}] must be an object with points (and radius, name, kind)")
             try:
-                made.append(PointCloud(c["points"], c.get("radius", POINT_RADIUS), c.get("name", "")))
+                made.append(PointCloud(c["points"], c.get("radius", POINT_RADIUS), c.get("name", ""),
+                                       kind=c.get("kind", "points")))
             except CloudError as e:
                 raise SceneFormatError(f"{source}: clouds[{i}]: {e}") from None
         return cls(obstacles, (corners[0], corners[1]), frozenset(frozenset(p) for p in pairs), data.get("name", ""),

@@ -22,6 +22,18 @@ class TrajectoryError(ArmfilterError):
     """Limits that cannot time a path, or a path that cannot be timed."""
 
 
+MIN_SCALE = 0.01
+"""The smallest velocity or acceleration scale: 1% of a joint's limits (a 1 rad motion of the Panda
+in ~1 minute). 1e-9 made a trajectory of 767 GiB of samples."""
+
+MIN_DT, MAX_DT = 1e-4, 10.0
+"""Seconds: the range of a trajectory's sample interval (10 kHz, a controller's fastest, to 0.1 Hz)."""
+
+MAX_SAMPLES = 2_000_000
+"""The most samples a trajectory may hold (7 joints x 3 values x 8 bytes: ~340 MB): a longer one is
+refused before it is sampled, naming the duration and dt (`--dt 1e-7` grew to 19.7 GB)."""
+
+
 @dataclass(frozen=True)
 class TrajectoryConfig:
     """The limits a trajectory keeps, per joint (rad/s, rad/s^2, rad/s^3): None takes the robot's
@@ -49,8 +61,10 @@ class TrajectoryConfig:
             object.__setattr__(self, name, limits)
         for name in ("velocity_scale", "acceleration_scale"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
-                raise TrajectoryError(f"trajectory {name} must be in (0, 1], got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (
+                    MIN_SCALE <= value <= 1):
+                raise TrajectoryError(f"trajectory {name} must be in [{MIN_SCALE:g}, 1], got {value!r}")
+            object.__setattr__(self, name, float(value))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -131,24 +145,28 @@ def time_path(path, robot, config: TrajectoryConfig | None = None, dt: float = D
     config = config or TrajectoryConfig()
     if not isinstance(config, TrajectoryConfig):
         raise TrajectoryError(f"config must be an armfilter.trajectory.TrajectoryConfig, got {config!r}")
-    if not (isinstance(dt, (int, float)) and not isinstance(dt, bool) and math.isfinite(dt) and dt > 0):
-        raise TrajectoryError(f"dt must be a positive number of seconds, got {dt!r}")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)) or not (
+            MIN_DT <= dt <= MAX_DT):
+        raise TrajectoryError(f"dt must be a number of seconds in [{MIN_DT:g}, {MAX_DT:g}], got {dt!r}")
+    dt = float(dt)
     path = np.asarray(path, dtype=np.float64)
     if path.ndim != 2 or path.shape[1] != robot.dof or len(path) < 1 or not np.isfinite(path).all():
         raise TrajectoryError(f"path must be finite waypoints of shape (K, {robot.dof}), got shape {path.shape}")
+    try:
+        robot.validate(path)
+    except ArmfilterError as e:
+        raise TrajectoryError(f"path: {e}") from None
     velocity, acceleration, jerk, source = config.limits(robot)
     dof = robot.dof
     otg, inp = Ruckig(1), InputParameter(1)
     inp.current_position, inp.target_position = [0.0], [1.0]
     inp.current_velocity = inp.current_acceleration = inp.target_velocity = inp.target_acceleration = [0.0]
-    times, positions, velocities, accelerations = [np.zeros(1)], [path[:1]], [np.zeros((1, dof))], [np.zeros((1, dof))]
-    waypoint_times = [0.0]
-    clock = 0.0
+    motions = []  # (a, d, Ruckig's trajectory) per moving segment, or None for a repeated waypoint
     for a, b in zip(path[:-1], path[1:]):
         d = b - a
         moving = d != 0.0
         if not moving.any():
-            waypoint_times.append(clock)
+            motions.append(None)
             continue
         # the motion's own parameter s in [0, 1], q = a + s d: joint j's limit L_j bounds s's by L_j / |d_j|
         span = np.abs(d[moving])
@@ -159,6 +177,20 @@ def time_path(path, robot, config: TrajectoryConfig | None = None, dt: float = D
         result = otg.calculate(inp, motion)
         if result not in (Result.Working, Result.Finished):
             raise TrajectoryError(f"Ruckig could not time the motion {a.tolist()} -> {b.tolist()}: {result}")
+        motions.append((a, b, d, motion))
+    total = sum(m[3].duration for m in motions if m is not None)
+    samples = len(path) + sum(math.ceil(m[3].duration / dt) for m in motions if m is not None)
+    if samples > MAX_SAMPLES:
+        raise TrajectoryError(f"a trajectory of {total:.6g} s sampled every {dt:g} s would hold {samples:,} samples, "
+                              f"more than MAX_SAMPLES ({MAX_SAMPLES:,}): use a larger dt or scale")
+    times, positions, velocities, accelerations = [np.zeros(1)], [path[:1]], [np.zeros((1, dof))], [np.zeros((1, dof))]
+    waypoint_times = [0.0]
+    clock = 0.0
+    for m in motions:
+        if m is None:
+            waypoint_times.append(clock)
+            continue
+        a, b, d, motion = m
         duration = motion.duration
         local = np.append(np.arange(dt, duration, dt), duration)
         s, sd, sdd = (np.array(v)[:, 0] for v in zip(*(motion.at_time(float(t)) for t in local)))
