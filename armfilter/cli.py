@@ -315,10 +315,14 @@ def cmd_evaluate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from armfilter import __version__
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
+        installed = version("armfilter")
+    except PackageNotFoundError:  # run from a clone that was not installed
+        installed = "(not installed)"
     parser = argparse.ArgumentParser(prog="armfilter", description=__doc__)
-    parser.add_argument("--version", action="version", version=f"armfilter {__version__}")
+    parser.add_argument("--version", action="version", version=f"armfilter {installed}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("robots", help="list the built-in robots and their bodies")
     p.set_defaults(func=cmd_robots)

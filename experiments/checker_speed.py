@@ -22,6 +22,7 @@ from armfilter.exact import ExactChecker
 from armfilter.network import FeatureBuilder
 from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
+from armfilter.util.progress import progress
 from armfilter.util.timing import median_seconds
 
 PAPER_MS = {"exact": 1892.0, "voxels_cold": 319.0, "network": 192.0, "voxels_cold+network": 511.0}
@@ -55,7 +56,7 @@ def measure(robot: Robot, batch: int, repeats: int, seed: int, model: str) -> di
         rows["voxels_warm"].append(median_seconds(lambda: builder(q, out=out), repeats=3))
         x = torch.from_numpy(out)
         rows["network"].append(median_seconds(lambda: network(x), repeats=3))
-        print(f"\rbatch {batch}: scene {r + 1}/{repeats}", end="", file=sys.stderr)
+        progress(f"batch {batch}: scene {r + 1}/{repeats}")
     print(file=sys.stderr)
     exact_ms = statistics.median(rows["exact"]) * 1e3
     result = {"batch": batch, "repeats": repeats}

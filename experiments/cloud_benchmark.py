@@ -28,6 +28,7 @@ from armfilter.network import Prefilter
 from armfilter.scenes import PointCloud, Scene, read_request, read_scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
+from armfilter.util.progress import progress
 from experiments.plan_benchmark import id_list
 from experiments.run_statistics import time_statistics
 from planners.config import SearchConfig
@@ -157,6 +158,7 @@ def main(argv=None) -> int:
         runs = [json.loads(line) for line in journal.read_text().splitlines() if line.strip()]
     done = {(r["family"], r["problem"]) for r in runs}
     todo = [p for p in problems(root, args.families, id_list(args.ids), robot) if (p[0], p[1]) not in done]
+    refused = []
     with ExactChecker(robot, Scene(())) as checker, open(journal, "a" if args.resume else "w") as log:
         for problem in todo[:1]:  # one untimed round first, as plan_benchmark: first calls load what they use
             try:
@@ -166,22 +168,25 @@ def main(argv=None) -> int:
         for n, (family, i, cloud_path, primitives, request) in enumerate(todo, 1):
             try:
                 mine = run_problem(args, robot, checker, prefilter, family, i, cloud_path, primitives, request)
-            except planners.PlanningInputError as e:  # as plan_benchmark: table_pick 49's goal is past a limit
-                print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
+            except planners.PlanningInputError as e:  # as plan_benchmark: goals past Franka's joint limits
+                print(f"\nrefused {family} {i}: {e}", file=sys.stderr)
+                refused.append({"family": family, "problem": i, "reason": str(e)})
                 continue
             runs += mine
             log.write("".join(json.dumps(r) + "\n" for r in mine))
             log.flush()
-            print(f"\r{n}/{len(todo)} {family} {i}: " + ", ".join(f"{r['mode']} {r['seconds'] * 1000:.1f} ms"
-                                                              for r in mine if r["seed"] == 0), flush=True)
+            progress(f"{n}/{len(todo)} {family} {i}: " + ", ".join(f"{r['mode']} {r['seconds'] * 1000:.1f} ms"
+                                                            for r in mine if r["seed"] == 0))
     modes = args.modes + ["exact@primitives"]
     summary = summarize(runs, modes)
     split = {f"{lo}-{hi}": summarize([r for r in runs if lo <= r["problem"] <= hi], modes)
              for lo, hi in ((1, 25), (26, 50)) if any(lo <= r["problem"] <= hi for r in runs)}
     arguments = {**vars(args), "root": Path(args.root).name, "out": Path(args.out).name}  # no machine's paths
     write_json(args.out + ".json", {"machine": machine, "arguments": arguments, "summary": summary,
-                                    "split": split})
+                                    "split": split, "refused": refused})
     text = markdown(summary, modes, machine)
+    text += (f"\n{len(refused)} problems refused as input: "
+             + (", ".join(f"{r['family']} {r['problem']}" for r in refused) or "none") + "\n")
     for name, part in split.items():
         text += f"\nProblems {name}:\n\n" + markdown(part, modes, machine)
     write_atomic(args.out + ".md", text.encode())

@@ -27,6 +27,7 @@ from armfilter.planning.rrt_connect import motion_free, state_free, state_scratc
 from armfilter.scenes import Scene
 from armfilter.util.io import write_atomic, write_json
 from armfilter.util.machine import this_machine
+from armfilter.util.progress import progress
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 from planners import ompl_compat
 
@@ -127,7 +128,7 @@ def main(argv=None) -> int:
     rows = []
     for n, (name, scene) in enumerate(scenes):
         rows.append({"scene": name, **measure_scene(robot, scene, args.states, args.motions, args.reach, rng)})
-        print(f"\rscene {n + 1}/{len(scenes)}", end="", file=sys.stderr)
+        progress(f"scene {n + 1}/{len(scenes)}")
     print(file=sys.stderr)
     keys = [k for k in rows[0] if k != "scene"]
     summary = {k: statistics.median(r[k] for r in rows if r[k] == r[k]) for k in keys}

@@ -17,6 +17,7 @@ from armfilter import Robot
 from armfilter.exact import ExactChecker
 from armfilter.scenes.scene import BASE_KEEP_OUT, PAPER_WORKSPACE, Scene
 from armfilter.util.io import write_json
+from armfilter.util.progress import progress
 from armfilter.util.timing import median_seconds
 
 
@@ -39,7 +40,7 @@ def main(argv=None) -> int:
             check_seconds += time.perf_counter() - start
         fractions.append(float((d > 0).any(axis=1).mean()))
         per_body.append((d > 0).mean(axis=0))
-        print(f"\rscene {seed + 1}/{args.scenes}: colliding {np.mean(fractions):.1%}", end="", file=sys.stderr)
+        progress(f"scene {seed + 1}/{args.scenes}: colliding {np.mean(fractions):.1%}")
     print(file=sys.stderr)
 
     q = robot.sample(args.speed_batch, 0)

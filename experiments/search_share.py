@@ -26,6 +26,7 @@ from armfilter import Robot
 from armfilter.exact import ExactChecker
 from armfilter.util.io import write_json
 from armfilter.util.machine import this_machine
+from armfilter.util.progress import progress
 from experiments.plan_benchmark import add_problem_arguments, id_list, mbm_problems
 from planners import plan
 from planners.config import SearchConfig
@@ -86,7 +87,7 @@ def main(argv=None) -> int:
             except planners.PlanningInputError as e:
                 print(f"\nskipping {family} {i}: {e}", file=sys.stderr)
                 break
-        print(f"\rproblem {n + 1}/{len(problems)}", end="", file=sys.stderr)
+        progress(f"problem {n + 1}/{len(problems)}")
     print(file=sys.stderr)
     summary = summarize(runs)
     print("| family | runs | median ms | gate ms | search checks ms | rest ms | checks | share of checks | "

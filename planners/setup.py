@@ -231,8 +231,11 @@ def _check_endpoints(start, goal, robot: Robot, checker: ExactChecker) -> tuple[
             if checker.first_collision(q[None]) >= 0:
                 depth = checker.depths(q[None])[0]
                 b = int(np.argmax(depth))
+                unseen = (" (the scene holds unknown space, what no depth camera saw free: the state may lie "
+                          "in it; depth_clouds(unknown='free') / armfilter plan --unknown free takes it as free)"
+                          if any(c.kind == "unknown" for c in checker.scene.clouds) else "")
                 raise PlanningInputError(f"{name} is in collision: {robot.body_names[b]} penetrates by "
-                                         f"{depth[b] * 1000:.1f} mm")
+                                         f"{depth[b] * 1000:.1f} mm{unseen}")
     return ends["start"], ends["goal"]
 
 
@@ -285,11 +288,11 @@ def _prepare(robot: Robot, scene: Scene, start, goal, mode: str, search: SearchC
         checker = ExactChecker(robot, scene)
     elif not isinstance(checker, ExactChecker):
         raise ArmfilterError(f"checker must be an armfilter.ExactChecker, got {type(checker).__name__}")
-    elif checker.robot is not robot and checker.robot.fingerprint != robot.fingerprint:
-        raise ArmfilterError(f"checker was made for robot {checker.robot.name!r}, not this {robot.name!r}: make it "
-                             f"with ExactChecker(robot, scene)")
-    elif checker.scene is not scene:
-        checker.scene = scene
+    else:
+        if checker.robot is not robot:
+            require_robot(robot, checker.robot, "the checker")
+        if checker.scene is not scene:
+            checker.scene = scene
     start, goal = _check_endpoints(start, goal, robot, checker)
     if kind.network:  # its scene is set where its network phase is made (_ompl_setup), not before
         prefilter = prefilter or Prefilter.load(robot.name, robot=robot)
@@ -752,7 +755,8 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
             path, more, dense = repair(path, robot, scene, checker, t0 + timeout, seed, guarantee)
             repaired += more
             solved = path is not None
-    raw_path, raw_seconds = path, (None if short is not None else time.perf_counter() - t0)
+    # the raw certified path's time, less a shortening that was tried first and failed (it is in shorten_seconds)
+    raw_path, raw_seconds = path, (None if short is not None else time.perf_counter() - t0 - shorten_seconds)
     if short is not None:
         path = short
     elif solved and kind.gate and shorten and not simplify and len(path) > 2:

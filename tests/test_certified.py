@@ -155,7 +155,10 @@ def test_certification_does_not_depend_on_its_queue_size(panda):
     for x, y in zip(a, b):
         tight._work.queue = np.empty((2, 3))
         one, other = roomy.certify_motion(x, y), tight.certify_motion(x, y)
-        assert (one.valid, one.collision_at, one.states_checked) == (other.valid, other.collision_at, other.states_checked)
+        assert (one.valid, one.states_checked) == (other.valid, other.states_checked)
+        # the same states; where a motion collides, the resumed walk's parameter may differ in its
+        # last bit (seen once: 0.4238589672072522 against ...247)
+        assert one.collision_at == pytest.approx(other.collision_at, rel=1e-12, abs=1e-15)
         grown += len(tight._work.queue) > 2
     assert grown >= 5
 
@@ -168,7 +171,10 @@ def test_a_path_is_certified_as_its_motions_are(panda):
     rng = np.random.default_rng(11)
     with ExactChecker(panda, scene) as checker, ExactChecker(panda, scene) as fresh:
         q = panda.sample(200, rng)
-        path = q[checker.is_valid(q)][:12]
+        far = q[checker.is_valid(q)][:6]  # free states far apart (their motions mostly collide), each
+        near = np.clip(far + rng.uniform(-0.05, 0.05, far.shape), panda.lower, panda.upper)  # with one close by
+        path = np.stack([far, near], axis=1).reshape(-1, panda.dof)
+        path = path[checker.is_valid(path)]
         path = np.concatenate([path, path[::-1][1:]])  # every motion again, backwards
         expected = np.array([fresh.certify_motion(a, b).valid for a, b in zip(path[:-1], path[1:])])
         assert expected.any() and not expected.all()

@@ -53,6 +53,9 @@ def test_bad_clouds_are_refused_by_name(points, radius, needle):
 def test_too_many_points_is_refused(monkeypatch):
     monkeypatch.setattr(cloud_module, "MAX_CLOUD_POINTS", 10)
     with pytest.raises(CloudError, match="more than MAX_CLOUD_POINTS"):
+        Scene((), clouds=(PointCloud(np.zeros((11, 3))),))
+    monkeypatch.setattr(cloud_module, "MAX_READ_POINTS", 10)
+    with pytest.raises(CloudError, match="more than MAX_READ_POINTS"):
         PointCloud(np.zeros((11, 3)))
 
 
@@ -289,7 +292,7 @@ def test_depth_image_points_lie_on_the_scene_and_plan_certified(panda, tmp_path)
 
     depth, (fx, fy, cx, cy), pose = render_depth(DEMO_SCENE)
     cloud = PointCloud.from_depth_image(depth, fx, fy, cx, cy, pose, radius=0.005)
-    assert len(cloud) > 1000 and "dropped" in cloud.notes[0]
+    assert len(cloud) > 1000 and "without a return" in cloud.notes[0] and "not in this cloud" in cloud.notes[-1]
     # every point lies on an obstacle's surface (within a pixel's footprint)
     from armfilter.network.voxels import _deepest_probes, primitive_arrays
 
@@ -323,10 +326,14 @@ def test_armfilter_plan_from_a_depth_image(tmp_path):
                "--intrinsics", f"{fx},{fy},{cx},{cy}", "--camera-pose", str(tmp_path / "pose.npy"),
                "--radius", "0.005", "--self-filter", "0.01", "--start=" + ",".join(map(str, DEMO_START)),
                "--goal=" + ",".join(map(str, DEMO_GOAL)), "--out", str(out)]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    # the camera sees the shelf's back: its compartments, where start and goal lie, are unknown space
+    refused = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert refused.returncode == 2 and "unknown space" in refused.stderr and not out.exists(), refused.stderr
+    done = subprocess.run(command + ["--unknown", "free"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     written = json.loads(out.read_text())
     assert written["certified"] and written["scene"]["points"] > 1000
+    assert any("taken as free" in n for n in written["certified_against"]["clouds"][0]["notes"])  # it says so
     path = np.array(written["path"])
     assert np.allclose(path[0], DEMO_START) and np.allclose(path[-1], DEMO_GOAL)
     robot = Robot.load("panda")

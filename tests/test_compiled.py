@@ -180,7 +180,8 @@ def test_compiled_plans_pass_ompls_validator_the_gate_and_a_dense_recheck(panda,
     apart penetrates (depths: pybullet's closest points)."""
     from ompl import base as ob
 
-    scene, start, goal = family_problem(panda, family, 3)
+    # table_under_pick 3's goal lies past Franka's joint 4 limit (refused): its problem 5 instead
+    scene, start, goal = family_problem(panda, family, 5 if family == "table_under_pick" else 3)
     checker = ExactChecker(panda, scene)
     setup = make_setup(panda, scene, start, goal, "exact", checker=checker, search=SearchConfig(seed=2))
     assert isinstance(setup.armfilter.planner, CompiledRRTConnect)
@@ -262,9 +263,9 @@ def test_a_search_that_proves_its_path_cuts_what_fails_and_searches_on(panda):
 def test_the_paths_motions_are_proven_on_the_bounds_and_the_gate_finds_them(panda):
     """motions_proven (what CompiledRRTConnect does with the path it found): a motion it proves
     is one the gate certifies afresh (pybullet near contact); where the discrete search's path
-    grazes an obstacle between its checked states (seed 7 on the demo problem) it proves the
-    other motions, and plan()'s search, which proves its path itself, cuts that one and searches
-    on; where the path passes (seed 1), plan() finds the proven motions in the checker's cache
+    grazes an obstacle between its checked states (seed 1 on the demo problem, in Franka's limits)
+    it proves the other motions, and plan()'s search, which proves its path itself, cuts that one
+    and searches on; where the path passes (seed 3), plan() finds the proven motions in the checker's cache
     and the gate certifies the rest (pybullet near contact), for less than half the states a
     fresh gate spends."""
     from armfilter.exact.paths import check_path
@@ -273,7 +274,7 @@ def test_the_paths_motions_are_proven_on_the_bounds_and_the_gate_finds_them(pand
     checker = ExactChecker(panda, DEMO_SCENE)
     space = oc.make_space(panda.lower, panda.upper)
     space.setup()
-    for seed, grazes in ((7, True), (1, False)):  # (seed, 0): the planner's first search of that seed
+    for seed, grazes in ((1, True), (3, False)):  # (seed, 0): the planner's first search of that seed
         s = ConnectSearch(DEMO_START, DEMO_GOAL, panda.lower, panda.upper, 1.0, space.getLongestValidSegmentLength(),
                           (seed, 0))
         while not s.run(64, checker):

@@ -226,6 +226,8 @@ def test_drop_in_checker_with_other_planners(panda, planner):
 def test_every_returned_path_is_densely_valid(panda, prefilter, family):
     checker = ExactChecker(panda, Scene(()))
     for i, mode in [(1, "exact"), (2, "prefilter"), (3, "lazy"), (4, "lazy+prefilter")]:
+        if (family, i) == ("table_under_pick", 3):  # its goal lies past Franka's joint 4 limit (refused)
+            i = 5
         scene, start, goal = problem(panda, family, i)
         result = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=20, search=SearchConfig(seed=i, network_after=0))  # lazy modes: the network decides from the start
         if result.solved:
@@ -581,7 +583,8 @@ def test_search_stats_count_the_same_tree_the_same_way(panda):
     parts = a.seconds
     assert parts["motions"] + parts["states"] + parts["samples"] + parts["ompl"] == pytest.approx(parts["search"])
     assert parts["setup"] > 0 and parts["search"] > 0 and parts["gate"] > 0
-    assert parts["setup"] + parts["search"] + parts["gate"] == pytest.approx(exact.planning_seconds, rel=0.02)
+    assert parts["setup"] + parts["search"] + parts["gate"] + exact.shorten_seconds == pytest.approx(
+        exact.planning_seconds, rel=0.02)  # the split, with the shortening, is the planning time
     # By default both run the compiled search: the prefilter mode's first phase is the exact mode's.
     compiled = plan(panda, DEMO_SCENE, DEMO_START, DEMO_GOAL, mode="exact", checker=ExactChecker(panda, DEMO_SCENE),
                     search=SearchConfig(seed=1), shorten=False)  # shortened, its raw path is not proven in the search
@@ -699,7 +702,7 @@ def test_network_modes_measure_both_costs_and_keep_the_cheaper(panda, prefilter)
     """Past the hand-over, with network_probe > 0, the network modes probe the network phase for
     that many motions and compare its cost per motion with the exact search's, measured in the
     same plan: the path comes from the one kept (PlanResult.network_choice), certified either
-    way; by default (network_probe=0) no choice is made, the network phase runs on, and a seeded
+    way; with network_choice="always" no choice is made, the network phase runs on, and a seeded
     run gives the same path and counts twice. bookshelf_tall 2
     (seed 0) needs thousands of motions, so every mode reaches the hand-over."""
     scene, start, goal = problem(panda, "bookshelf_tall", 2)
@@ -716,12 +719,12 @@ def test_network_modes_measure_both_costs_and_keep_the_cheaper(panda, prefilter)
             assert (chosen.network_choice == "exact") == (costs["network_s_per_motion"] > costs["exact_s_per_motion"])
         checker.forget()
         always = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=30,
-                      search=SearchConfig(seed=0))  # the default: no choice (it would be by wall time)
+                      search=SearchConfig(seed=0, network_choice="always"))  # no choice: the network phase runs on
         assert always.solved and always.dense_check.valid and always.network_choice is None
         assert always.network_costs is None
         checker.forget()
         again = plan(panda, scene, start, goal, mode=mode, prefilter=prefilter, checker=checker, timeout=30,
-                     search=SearchConfig(seed=0))  # a seeded run repeats: the same path and counts
+                     search=SearchConfig(seed=0, network_choice="always"))  # a seeded run repeats exactly
         assert np.array_equal(again.path, always.path) and again.network_states == always.network_states
         assert (again.search.motions, again.search.states) == (always.search.motions, always.search.states)
         if chosen.network_choice == "exact":  # the network phase stopped after its probe

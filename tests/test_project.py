@@ -106,10 +106,11 @@ def test_the_readme_workflow_for_your_own_arm_runs_as_written(tmp_path):
 
 def test_every_package_folder_is_installed():
     """A subpackage missing from pyproject's list works in the editable checkout and fails in a
-    real install (as armfilter.planning did once, in CI only)."""
+    real install (as armfilter.planning did once, in CI only). experiments/ is not installed: its
+    scripts run from a clone (tests run from the clone's root, where it imports)."""
     import tomllib
 
     listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     folders = {init.parent.relative_to(REPO).as_posix().replace("/", ".")
-               for top in ("armfilter", "planners", "experiments") for init in (REPO / top).rglob("__init__.py")}
-    assert folders == listed
+               for top in ("armfilter", "planners") for init in (REPO / top).rglob("__init__.py")}
+    assert folders == listed and not any(p.startswith("experiments") for p in listed)

@@ -2,9 +2,11 @@
 every returned path, the trajectories sampled finely against the limits and the certified path,
 `armfilter plan`'s trajectory files, and the bad inputs that used to escape as tracebacks."""
 import json
+import re
 
 import numpy as np
 import pytest
+from conftest import load_robot, mbm_dir
 
 import planners  # noqa: F401  (first: makes ompl safe to import)
 from armfilter import ExactChecker, Robot, Scene, TrajectoryConfig, TrajectoryError, time_path
@@ -15,8 +17,6 @@ from armfilter.scenes import read_request, read_scene
 from planners import SearchConfig, plan
 from planners.compiled import longest_valid_segment
 from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
-
-from conftest import load_robot, mbm_dir
 
 MBM = mbm_dir()
 needs_mbm = pytest.mark.skipif(MBM is None, reason="MotionBenchMaker problems not found")
@@ -157,11 +157,11 @@ def test_timing_limits_come_from_the_urdf_the_robot_or_a_generic_default(tmp_pat
     (dict(velocity=(-1.0,)), "positive and finite"),
     (dict(acceleration=(1.0, float("nan"))), "positive and finite"),
     (dict(jerk="fast"), "must be numbers"),
-    (dict(velocity_scale=1.5), "in (0, 1]"),
-    (dict(acceleration_scale=0), "in (0, 1]"),
+    (dict(velocity_scale=1.5), "in [0.01, 1]"),
+    (dict(acceleration_scale=0), "in [0.01, 1]"),
 ])
 def test_bad_trajectory_limits_are_refused_when_built(config, needle):
-    with pytest.raises(TrajectoryError, match=needle.replace("(", r"\(").replace("]", r"\]")):
+    with pytest.raises(TrajectoryError, match=re.escape(needle)):
         TrajectoryConfig(**config)
 
 
@@ -250,9 +250,9 @@ def test_scene_refuses_what_is_not_an_obstacle():
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["check", "--seed", "-1"], "--seed: must be a non-negative integer, got -1"),
+    (["check", "--seed", "-1"], "--seed: must be an integer in [0, 4294967294] (OMPL's seeds are 32-bit), got -1"),
     (["demo", "--timeout", "1e10"], "--timeout: must be a number of seconds in (0, 1e+06]"),
-    (["plan", "--cloud", "c.npy", "--seed", "-3"], "--seed: must be a non-negative integer"),
+    (["plan", "--cloud", "c.npy", "--seed", "-3"], "--seed: must be an integer in [0, 4294967294]"),
 ])
 def test_the_command_line_refuses_bad_numbers_in_one_line(argv, needle, capsys):
     from armfilter.cli import main

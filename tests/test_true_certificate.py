@@ -111,34 +111,85 @@ def test_a_depth_image_plans_around_what_the_camera_could_not_see(panda):
     blind = plan(panda, seen, start, goal, search=SearchConfig(seed=0), timeout=30)
     assert blind.solved and blind.dense_check.valid and deepest_in(panda, truth, blind.path) > 0.01  # can fail
     clouds = depth_clouds(view, reach=robot_reach(panda) + 0.1)
-    assert [c.kind for c in clouds] == ["points", "unknown"]
+    assert clouds[0].kind == "points" and len(clouds) > 2 and {c.kind for c in clouds[1:]} == {"unknown"}
     scene = Scene((), clouds=clouds, name="with unknown space")
     result = plan(panda, scene, start, goal, search=SearchConfig(seed=0), timeout=30)
     assert result.solved and result.dense_check.valid
     assert deepest_in(panda, truth, result.path) <= 0.0  # around the hidden board, by the true geometry
     against = result.certified_against
-    assert against["unknown_space"][0]["points"] == len(clouds[1]) and against["clouds"][0]["points"] == len(clouds[0])
+    assert [c["points"] for c in against["unknown_space"]] == [len(c) for c in clouds[1:]]
+    assert against["clouds"][0]["points"] == len(clouds[0])
+
+
+def inside_any(points, clouds) -> np.ndarray:
+    """(N,) bool: which points lie in a ball of any of the clouds."""
+    from scipy.spatial import cKDTree
+
+    inside = np.zeros(len(points), dtype=bool)
+    for c in clouds:
+        inside |= cKDTree(c.points).query(points)[0] <= c.radius
+    return inside
 
 
 def test_unknown_space_holds_every_hidden_cube_and_no_seen_free_one(panda):
     truth, view, _, _ = depth_case()
-    space = depth_clouds(view, reach=1.2)[1]
-    half = 0.01
-    # the hidden board's cubes are unknown: every point of it lies in a ball of unknown space
+    space = depth_clouds(view, reach=1.2)[1:]
+    rng = np.random.default_rng(0)
+    # the hidden board is unknown: every point of it lies in a ball of unknown space
+    hidden = truth.obstacles[1]
+    samples = np.asarray(hidden.position) + (rng.uniform(-0.5, 0.5, (2000, 3)) * np.asarray(hidden.size))
+    assert inside_any(samples, space).all()
+    # space between the camera and the front board, more than a cube's ball from it, is seen free
+    between = np.c_[rng.uniform(0.4, 0.7, 500), rng.uniform(-1.2, -0.36, 500), rng.uniform(0.35, 0.65, 500)]
+    assert not inside_any(between, space).any()
+    # several views carve it: a second camera that sees behind the front board frees much of it (and
+    # what it sees hidden that the first never saw is unknown too), the hidden board stays unknown
+    depth2, intrinsics2, pose2 = render_depth(truth, eye=(1.8, 0.0, 0.9), target=(0.55, -0.1, 0.5))
+    both = depth_clouds([view, DepthView.from_image(depth2, *intrinsics2, pose2)], reach=1.2)[1:]
+    probe = rng.uniform(-1.2, 1.2, (20000, 3))
+    once, twice = inside_any(probe, space), inside_any(probe, both)
+    assert (once & ~twice).sum() > 0.5 * once.sum() and inside_any(samples, both).all()
+
+
+def test_a_footprints_least_depth_is_exact():
+    from armfilter.scenes.depth import _footprint_min, _window_mins
+
+    rng = np.random.default_rng(0)
+    image = rng.uniform(0, 10, (37, 53))
+    image[rng.uniform(size=image.shape) < 0.1] = np.inf
+    u0, v0 = rng.integers(0, 53, 3000), rng.integers(0, 37, 3000)
+    u1, v1 = np.minimum(u0 + rng.integers(0, 30, 3000), 52), np.minimum(v0 + rng.integers(0, 30, 3000), 36)
+    want = [image[a:b + 1, c:d + 1].min() for a, b, c, d in zip(v0, v1, u0, u1)]
+    assert np.array_equal(_footprint_min(_window_mins(image), u0, u1, v0, v1), want)
+
+
+def test_unknown_space_levels_hold_every_cube_and_stay_inside_the_cubes_balls():
+    """The coarse balls (blocks of cubes) against brute force: every unknown cube's points lie in a
+    ball, and every ball's points lie in the one-cube balls of unknown cubes (never larger)."""
+    from armfilter.scenes.depth import _levels
+
+    rng = np.random.default_rng(1)
+    grid = np.zeros((40, 40, 40), dtype=bool)
+    grid[3:37, 5:30, 2:39] = True  # a solid block with a notch and holes
+    grid[10:20, 10:12, :] = False
+    grid[tuple(rng.integers(0, 40, (20, 3)).T)] = False
+    cell, origin = 0.02, np.array([-0.4, -0.4, -0.4])
+    clouds = _levels(grid, origin, cell, "u", "test")
+    assert max(c.radius for c in clouds) > cell  # coarse levels were used
+    assert sum(len(c) for c in clouds) < grid.sum() / 2  # the outer layers stay cubes
+    cubes = origin + (np.argwhere(grid) + 0.5) * cell
+    corners = (cubes[:, None, :] + cell / 2 * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1)
+                                                        for z in (-1, 1)])).reshape(-1, 3)
+    assert inside_any(np.concatenate([cubes, corners]), clouds).all()
+    # points in each coarse ball lie within the one-cube ball of some unknown cube
     from scipy.spatial import cKDTree
 
-    hidden = truth.obstacles[1]
-    rng = np.random.default_rng(0)
-    samples = np.asarray(hidden.position) + (rng.uniform(-0.5, 0.5, (2000, 3)) * np.asarray(hidden.size))
-    assert (cKDTree(space.points).query(samples)[0] <= space.radius).all()
-    # space between the camera and the front board is seen free: no unknown cube there
-    between = np.c_[rng.uniform(0.4, 0.7, 500), rng.uniform(-1.2, -0.4, 500), rng.uniform(0.35, 0.65, 500)]
-    near = cKDTree(space.points).query(between)[0]
-    assert (near > half).all()
-    # several views carve it: a second camera that sees behind the front board frees the hidden board's front
-    depth2, intrinsics2, pose2 = render_depth(truth, eye=(1.8, 0.0, 0.9), target=(0.55, -0.1, 0.5))
-    both = depth_clouds([view, DepthView.from_image(depth2, *intrinsics2, pose2)], reach=1.2)[-1]
-    assert len(both) < len(space)
+    tree = cKDTree(cubes)
+    for c in clouds:
+        direction = rng.normal(size=(len(c) * 20, 3))
+        direction /= np.linalg.norm(direction, axis=1)[:, None]
+        pts = np.repeat(c.points, 20, axis=0) + direction * c.radius * rng.uniform(0, 1, (len(direction), 1)) ** (1 / 3)
+        assert (tree.query(pts)[0] <= cell * np.sqrt(3) / 2 + 2e-7).all(), c.name
 
 
 def test_the_self_filter_sees_through_the_arm(panda):

@@ -32,7 +32,7 @@ from armfilter.exact.certifier import (
     start_walk,
     touching,
 )
-from armfilter.exact.cloud import BallProbe, cloud_shapes
+from armfilter.exact.cloud import QUERY_FLOOR, BallProbe, cloud_shapes
 from armfilter.exact.depth import FREE_DEPTH
 from armfilter.exact.hulls import HullBounds
 from armfilter.exact.motion_bound import (
@@ -284,16 +284,18 @@ class ExactChecker:
     # ------------------------------------------------------------------ fast yes/no
     def _distance(self, pair: int, cap: float, q: np.ndarray | None = None) -> float:
         """The exact distance of a broadphase pair at state q (the world's current state), or `cap`
-        when it is at least that (pybullet's closest points within cap). A body against a cloud is
-        measured ball by ball (armfilter.exact.cloud.BallProbe: a probe ball at each ball near it)."""
+        when it is at least that (pybullet's closest points within cap, asked within at least
+        QUERY_FLOOR). A body against a cloud is measured ball by ball (armfilter.exact.cloud.BallProbe:
+        a probe ball at each ball near it)."""
         if self.broadphase.kinds[pair] == CLOUD:  # q: required for a cloud's pair (its balls are probed)
             self.pair_queries += 1
             return self._balls.distance(q, int(self.broadphase.first[pair]), cap)
         world, d = self.world, cap
         cid, rid = world.client, world.robot_id
+        asked = max(cap, QUERY_FLOOR)
         for la, obstacle, lb in self._queries[pair]:  # obstacle -1: the robot itself
             other = rid if obstacle < 0 else world.obstacle_id(obstacle)
-            for c in pb.getClosestPoints(rid, other, cap, linkIndexA=la, linkIndexB=lb, physicsClientId=cid):
+            for c in pb.getClosestPoints(rid, other, asked, linkIndexA=la, linkIndexB=lb, physicsClientId=cid):
                 if c[8] < d:
                     d = c[8]
         self.pair_queries += 1

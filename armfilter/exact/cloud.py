@@ -304,6 +304,14 @@ def gap_warnings(scene, robot) -> list[str]:
             f"use a smaller voxel" for c in scene.clouds if c.gap > width]
 
 
+QUERY_FLOOR = 0.005
+"""Metres: the least distance asked of pybullet's getClosestPoints. Asked within 0 (or 0.1 mm) it
+returned no points for a ball 0.4 mm inside the Panda's panda_link6 (tests/test_cloud.py's
+depths test, a state drawn in Franka's limits), so is_valid took a penetrating state as free;
+asked within 1 mm it returned the penetration. Distances above the cap asked for are read as the
+cap, as before."""
+
+
 CANDIDATE_GAP = 0.002
 """Metres: max_cloud_penetration measures the balls that may come this near a body (more than
 pybullet's 1 mm collision margin on URDF meshes)."""
@@ -369,11 +377,11 @@ class BallProbe:
 
         pos, rot = _placed(self.robot, q)
         cid, rid, best = self.world.client, self.world.robot_id, cap
-        for i in self.near(pos, rot, body, max(cap, 0.0)).tolist():
+        for i in self.near(pos, rot, body, max(cap, CANDIDATE_GAP)).tolist():  # pybullet's margin: see CANDIDATE_GAP
             probe = self.probes[float(self.radii[i])]
             pb.resetBasePositionAndOrientation(probe, self.points[i].tolist(), [0, 0, 0, 1], physicsClientId=cid)
-            for link in self.links[body]:
-                for c in pb.getClosestPoints(probe, rid, best, linkIndexB=link, physicsClientId=cid):
+            for link in self.links[body]:  # asked within QUERY_FLOOR at least: pybullet misses shallow contacts
+                for c in pb.getClosestPoints(probe, rid, max(best, QUERY_FLOOR), linkIndexB=link, physicsClientId=cid):
                     best = min(best, c[8])
         return best
 

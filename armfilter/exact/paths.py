@@ -43,7 +43,10 @@ class PathCheck:
     valid: bool
     guarantee: str
     states_checked: int
-    """Exact state checks spent (each certified state or each discrete state)."""
+    """Exact state checks this check spent itself (each certified state or each discrete state): 0
+    where every motion's certificate was already in the checker's cache (made by the search or
+    the shortening of the same plan), so "0" on a certified path means "certified before", not
+    "not checked"; `valid` is the answer either way."""
     invalid_segments: tuple[int, ...]
     """Indices i of the segments path[i] -> path[i + 1] that failed."""
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -303,12 +303,129 @@ class PointCloud:
         The points only: the space behind them is unknown, not free, and is not in this cloud
         (its notes say so); armfilter.scenes.depth.depth_clouds gives the points and the unknown
         space, as `armfilter plan --depth` plans by default."""
-        from armfilter.scenes.depth import DepthView
-
         view = DepthView.from_image(depth, fx, fy, cx, cy, camera_pose, depth_scale, max_depth, name)
         cloud = view.cloud(radius)
         return PointCloud(cloud.points, radius, name, cloud.notes + (
             "the space behind these points is not in this cloud (armfilter.scenes.depth.depth_clouds adds it)",))
+
+
+def _positive(label: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(v) and v > 0):
+        raise CloudError(f"depth image: {label} must be a positive number, got {float(v) if _real(v) else v!r}")
+    return float(v)
+
+
+def _real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+@dataclass(frozen=True, eq=False)
+class DepthView:
+    """One depth image in metres along the optical axis (H, W; 0 or NaN: no return), pinhole
+    intrinsics in pixels, the camera's pose (OpenCV frame: x right, y down, z forward) in the
+    robot's base frame, the range beyond which nothing is measured, and the pixels to see through."""
+
+    depth: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    pose: np.ndarray
+    max_depth: float = 10.0
+    name: str = "depth"
+    see_through: np.ndarray | None = None
+    """(H, W) bool: pixels whose surface and shadow are not obstacles (what a self filter removed)."""
+    notes: tuple[str, ...] = field(default=())
+
+    @classmethod
+    def from_image(cls, depth, fx: float, fy: float, cx: float, cy: float, camera_pose=None,
+                   depth_scale: float = 1.0, max_depth: float = 10.0, name: str = "depth") -> DepthView:
+        """A view from an image in units of depth_scale metres (a 16-bit PNG in millimetres: 0.001)
+        or a `.npy` / 16-bit `.png` file; every input checked, nothing read in part: a negative
+        depth is refused (no camera measures one; a signed image is a wrong format or scale)."""
+        if isinstance(depth, (str, os.PathLike)):
+            depth = read_depth_image(depth)
+        d = real_array(depth, "depth image", "depths")
+        if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
+            raise CloudError(f"depth image: must be a 2-D array of numbers (H, W), got shape {d.shape}")
+        fx, fy, scale, max_depth = (_positive(k, v) for k, v in (("fx", fx), ("fy", fy), ("depth_scale", depth_scale),
+                                                                  ("max_depth", max_depth)))
+        for label, v in (("cx", cx), ("cy", cy)):
+            if not _real(v) or not math.isfinite(v):
+                raise CloudError(f"depth image: {label} must be a finite number, got {float(v) if _real(v) else v!r}")
+        try:
+            pose = np.eye(4) if camera_pose is None else real_array(camera_pose, "depth image", "camera_pose")
+        except CloudError:
+            raise CloudError(f"depth image: camera_pose must be a 4x4 matrix of numbers, got "
+                             f"{type(camera_pose).__name__}") from None
+        if pose.shape != (4, 4) or not np.isfinite(pose).all():
+            raise CloudError(f"depth image: camera_pose must be a finite 4x4 matrix, got shape {pose.shape}")
+        r = pose[:3, :3]
+        rigid = np.allclose(r @ r.T, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0
+        if not rigid or not np.allclose(pose[3], [0, 0, 0, 1]):
+            raise CloudError("depth image: camera_pose must be a rigid transform (a rotation and a translation)")
+        if np.abs(pose[:3, 3]).max() > MAX_CLOUD_DISTANCE:
+            raise CloudError(f"depth image: the camera lies farther than {MAX_CLOUD_DISTANCE:g} m from the base")
+        negative = d < 0
+        if negative.any():
+            v, u = np.argwhere(negative)[0]
+            raise CloudError(f"depth image: {int(negative.sum()):,} of {d.size:,} pixels have a negative depth (the "
+                             f"first at row {v}, column {u}: {d[v, u]:g}); a depth camera measures none: is the "
+                             f"image signed, or in another format?")
+        z = d * scale
+        return cls(z, fx, fy, float(cx), float(cy), pose, max_depth, name)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth.shape
+
+    def measured(self) -> np.ndarray:
+        """(H, W) bool: the pixels with a surface in (0, max_depth], not seen through."""
+        z = self.depth
+        with np.errstate(invalid="ignore"):
+            seen = np.isfinite(z) & (z > 0) & (z <= self.max_depth)
+        return seen if self.see_through is None else seen & ~self.see_through
+
+    def pixel_points(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """(N, 3) base-frame points of the pixels in `mask` (default: the measured ones), row by row."""
+        v, u = np.nonzero(self.measured() if mask is None else mask)
+        zs = self.depth[v, u]
+        camera = np.stack([(u - self.cx) * zs / self.fx, (v - self.cy) * zs / self.fy, zs], axis=1)
+        return camera @ self.pose[:3, :3].T + self.pose[:3, 3]
+
+    def cloud(self, radius: float = POINT_RADIUS) -> PointCloud:
+        """The measured points, each a ball of `radius`; the notes say how many pixels saw nothing."""
+        seen = self.measured()
+        if not seen.any():
+            raise CloudError(f"depth image {self.name!r}: no pixel of {self.shape[0]}x{self.shape[1]} has a depth "
+                             f"in (0, {self.max_depth:g}] m")
+        with np.errstate(invalid="ignore"):
+            beyond = int((np.isfinite(self.depth) & (self.depth > self.max_depth)).sum())
+        through = 0 if self.see_through is None else int(self.see_through.sum())
+        none = int((~seen).sum()) - beyond - through
+        note = (f"from a {self.shape[1]}x{self.shape[0]} depth image: {int(seen.sum()):,} pixels measured, {none:,} "
+                f"without a return, {beyond:,} beyond {self.max_depth:g} m" + (f", {through:,} seen through" if through
+                                                                               else ""))
+        return PointCloud(self.pixel_points(seen), radius, self.name, self.notes + (note,))
+
+    def with_see_through(self, mask: np.ndarray, note: str) -> DepthView:
+        """This view with the pixels in `mask` (H, W) seen through as well (their shadow freed)."""
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != self.shape:
+            raise CloudError(f"with_see_through: expected a {self.shape} mask, got {mask.shape}")
+        through = mask if self.see_through is None else mask | self.see_through
+        return replace(self, see_through=through, notes=self.notes + (note,))
+
+    def free_depths(self, no_return: float = 0.0) -> np.ndarray:
+        """(H, W): how far along the optical axis each pixel saw free space: its depth; +inf where
+        seen through or beyond max_depth (nothing within range); `no_return` where there was no
+        return (0: nothing seen free; +inf: no constraint, the pixel outside the view)."""
+        z = np.where(np.isfinite(self.depth), self.depth, 0.0)
+        free = np.where(z > self.max_depth, np.inf, np.where(z > 0, z, no_return))
+        if self.see_through is not None:
+            free[self.see_through] = np.inf
+        return free
 
 
 def read_depth_image(path: str | os.PathLike) -> np.ndarray:

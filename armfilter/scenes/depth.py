@@ -1,8 +1,9 @@
-"""Depth images: what a pinhole depth camera measured, and the space it could not see.
+"""Depth images: the space a pinhole depth camera could not see.
 
 A depth pixel says two things: a surface at its depth, and free space in front of it. Behind the
-surface the camera saw nothing: that space is unknown, not free. `DepthView` holds one image with
-its intrinsics and pose; `depth_clouds` turns views into the scene parts a certificate needs:
+surface the camera saw nothing: that space is unknown, not free. `DepthView`
+(armfilter.scenes.cloud) holds one image with its intrinsics and pose; `depth_clouds` turns views
+into the scene parts a certificate needs:
 
 - the measured points (each a ball of `radius`, as any PointCloud), and
 - unknown space: every cube of a grid (side `cell`) that lies in some camera's view and that no
@@ -11,7 +12,7 @@ its intrinsics and pose; `depth_clouds` turns views into the scene parts a certi
 
 A cube is seen free by a view when all of it lies in front of every depth measured over the
 pixels it projects onto (its footprint widened by FOOTPRINT_MARGIN pixels; the minimum over them
-read from a min-pyramid, over a superset of the footprint: never less safe). Pixels without a
+read from a sparse table of square windows that tile the footprint exactly). Pixels without a
 return (0, NaN) saw nothing: they count as outside the view (as `outside_view` says); pixels
 beyond max_depth saw space free up to max_depth. Several views
 carve it: a cube any view saw free is free. Space outside every view is the user's call
@@ -23,11 +24,11 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
-from armfilter.scenes.cloud import MAX_CLOUD_DISTANCE, POINT_RADIUS, CloudError, PointCloud, read_depth_image
+from armfilter.scenes.cloud import MAX_CLOUD_DISTANCE, POINT_RADIUS, CloudError, DepthView, PointCloud, _real
 
 UNKNOWN_CELL = 0.02
 """Metres: the side of unknown space's cubes. Each becomes a ball of radius cell * sqrt(3) / 2
@@ -42,151 +43,39 @@ OUTSIDE_VIEW = ("free", "unknown")
 """What space outside every camera's view is (depth_clouds' outside_view)."""
 
 
-def _positive(label: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not (
-            math.isfinite(v) and v > 0):
-        raise CloudError(f"depth image: {label} must be a positive number, got {float(v) if _real(v) else v!r}")
-    return float(v)
-
-
-def _real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-
-
-@dataclass(frozen=True, eq=False)
-class DepthView:
-    """One depth image in metres along the optical axis (H, W; 0 or NaN: no return), pinhole
-    intrinsics in pixels, the camera's pose (OpenCV frame: x right, y down, z forward) in the
-    robot's base frame, the range beyond which nothing is measured, and the pixels to see through."""
-
-    depth: np.ndarray
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    pose: np.ndarray
-    max_depth: float = 10.0
-    name: str = "depth"
-    see_through: np.ndarray | None = None
-    """(H, W) bool: pixels whose surface and shadow are not obstacles (what a self filter removed)."""
-    notes: tuple[str, ...] = field(default=())
-
-    @classmethod
-    def from_image(cls, depth, fx: float, fy: float, cx: float, cy: float, camera_pose=None,
-                   depth_scale: float = 1.0, max_depth: float = 10.0, name: str = "depth") -> DepthView:
-        """A view from an image in units of depth_scale metres (a 16-bit PNG in millimetres: 0.001)
-        or a `.npy` / 16-bit `.png` file; every input checked, nothing read in part: a negative
-        depth is refused (no camera measures one; a signed image is a wrong format or scale)."""
-        from armfilter.scenes.cloud import real_array
-
-        if isinstance(depth, (str, os.PathLike)):
-            depth = read_depth_image(depth)
-        d = real_array(depth, "depth image", "depths")
-        if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
-            raise CloudError(f"depth image: must be a 2-D array of numbers (H, W), got shape {d.shape}")
-        fx, fy, scale, max_depth = (_positive(k, v) for k, v in (("fx", fx), ("fy", fy), ("depth_scale", depth_scale),
-                                                                  ("max_depth", max_depth)))
-        for label, v in (("cx", cx), ("cy", cy)):
-            if not _real(v) or not math.isfinite(v):
-                raise CloudError(f"depth image: {label} must be a finite number, got {float(v) if _real(v) else v!r}")
-        try:
-            pose = np.eye(4) if camera_pose is None else real_array(camera_pose, "depth image", "camera_pose")
-        except CloudError:
-            raise CloudError(f"depth image: camera_pose must be a 4x4 matrix of numbers, got "
-                             f"{type(camera_pose).__name__}") from None
-        if pose.shape != (4, 4) or not np.isfinite(pose).all():
-            raise CloudError(f"depth image: camera_pose must be a finite 4x4 matrix, got shape {pose.shape}")
-        r = pose[:3, :3]
-        rigid = np.allclose(r @ r.T, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0
-        if not rigid or not np.allclose(pose[3], [0, 0, 0, 1]):
-            raise CloudError("depth image: camera_pose must be a rigid transform (a rotation and a translation)")
-        if np.abs(pose[:3, 3]).max() > MAX_CLOUD_DISTANCE:
-            raise CloudError(f"depth image: the camera lies farther than {MAX_CLOUD_DISTANCE:g} m from the base")
-        negative = d < 0
-        if negative.any():
-            v, u = np.argwhere(negative)[0]
-            raise CloudError(f"depth image: {int(negative.sum()):,} of {d.size:,} pixels have a negative depth (the "
-                             f"first at row {v}, column {u}: {d[v, u]:g}); a depth camera measures none: is the "
-                             f"image signed, or in another format?")
-        z = d * scale
-        return cls(z, fx, fy, float(cx), float(cy), pose, max_depth, name)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.depth.shape
-
-    def measured(self) -> np.ndarray:
-        """(H, W) bool: the pixels with a surface in (0, max_depth], not seen through."""
-        z = self.depth
-        with np.errstate(invalid="ignore"):
-            seen = np.isfinite(z) & (z > 0) & (z <= self.max_depth)
-        return seen if self.see_through is None else seen & ~self.see_through
-
-    def pixel_points(self, mask: np.ndarray | None = None) -> np.ndarray:
-        """(N, 3) base-frame points of the pixels in `mask` (default: the measured ones), row by row."""
-        v, u = np.nonzero(self.measured() if mask is None else mask)
-        zs = self.depth[v, u]
-        camera = np.stack([(u - self.cx) * zs / self.fx, (v - self.cy) * zs / self.fy, zs], axis=1)
-        return camera @ self.pose[:3, :3].T + self.pose[:3, 3]
-
-    def cloud(self, radius: float = POINT_RADIUS) -> PointCloud:
-        """The measured points, each a ball of `radius`; the notes say how many pixels saw nothing."""
-        seen = self.measured()
-        if not seen.any():
-            raise CloudError(f"depth image {self.name!r}: no pixel of {self.shape[0]}x{self.shape[1]} has a depth "
-                             f"in (0, {self.max_depth:g}] m")
-        with np.errstate(invalid="ignore"):
-            beyond = int((np.isfinite(self.depth) & (self.depth > self.max_depth)).sum())
-        through = 0 if self.see_through is None else int(self.see_through.sum())
-        none = int((~seen).sum()) - beyond - through
-        note = (f"from a {self.shape[1]}x{self.shape[0]} depth image: {int(seen.sum()):,} pixels measured, {none:,} "
-                f"without a return, {beyond:,} beyond {self.max_depth:g} m" + (f", {through:,} seen through" if through
-                                                                               else ""))
-        return PointCloud(self.pixel_points(seen), radius, self.name, self.notes + (note,))
-
-    def with_see_through(self, mask: np.ndarray, note: str) -> DepthView:
-        """This view with the pixels in `mask` (H, W) seen through as well (their shadow freed)."""
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != self.shape:
-            raise CloudError(f"with_see_through: expected a {self.shape} mask, got {mask.shape}")
-        through = mask if self.see_through is None else mask | self.see_through
-        return replace(self, see_through=through, notes=self.notes + (note,))
-
-    def free_depths(self, no_return: float = 0.0) -> np.ndarray:
-        """(H, W): how far along the optical axis each pixel saw free space: its depth; +inf where
-        seen through or beyond max_depth (nothing within range); `no_return` where there was no
-        return (0: nothing seen free; +inf: no constraint, the pixel outside the view)."""
-        z = np.where(np.isfinite(self.depth), self.depth, 0.0)
-        free = np.where(z > self.max_depth, np.inf, np.where(z > 0, z, no_return))
-        if self.see_through is not None:
-            free[self.see_through] = np.inf
-        return free
-
-
-def _min_pyramid(image: np.ndarray) -> list[np.ndarray]:
-    """Level k: the minimum over each aligned 2^k x 2^k block (padded with +inf)."""
+def _window_mins(image: np.ndarray) -> list[np.ndarray]:
+    """Level k (k = 0, 1, ...): at each pixel (v, u), the minimum over the 2^k x 2^k window whose
+    first pixel it is (+inf past the image's edges): a sparse table of square windows."""
     levels = [image]
-    while max(levels[-1].shape) > 1:
-        a = levels[-1]
-        h, w = a.shape
-        padded = np.full((h + h % 2, w + w % 2), np.inf)
+    h, w = image.shape
+    while 2 ** len(levels) <= min(h, w):
+        a, step = levels[-1], 2 ** (len(levels) - 1)
+        padded = np.full((h + step, w + step), np.inf)
         padded[:h, :w] = a
-        levels.append(padded.reshape(padded.shape[0] // 2, 2, padded.shape[1] // 2, 2).min(axis=(1, 3)))
+        levels.append(np.minimum(np.minimum(padded[:h, :w], padded[step:, :w]),
+                                 np.minimum(padded[:h, step:], padded[step:, step:])))
     return levels
 
 
 def _footprint_min(levels: list[np.ndarray], u0, u1, v0, v1) -> np.ndarray:
-    """The minimum over pixels [u0, u1] x [v0, v1] (inclusive, inside the image), or over a superset
-    of them: at the level whose blocks are at least as wide as the footprint, at most 2 x 2 blocks."""
-    span = np.maximum(u1 - u0, v1 - v0) + 1
-    k = np.minimum(np.ceil(np.log2(span)).astype(np.int64), len(levels) - 1)
+    """The exact minimum over pixels [u0, u1] x [v0, v1] (inclusive, inside the image): the rectangle
+    tiled by windows of the largest power of two no wider than its shorter side (overlapping at
+    the far edges, never past them)."""
+    w, h = u1 - u0 + 1, v1 - v0 + 1
+    k = np.minimum(np.floor(np.log2(np.minimum(w, h))).astype(np.int64), len(levels) - 1)
     out = np.full(len(u0), np.inf)
     for level in np.unique(k):
         at = np.flatnonzero(k == level)
-        grid = levels[level]
-        bu0, bu1, bv0, bv1 = (x[at] >> level for x in (u0, u1, v0, v1))
-        bu1, bv1 = np.minimum(bu1, grid.shape[1] - 1), np.minimum(bv1, grid.shape[0] - 1)
-        out[at] = np.minimum(np.minimum(grid[bv0, bu0], grid[bv0, bu1]), np.minimum(grid[bv1, bu0], grid[bv1, bu1]))
+        grid, step = levels[level], 2 ** int(level)
+        a0, a1, b0, b1 = u0[at], u1[at], v0[at], v1[at]
+        nx, ny = -(-(a1 - a0 + 1) // step), -(-(b1 - b0 + 1) // step)
+        best = np.full(len(at), np.inf)
+        for i in range(int(nx.max())):
+            u = np.minimum(a0 + i * step, a1 - step + 1)
+            for j in range(int(ny.max())):
+                v = np.minimum(b0 + j * step, b1 - step + 1)
+                best = np.minimum(best, grid[v, u])
+        out[at] = best
     return out
 
 
@@ -220,18 +109,80 @@ def _classify(view: DepthView, centres: np.ndarray, half: float, clip: bool) -> 
     free = np.zeros(len(centres), dtype=bool)
     at = np.flatnonzero(ask)
     if len(at):
-        levels = _min_pyramid(view.free_depths(np.inf if clip else 0.0))
+        levels = _window_mins(view.free_depths(np.inf if clip else 0.0))
         seen = _footprint_min(levels, np.clip(u0[at], 0, w - 1), np.clip(u1[at], 0, w - 1),
                               np.clip(v0[at], 0, h - 1), np.clip(v1[at], 0, h - 1))
         free[at] = np.minimum(zmax[at], view.max_depth) < seen
     return in_view, free
 
 
+UNKNOWN_LEVELS = 4
+"""Coarser levels of unknown space: blocks of 2, 4, 8 and 16 cubes a side, each one ball, where the
+block and a ring around it are all unknown. A ball bulges past its block by (sqrt(3) - 1) / 2 of
+the block's side, so the ring (that many cubes, rounded up) keeps every bulge inside unknown
+cubes: the union of the balls holds every unknown cube and lies inside the union of the
+one-cube balls (never less safe, never larger). The demo shelf's table seen from the front left
+1.1 M unknown cubes under it; the levels hold them in ~1/20 of the balls."""
+
+
+BALL_SLACK = 1e-7
+"""Metres added to each ball's radius so that a block's corners, at the radius exactly, lie inside
+it after rounding."""
+
+
+def _box_sums(grid: np.ndarray) -> np.ndarray:
+    """The summed volume table of a boolean grid (one larger on each axis, zeros first)."""
+    table = np.zeros(tuple(d + 1 for d in grid.shape), dtype=np.int32)
+    table[1:, 1:, 1:] = grid.astype(np.int32).cumsum(0).cumsum(1).cumsum(2)
+    return table
+
+
+def _all_in_boxes(table: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Whether every cell of each box [lo, hi) (K, 3) of the grid behind `table` is true."""
+    def at(x, y, z):
+        return table[x, y, z].astype(np.int64)
+    (x0, y0, z0), (x1, y1, z1) = lo.T, hi.T
+    total = (at(x1, y1, z1) - at(x0, y1, z1) - at(x1, y0, z1) - at(x1, y1, z0) + at(x0, y0, z1) + at(x0, y1, z0)
+             + at(x1, y0, z0) - at(x0, y0, z0))
+    return total == np.prod(hi - lo, axis=1)
+
+
+def _levels(unknown: np.ndarray, origin: np.ndarray, cell: float, name: str, note: str) -> list[PointCloud]:
+    """Unknown cubes (a boolean grid whose cell (0, 0, 0) has its lower corner at `origin`) as clouds
+    of balls, coarsest first (UNKNOWN_LEVELS), each ball holding its block."""
+    table, covered, out = _box_sums(unknown), np.zeros_like(unknown), []
+    shape = np.array(unknown.shape)
+    for level in range(UNKNOWN_LEVELS, -1, -1):
+        m = 2 ** level
+        ring = int(math.ceil((math.sqrt(3) - 1) / 2 * m)) if level else 0
+        starts = np.stack(np.meshgrid(*(np.arange(0, d - m + 1, m) for d in shape), indexing="ij"), -1).reshape(-1, 3)
+        if not len(starts):
+            continue
+        lo, hi = starts - ring, starts + m + ring
+        inside = (lo >= 0).all(axis=1) & (hi <= shape).all(axis=1)
+        starts, lo, hi = starts[inside], lo[inside], hi[inside]
+        ok = _all_in_boxes(table, lo, hi) if level else unknown[tuple(starts.T)]
+        ok &= ~covered[tuple(starts.T)]  # a block inside a coarser one chosen already
+        chosen = starts[ok]
+        if not len(chosen):
+            continue
+        for offset in np.stack(np.meshgrid(*([np.arange(m)] * 3), indexing="ij"), -1).reshape(-1, 3):
+            covered[tuple((chosen + offset).T)] = True
+        side = m * cell
+        centres = origin + (chosen + m / 2) * cell
+        out.append(PointCloud(centres, side * math.sqrt(3) / 2 + BALL_SLACK, f"{name}" + (f" ({m}x{m}x{m})" if level else ""),
+                              (note + f"; {len(chosen):,} blocks of {side * 100:g} cm, each a ball of "
+                                      f"{side * math.sqrt(3) / 2 * 1000:.1f} mm",), kind="unknown"))
+    assert covered[unknown].all(), "every unknown cube is in a block"
+    return out
+
+
 def unknown_space(views, centre, reach: float, cell: float = UNKNOWN_CELL, outside_view: str = "free",
-                  name: str = "unknown space") -> PointCloud | None:
-    """The cubes (side `cell`) within `reach` metres of `centre` that no view saw free, as balls
-    holding them (radius cell * sqrt(3) / 2), or None where every cube was seen free. With
-    outside_view "free" only cubes inside some view count; "unknown": every cube no view saw free."""
+                  name: str = "unknown space") -> tuple[PointCloud, ...]:
+    """The cubes (side `cell`) within `reach` metres of `centre` that no view saw free, as clouds of
+    balls holding them (blocks of them, _levels: one cloud a level, coarsest first), or () where
+    every cube was seen free. With outside_view "free" only cubes inside some view count;
+    "unknown": every cube no view saw free."""
     views = list(views) if not isinstance(views, DepthView) else [views]
     if not views or not all(isinstance(v, DepthView) for v in views):
         raise CloudError(f"unknown_space: views must be DepthView objects, got {views!r:.80}")
@@ -249,26 +200,26 @@ def unknown_space(views, centre, reach: float, cell: float = UNKNOWN_CELL, outsi
                          f"larger cell")
     axis = (np.arange(-n, n) + 0.5) * cell
     ball = cell * math.sqrt(3) / 2
-    keep = []
+    unknown = np.zeros((2 * n,) * 3, dtype=bool)
     yy, zz = np.meshgrid(axis, axis, indexing="ij")
-    for x in axis:  # a slab at a time: memory stays (2n)^2 cubes
-        slab = np.stack([np.full(yy.size, x), yy.ravel(), zz.ravel()], axis=1)
-        slab = slab[np.linalg.norm(slab, axis=1) <= reach + ball] + centre
-        if not len(slab):
+    within = (yy ** 2 + zz ** 2).ravel()
+    for ix, x in enumerate(axis):  # a slab at a time: memory stays (2n)^2 cubes
+        near = np.flatnonzero(x * x + within <= (reach + ball) ** 2)
+        if not len(near):
             continue
+        slab = np.stack([np.full(len(near), x), yy.ravel()[near], zz.ravel()[near]], axis=1) + centre
         seen_free, in_some = np.zeros(len(slab), dtype=bool), np.zeros(len(slab), dtype=bool)
         for view in views:
             in_view, free = _classify(view, slab, half, clip=outside_view == "free")
             in_some |= in_view
             seen_free |= free & in_view if outside_view == "free" else free
-        unknown = ~seen_free & (in_some if outside_view == "free" else True)
-        keep.append(slab[unknown])
-    points = np.concatenate(keep) if keep else np.zeros((0, 3))
-    if not len(points):
-        return None
-    note = (f"unknown space of {len(views)} view(s): {len(points):,} cubes of {cell * 100:g} cm no view saw free "
-            f"within {reach:.2f} m, each a ball of {ball * 1000:.1f} mm; outside every view: {outside_view}")
-    return PointCloud(points, ball, name, (note,), kind="unknown")
+        unknown[ix][np.unravel_index(near, yy.shape)] = ~seen_free & (in_some if outside_view == "free" else True)
+    count = int(unknown.sum())
+    if not count:
+        return ()
+    note = (f"unknown space of {len(views)} view(s): {count:,} cubes of {cell * 100:g} cm no view saw free "
+            f"within {reach:.2f} m (a cube's ball: {ball * 1000:.1f} mm); outside every view: {outside_view}")
+    return tuple(_levels(unknown, centre - n * cell, cell, name, note))
 
 
 def depth_clouds(views, radius: float = POINT_RADIUS, unknown: str = "obstacle", cell: float = UNKNOWN_CELL,
@@ -283,5 +234,4 @@ def depth_clouds(views, radius: float = POINT_RADIUS, unknown: str = "obstacle",
     if unknown == "free":
         return tuple(replace(c, notes=c.notes + ("the space behind these points was taken as free (unknown='free')",))
                      for c in clouds)
-    space = unknown_space(views, centre, reach, cell, outside_view)
-    return tuple(clouds) + ((space,) if space is not None else ())
+    return tuple(clouds) + unknown_space(views, centre, reach, cell, outside_view)

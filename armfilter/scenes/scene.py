@@ -115,12 +115,12 @@ class Scene:
                                    f"{self.clouds!r:.80}")
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         object.__setattr__(self, "clouds", tuple(self.clouds))
-        from armfilter.scenes import cloud as cloud_module
+        from armfilter.scenes.cloud import MAX_CLOUD_POINTS  # read when the scene is made
 
         for c in self.clouds:
-            if len(c) > cloud_module.MAX_CLOUD_POINTS:
+            if len(c) > MAX_CLOUD_POINTS:
                 raise CloudError(f"scene {self.name!r}: cloud {c.name!r} has {len(c):,} points, more than "
-                                 f"MAX_CLOUD_POINTS ({cloud_module.MAX_CLOUD_POINTS:,}); downsample it first "
+                                 f"MAX_CLOUD_POINTS ({MAX_CLOUD_POINTS:,}); downsample it first "
                                  f"(PointCloud.voxel_downsample, armfilter plan --voxel)")
 
     # ------------------------------------------------------------------ clouds
