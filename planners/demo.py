@@ -96,7 +96,8 @@ def run(args) -> int:
         print(f"network warm-up (the scene's voxel grid, once per scene, not in the times below): "
               f"{prefilter.warm_up():.3f} s")
     print("network modes use the network from their first motion here (network_after=0; plan's default hands over "
-          f"after {NETWORK_AFTER} exact motions, so that easy problems never pay for predictions)")
+          f"after {NETWORK_AFTER} exact motions, and only where this machine's stored costs say a network motion is "
+          f"the cheaper: planners.costs)")
     print(f"{'mode':20s} {'solved':>7s} {'time s':>8s} {'states':>8s} {'motions':>8s} {'predicted':>10s} "
           f"{'network s':>10s} {'length':>7s} {'trajectory s':>13s} {'dense re-check':>15s}")
     drawn = {}

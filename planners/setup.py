@@ -612,12 +612,13 @@ def _staged_search(robot: Robot, scene: Scene, problem: _Problem, search: Search
                    unproven: bool):
     """A network mode's search in plan(): first the exact mode's own search (search_path, without
     OMPL's objects, its path unproven where plan shortens it) for search.network_after motions;
-    only if it has not solved by then, OMPL's planner with the network (the mode's setup), which
-    after search.network_probe motions is kept only if its seconds per motion are no more than
-    the first phase's, both measured here: otherwise the first phase's search goes on, its trees
-    kept, and the network phase is dropped. Returns (the path or None, the compiled search, the
-    network phase's setup or None, the choice: ("exact" or "network", the two costs measured) or
-    None)."""
+    only if it has not solved by then, OMPL's planner with the network (the mode's setup), started
+    only where this machine's stored per-motion costs say its motions are the cheaper
+    (network_choice "stored", the default: planners.costs), or always ("always"); with
+    network_probe > 0 instead, kept after that many motions only if its seconds per motion,
+    measured here, are no more than the first phase's. Where the network phase is not kept, the
+    first phase's search goes on with its trees. Returns (the path or None, the compiled search,
+    the network phase's setup or None, the choice: ("exact" or "network", the two costs) or None)."""
     started = time.perf_counter()
     path, found = search_path(problem.checker, problem.start, problem.goal, problem.lower, problem.upper, search.range,
                               search.seed, deadline, cuts=0 if unproven else PROOF_CUTS, prove=not unproven,
