@@ -412,3 +412,19 @@ def test_network_modes_hand_over_by_stored_costs_and_repeat(panda, tmp_path, mon
     monkeypatch.setattr(costs, "_MEMORY", {})
     measured = setup.measure_network_costs(panda, __import__("armfilter").Prefilter.load("panda", robot=panda))
     assert all(v["exact_s_per_motion"] > 0 and v["network_s_per_motion"] > 0 for v in measured.values())
+
+
+# ---------------------------------------------------------------------- friction
+def test_progress_in_a_log_is_whole_lines_and_the_version_prints(capsys):
+    import io
+
+    from armfilter.util.progress import Progress, progress
+
+    log = io.StringIO()  # not a terminal
+    progress("problem 1/2", log)
+    bar = Progress(10, label="x ", stream=log)
+    bar.update(10)
+    bar.close()
+    assert "\r" not in log.getvalue() and log.getvalue().startswith("problem 1/2\n")
+    status, text = cli("--version")
+    assert status == 0 and text.startswith("armfilter ")
