@@ -158,7 +158,9 @@ def test_certification_does_not_depend_on_its_queue_size(panda):
         assert (one.valid, one.states_checked) == (other.valid, other.states_checked)
         # the same states; where a motion collides, the resumed walk's parameter may differ in its
         # last bit (seen once: 0.4238589672072522 against ...247)
-        assert one.collision_at == pytest.approx(other.collision_at, rel=1e-12, abs=1e-15)
+        assert (one.collision_at is None) == (other.collision_at is None)
+        if one.collision_at is not None:
+            assert one.collision_at == pytest.approx(other.collision_at, rel=1e-12, abs=1e-15)
         grown += len(tight._work.queue) > 2
     assert grown >= 5
 
