@@ -64,14 +64,12 @@ def _camera_pose(text: str) -> np.ndarray:
 
 def register(subparsers) -> None:
     from armfilter.cli import add_robot_arguments, positive_float, seed_int
-
-    from .config import timeout_arg
     from armfilter.scenes.cloud import POINT_RADIUS
     from armfilter.scenes.depth import UNKNOWN_CELL
     from armfilter.trajectory import DEFAULT_DT
     from armfilter.trajectory.timing import MAX_DT, MIN_DT, MIN_SCALE
 
-    from .config import MODES
+    from .config import MODES, timeout_arg
 
     p = subparsers.add_parser("plan", help="plan one query (a MoveIt scene, a point cloud or a depth image) and "
                                            "write the certified path as JSON")

@@ -161,9 +161,9 @@ def measure_network_costs(robot: Robot, prefilter: Prefilter) -> dict:
             search = SearchConfig(network_after=0)
             setup = _ompl_setup(robot, scene, _prepare(robot, scene, start, goal, mode, search, prefilter, checker),
                                 search, None)
-            counter = setup.armfilter.motion
-            began = time.perf_counter()
-            oc.solve_until(setup, lambda: counter.motions >= COST_MOTIONS or time.perf_counter() > began + 10.0)
+            counter, began = setup.armfilter.motion, time.perf_counter()
+            oc.solve_until(setup, lambda counter=counter, began=began: counter.motions >= COST_MOTIONS
+                           or time.perf_counter() > began + 10.0)
             network = (time.perf_counter() - began) / max(counter.motions, 1)
             out[mode] = {"exact_s_per_motion": exact, "network_s_per_motion": network}
     return out

@@ -19,7 +19,7 @@ from planners import PlanningInputError, SearchConfig, plan
 from planners.demo import DEMO_GOAL, DEMO_SCENE, DEMO_START
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
-from test_cloud import render_depth  # noqa: E402  (the tests' pybullet depth camera)
+from test_cloud import render_depth  # the tests' pybullet depth camera
 
 EXAMPLES = __import__("pathlib").Path(__file__).resolve().parents[1] / "docs" / "examples"
 
@@ -335,8 +335,8 @@ def test_inputs_that_were_tracebacks_are_one_line_errors(tmp_path, panda):
     for extra, needle in ((["--camera-pose", str(tmp_path / "pose.json")], "4x4 matrix"),
                           (["--camera-pose", "0,0,0,0,0,0,0"], "not a unit one"),
                           (["--camera-pose", "nan,0,0,0,0,0,1"], "expected finite numbers"),
-                          (["--camera-pose", "0,0,0,0,0,0,1", "--intrinsics", "0,20,15,10"], "fx must be a positive "
-                                                                                              "number, got 0.0")):
+                          (["--camera-pose", "0,0,0,0,0,0,1", "--intrinsics", "0,20,15,10"],
+                           "fx must be a positive number, got 0.0")):
         status, text = cli("plan", *depth, *extra, start, goal, "--out", str(tmp_path / "p.json"))
         assert status == 2 and needle in text and len(text.strip().splitlines()) == 1, (extra, text)
     (tmp_path / "folder.npy").mkdir()

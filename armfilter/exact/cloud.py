@@ -275,7 +275,7 @@ def remove_robot_from_view(view, robot, q, margin: float = 0.01):
 def thinnest_body(robot) -> tuple[str, float]:
     """(body name, metres): the robot's thinnest collision hull, by its width across its face normals
     (an upper bound on its least width): a gap wider than it may let that part through."""
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     best = ("", float("inf"))
     for body in robot.bodies:
@@ -284,7 +284,7 @@ def thinnest_body(robot) -> tuple[str, float]:
                 continue
             try:
                 normals = ConvexHull(hull).equations[:, :3]
-            except Exception:  # a flat hull: no width at all
+            except QhullError:  # a flat hull: no width at all
                 return body.name, 0.0
             proj = np.asarray(hull) @ normals.T
             width = float((proj.max(axis=0) - proj.min(axis=0)).min())

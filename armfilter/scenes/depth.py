@@ -23,7 +23,6 @@ is not an obstacle (armfilter.exact.cloud.remove_robot_from_view).
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import replace
 
 import numpy as np
@@ -154,7 +153,7 @@ def _levels(unknown: np.ndarray, origin: np.ndarray, cell: float, name: str, not
     shape = np.array(unknown.shape)
     for level in range(UNKNOWN_LEVELS, -1, -1):
         m = 2 ** level
-        ring = int(math.ceil((math.sqrt(3) - 1) / 2 * m)) if level else 0
+        ring = math.ceil((math.sqrt(3) - 1) / 2 * m) if level else 0
         starts = np.stack(np.meshgrid(*(np.arange(0, d - m + 1, m) for d in shape), indexing="ij"), -1).reshape(-1, 3)
         if not len(starts):
             continue
@@ -194,7 +193,7 @@ def unknown_space(views, centre, reach: float, cell: float = UNKNOWN_CELL, outsi
         raise CloudError(f"unknown_space: reach must be a length in (0, {MAX_CLOUD_DISTANCE:g}] m, got {reach!r}")
     centre = np.asarray(centre, dtype=np.float64)
     cell, half = float(cell), float(cell) / 2
-    n = int(math.ceil(reach / cell))
+    n = math.ceil(reach / cell)
     if (2 * n) ** 3 > 40_000_000:
         raise CloudError(f"unknown_space: {(2 * n) ** 3:,} cubes of {cell:g} m over a reach of {reach:g} m; use a "
                          f"larger cell")
