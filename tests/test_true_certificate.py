@@ -131,6 +131,26 @@ def inside_any(points, clouds) -> np.ndarray:
     return inside
 
 
+def test_armfilter_plan_on_a_depth_image_goes_around_the_hidden_board_by_default(panda, tmp_path):
+    from PIL import Image
+
+    truth, view, start, goal = depth_case()
+    Image.fromarray(np.round(view.depth * 1000).astype(np.uint16)).save(tmp_path / "depth.png")
+    np.save(tmp_path / "pose.npy", view.pose)
+    query = ["plan", "--depth", str(tmp_path / "depth.png"), "--intrinsics", f"{view.fx},{view.fy},{view.cx},{view.cy}",
+             "--camera-pose", str(tmp_path / "pose.npy"), "--start=" + ",".join(map(str, start)),
+             "--goal=" + ",".join(map(str, goal))]
+    status, text = cli(*query, "--out", str(tmp_path / "p.json"))
+    assert status == 0 and "unknown space" in text, text
+    written = json.loads((tmp_path / "p.json").read_text())
+    assert written["certified"] and written["certified_against"]["unknown_space"]
+    assert deepest_in(panda, truth, written["path"]) <= 0.0  # the true board, hidden from the camera
+    status, _ = cli(*query, "--unknown", "free", "--out", str(tmp_path / "blind.json"))
+    blind = json.loads((tmp_path / "blind.json").read_text())
+    assert status == 0 and not blind["certified_against"]["unknown_space"]
+    assert any("taken as free" in n for n in blind["certified_against"]["clouds"][0]["notes"])
+
+
 def test_unknown_space_holds_every_hidden_cube_and_no_seen_free_one(panda):
     truth, view, _, _ = depth_case()
     space = depth_clouds(view, reach=1.2)[1:]
