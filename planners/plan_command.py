@@ -145,9 +145,8 @@ def read_inputs(args, robot):
     """(scene, start, goal, notes, request) from the arguments, every input checked before planning."""
     from armfilter.errors import ArmfilterError
     from armfilter.exact.cloud import remove_robot, remove_robot_from_view
-    from armfilter.scenes import PointCloud, Scene, read_request, read_scene
+    from armfilter.scenes import DepthView, PointCloud, Scene, depth_clouds, read_request, read_scene
     from armfilter.scenes.cloud import robot_reach
-    from armfilter.scenes.depth import DepthView, depth_clouds
 
     if not (args.scene or args.cloud or args.depth):
         raise ArmfilterError("give the scene: --scene FILE, --cloud FILE or --depth FILE (or a scene and sensed "
