@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from armfilter.errors import ArmfilterError
+from armfilter.util.numbers import MAX_SEED
 from armfilter.exact.depth import DEFAULT_CLEARANCE
 
 
@@ -32,10 +33,6 @@ def seed_int(text: str) -> int:
     if not 0 <= value <= MAX_SEED:
         raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_SEED}] (OMPL's seeds are 32-bit), got {value}")
     return value
-
-
-MAX_SEED = 2**32 - 2
-"""The largest seed a command takes (planners.config.MAX_SEED: OMPL's seed + 1 is 32-bit)."""
 
 
 def positive_float(text: str) -> float:

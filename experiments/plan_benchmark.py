@@ -459,8 +459,8 @@ def main(argv=None) -> int:
                     else random_problems(robot, args.random, 0))
     checker = ExactChecker(robot, Scene(()))
     arguments = {k: v for k, v in vars(args).items() if k not in ("sampler_config", "resume", "split")}
-    journal = Journal(Path(args.out + ".runs.jsonl"), arguments, args.resume) if args.out else None
-    todo = [p for p in problems if not (journal and p[:2] in journal.done)]
+    journal = Journal(Path(args.out + ".runs.jsonl"), arguments, args.resume)
+    todo = [p for p in problems if p[:2] not in journal.done]
     if todo:  # one untimed round first: the compiled checks and predictions load on their first calls
         try:
             run_problem(todo[0], replace_seeds(args, 1), robot, prefilter, checker)
@@ -469,7 +469,7 @@ def main(argv=None) -> int:
     runs, refused = [], []
     for n, problem in enumerate(problems):
         family, i = problem.family, problem.number
-        if journal and (family, i) in journal.done:
+        if (family, i) in journal.done:
             runs += journal.done[family, i]
             continue
         try:
@@ -479,13 +479,12 @@ def main(argv=None) -> int:
             refused.append({"family": family, "problem": i, "reason": str(e)})
             mine = []
         runs += mine
-        if journal:
-            journal.add(family, i, mine)
+        journal.add(family, i, mine)
         progress(f"problem {n + 1}/{len(problems)}")
     print(file=sys.stderr)
+    named = ", ".join(f"{r['family']} {r['problem']}" for r in refused) or "none"
     if refused:
-        print(f"{len(refused)} problems refused: " + ", ".join(f"{r['family']} {r['problem']}" for r in refused),
-              file=sys.stderr)
+        print(f"{len(refused)} problems refused: {named}", file=sys.stderr)
     failures = sum(1 for r in runs if r["dense_valid"] is False and r["mode"] != "exact-default")
     configs = {label: {"mode": mode, "search": search.to_dict(), "options": options}
                for label, mode, search, options in variants(args)}
@@ -499,20 +498,19 @@ def main(argv=None) -> int:
         parts[f"problems above {args.split}"] = [r for r in runs if r["problem"] > args.split]
     summaries = {name: (summarize(part, labels), search_summary(part, labels)) for name, part in parts.items() if part}
     shortening = {name: shortening_summary(part) for name, part in parts.items() if part}
-    named = ", ".join(f"{r['family']} {r['problem']}" for r in refused) or "none"
-    table = f"{len(refused)} of {len(problems)} problems refused as input ({named})\n\n" + "\n".join(f"### {name}\n\n{markdown(summary, labels)}\n{search_markdown(search, labels)}\n"
-                      f"{shortening_markdown(shortening[name])}" for name, (summary, search) in summaries.items())
+    table = f"{len(refused)} of {len(problems)} problems refused as input ({named})\n\n" + "\n".join(
+        f"### {name}\n\n{markdown(summary, labels)}\n{search_markdown(search, labels)}\n"
+        f"{shortening_markdown(shortening[name])}" for name, (summary, search) in summaries.items())
     print(table)
-    if args.out:
-        summary, search = summaries["all problems"]
-        write_json(args.out + ".json", {"args": {**arguments, "split": args.split, "problems": portable(args.problems),
-                                                 "out": Path(args.out).name}, "configs": configs,
-                                        "machine": machine, "summary": summary, "search": search,
-                                        "shortening": shortening, "refused": refused,
-                                        "parts": {k: {"summary": a, "search": b} for k, (a, b) in summaries.items()},
-                                        "runs": runs})
-        write_atomic(args.out + ".md", table.encode())
-        figure(runs, labels, args.out + ".png")
+    summary, search = summaries["all problems"]
+    write_json(args.out + ".json", {"args": {**arguments, "split": args.split, "problems": portable(args.problems),
+                                             "out": Path(args.out).name}, "configs": configs,
+                                    "machine": machine, "summary": summary, "search": search,
+                                    "shortening": shortening, "refused": refused,
+                                    "parts": {k: {"summary": a, "search": b} for k, (a, b) in summaries.items()},
+                                    "runs": runs})
+    write_atomic(args.out + ".md", table.encode())
+    figure(runs, labels, args.out + ".png")
     if failures:
         print(f"{failures} invalid paths from armfilter modes", file=sys.stderr)
     return 1 if failures else 0

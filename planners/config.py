@@ -9,6 +9,7 @@ from dataclasses import asdict, dataclass, field
 
 from armfilter.errors import ArmfilterError
 from armfilter.exact import GUARANTEES
+from armfilter.util.numbers import MAX_SEED
 
 SEARCH_CHECKS = ("compiled", "compiled-certified", "batch", "ompl", "step", "certified")
 """How the exact search checks a motion; see SearchConfig.search_check."""
@@ -53,10 +54,6 @@ def timeout_arg(text: str) -> float:
     except (ValueError, ArmfilterError):
         raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, {MAX_TIMEOUT:g}], got {text!r}") from None
 
-
-MAX_SEED = 2**32 - 2
-"""The largest seed: OMPL's generator takes seed + 1 as a 32-bit number (0 is its "no seed"), so a
-larger one would plan as another seed (18446744073709551617 planned as 1)."""
 
 NETWORK_PROBE = 0
 """network_probe's default: no measured choice. With network_probe=N > 0 the network modes'

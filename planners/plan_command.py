@@ -212,7 +212,7 @@ def run(args) -> int:
     from armfilter.util.machine import this_machine
 
     from .config import SearchConfig
-    from .setup import certified_against, plan
+    from .setup import plan
 
     say = sys.stderr if args.out == STDOUT else sys.stdout  # messages stay out of a JSON on standard output
     if args.draw:
@@ -246,7 +246,7 @@ def run(args) -> int:
         "format": FORMAT, "robot": robot.name, "robot_fingerprint": robot.fingerprint,
         "joint_names": list(robot.joint_names), "path": np.asarray(result.path).tolist(),
         "certified": bool(result.dense_check.valid), "mode": args.mode, "planner": args.planner, "seed": args.seed,
-        "certified_against": result.certified_against or certified_against(robot, scene),
+        "certified_against": result.certified_against,
         "planning_seconds": result.planning_seconds, "path_length": result.path_length,
         "shortened": shortened, "raw_length": result.raw_length,
         "raw_path": np.asarray(result.raw_path).tolist(),

@@ -8,7 +8,8 @@ import numpy as np
 
 from armfilter.errors import ArmfilterError
 from armfilter.exact import ExactChecker
-from armfilter.exact.cloud import cloud_shapes, points_near_robot
+from armfilter.exact.checker import check_robot_and_scene
+from armfilter.exact.cloud import certified_against, cloud_shapes, points_near_robot
 from armfilter.exact.motion_bound import pair_stretch, pair_travel
 from armfilter.exact.paths import DENSE_STEP, PathCheck, check_path, path_length
 from armfilter.network import Prefilter
@@ -169,21 +170,6 @@ def measure_network_costs(robot: Robot, prefilter: Prefilter) -> dict:
     return out
 
 
-def _check_robot_and_scene(robot, scene) -> None:
-    """A clear error, before any work, where plan or make_setup get something else than a Robot and a Scene."""
-    import os
-
-    if not isinstance(robot, Robot):
-        hint = (f": Robot.load({robot!r}) for a built-in robot, armfilter.from_urdf(path) for a URDF"
-                if isinstance(robot, (str, os.PathLike)) else "")
-        raise ArmfilterError(f"robot must be an armfilter.Robot, got {type(robot).__name__} {robot!r}{hint}")
-    if not isinstance(scene, Scene):
-        hint = (": read a scene file with armfilter.read_scene(path)" if isinstance(scene, (str, os.PathLike))
-                else ": Scene(()) is an empty one" if scene is None
-                else ": Scene((), clouds=(cloud,)) holds a cloud" if isinstance(scene, PointCloud) else "")
-        raise ArmfilterError(f"scene must be an armfilter.Scene, got {type(scene).__name__} {scene!r}{hint}")
-
-
 class PlanningInputError(ArmfilterError):
     """A start or goal that cannot be planned from or to: wrong size, out of bounds, in collision."""
 
@@ -311,7 +297,7 @@ def make_setup(robot: Robot, scene: Scene, start, goal, mode: str = "exact", sea
     one; two setups of one query share one). Raises PlanningInputError before planning for a
     bad start or goal, ArmfilterError for options the mode cannot use.
     """
-    _check_robot_and_scene(robot, scene)
+    check_robot_and_scene(robot, scene)
     load_kernels(robot, network=find_mode(mode).network)
     return _ompl_setup(robot, scene, _prepare(robot, scene, start, goal, mode, search, prefilter, checker), search, clock)
 
@@ -627,7 +613,7 @@ def _staged_search(robot: Robot, scene: Scene, problem: _Problem, search: Search
     if path is not None or found is None or time.perf_counter() >= deadline:
         return path, found, None, None
     if search.network_probe == 0 and search.network_choice == "stored":
-        costs = network_costs(robot, problem.prefilter)[problem.kind.name.split("+")[0]]
+        costs = network_costs(robot, problem.prefilter)["lazy" if problem.kind.lazy else "prefilter"]
         if costs["network_s_per_motion"] > costs["exact_s_per_motion"]:  # the exact search goes on, its trees kept
             return resume_search(found, problem.checker, deadline, prove=not unproven), found, None, ("exact", costs)
         choice = ("network", costs)
@@ -665,7 +651,7 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
 
     OMPL's informational log lines are turned off (ompl.util.setLogLevel turns them back on).
     """
-    _check_robot_and_scene(robot, scene)
+    check_robot_and_scene(robot, scene)
     timeout = check_timeout(timeout)
     if not isinstance(shorten, bool):
         raise ArmfilterError(f"shorten must be True or False, got {shorten!r}")
@@ -673,11 +659,11 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         raise ArmfilterError(f"timing must be an armfilter.trajectory.TrajectoryConfig or None, got {timing!r}")
     oc.quiet()
     load_kernels(robot, network=find_mode(mode).network)
+    against = certified_against(robot, scene)  # reported, not planning: before the clock, warnings before work
     t0 = time.perf_counter()
     checks0 = checker.checks if checker is not None else 0
     problem = _prepare(robot, scene, start, goal, mode, search, prefilter, checker)
     kind, checker, pf, guarantee, seed = problem.kind, problem.checker, problem.prefilter, search.guarantee, search.seed
-    against = certified_against(robot, scene)
     if np.array_equal(problem.start, problem.goal):  # nothing to search: the arm is there
         return _at_goal(problem, mode, search, t0, timing, against)
     direct = problem.check in COMPILED_CHECKS and not simplify  # the compiled search, without OMPL's objects
@@ -793,33 +779,17 @@ def plan(robot: Robot, scene: Scene, start, goal, mode: str = "exact", search: S
         network_costs=network_costs, certified_against=against)
 
 
-def certified_against(robot: Robot, scene: Scene) -> dict:
-    """Scene.describe with the warnings of what may be less than the cell (each also a
-    GeometryWarning): a filter's gaps wider than the robot's thinnest body, a depth image's points
-    without the unknown space behind them."""
-    import warnings
-
-    from armfilter.errors import GeometryWarning
-    from armfilter.exact.cloud import gap_warnings
-
-    out = scene.describe()
-    out["warnings"] = out["warnings"] + gap_warnings(scene, robot)
-    for line in out["warnings"]:
-        warnings.warn(line, GeometryWarning, stacklevel=3)
-    return out
-
-
 def _at_goal(problem: _Problem, mode: str, search: SearchConfig, t0: float, timing, against: dict) -> PlanResult:
     """plan()'s answer where start is goal: the one state (checked free), no search, length 0."""
     path = np.stack([problem.start, problem.goal])
     dense = check_path(problem.checker, path, search.guarantee)
     trajectory = time_path(path, problem.checker.robot, timing) if timing is not None else None
-    stats = _compiled_stats(None, 0.0)
+    seconds = time.perf_counter() - t0
     return PlanResult(
-        solved=True, path=path, planning_seconds=time.perf_counter() - t0, exact_checks=0, network_states=0,
-        network_seconds=0.0, pruned=0, path_length=0.0, dense_check=dense, repaired_segments=0, fell_back=False,
-        mode=mode, planner=search.planner, search=stats, raw_path=path, raw_length=0.0,
-        raw_seconds=time.perf_counter() - t0, trajectory=trajectory, certified_against=against)
+        solved=True, path=path, planning_seconds=seconds, exact_checks=0, network_states=0, network_seconds=0.0,
+        pruned=0, path_length=0.0, dense_check=dense, repaired_segments=0, fell_back=False, mode=mode,
+        planner=search.planner, search=_compiled_stats(None, 0.0), raw_path=path, raw_length=0.0,
+        raw_seconds=seconds, trajectory=trajectory, certified_against=against)
 
 
 def _tree_vertices(setup) -> int | None:

@@ -108,17 +108,23 @@ def _self_tables(robot: Robot, lower, upper, body_links, name_of, has_geometry, 
     return SelfTables.cached(robot, lower, upper, candidates, hulls, weights)
 
 
-def _check_inputs(robot, scene) -> None:
-    """A clear error where the checker is given something else than a Robot and a Scene."""
+def check_robot_and_scene(robot, scene) -> None:
+    """A clear error, before any work, where the checker (or plan, make_setup) gets something else
+    than a Robot and a Scene, with the call that makes one."""
+    import os
+
     from armfilter.scenes.cloud import PointCloud
 
     if not isinstance(robot, Robot):
-        raise ArmfilterError(f"ExactChecker: robot must be an armfilter.Robot, got {type(robot).__name__}")
-    if isinstance(scene, PointCloud):
-        raise ArmfilterError("ExactChecker: scene must be an armfilter.Scene, got a PointCloud: give "
-                             "Scene((), clouds=(cloud,)) or Scene.from_points(points)")
+        hint = (f": Robot.load({robot!r}) for a built-in robot, armfilter.from_urdf(path) for a URDF"
+                if isinstance(robot, (str, os.PathLike)) else "")
+        raise ArmfilterError(f"robot must be an armfilter.Robot, got {type(robot).__name__} {robot!r}{hint}")
     if not isinstance(scene, Scene):
-        raise ArmfilterError(f"ExactChecker: scene must be an armfilter.Scene, got {type(scene).__name__}")
+        hint = (": read a scene file with armfilter.read_scene(path)" if isinstance(scene, (str, os.PathLike))
+                else ": Scene(()) is an empty one" if scene is None
+                else ": got a PointCloud, which goes in a scene: Scene((), clouds=(cloud,))"
+                if isinstance(scene, PointCloud) else "")
+        raise ArmfilterError(f"scene must be an armfilter.Scene, got {type(scene).__name__} {scene!r}{hint}")
 
 
 class ExactChecker:
@@ -132,7 +138,7 @@ class ExactChecker:
     """
 
     def __init__(self, robot: Robot, scene: Scene):
-        _check_inputs(robot, scene)
+        check_robot_and_scene(robot, scene)
         self.robot = robot
         self.world = w = PybulletWorld(robot, scene)
         cid, rid = w.client, w.robot_id

@@ -251,9 +251,9 @@ MAX_SELF_MARGIN = 0.2
 
 def _margin(margin) -> float:
     from armfilter.scenes.cloud import CloudError
+    from armfilter.util.numbers import is_real
 
-    if isinstance(margin, bool) or not isinstance(margin, (int, float, np.integer, np.floating)) or not (
-            0 <= margin <= MAX_SELF_MARGIN):
+    if not is_real(margin) or not 0 <= margin <= MAX_SELF_MARGIN:
         raise CloudError(f"remove_robot: margin must be a length in [0, {MAX_SELF_MARGIN:g}] m, got {margin!r}")
     return float(margin)
 
@@ -272,9 +272,19 @@ def remove_robot_from_view(view, robot, q, margin: float = 0.01):
                                        f"seen through")
 
 
+_THINNEST: dict[str, tuple[str, float]] = {}
+"""thinnest_body's answers by robot fingerprint (the hulls' geometry is part of it)."""
+
+
 def thinnest_body(robot) -> tuple[str, float]:
     """(body name, metres): the robot's thinnest collision hull, by its width across its face normals
     (an upper bound on its least width): a gap wider than it may let that part through."""
+    if robot.fingerprint not in _THINNEST:
+        _THINNEST[robot.fingerprint] = _thinnest(robot)
+    return _THINNEST[robot.fingerprint]
+
+
+def _thinnest(robot) -> tuple[str, float]:
     from scipy.spatial import ConvexHull, QhullError
 
     best = ("", float("inf"))
@@ -302,6 +312,21 @@ def gap_warnings(scene, robot) -> list[str]:
     return [f"cloud {c.name!r}: its filters may have opened gaps up to {c.gap * 1000:.1f} mm between balls, wider than "
             f"{robot.name}'s thinnest body ({name}, {width * 1000:.1f} mm): a path may pass where the surface was; "
             f"use a smaller voxel" for c in scene.clouds if c.gap > width]
+
+
+def certified_against(robot, scene) -> dict:
+    """Scene.describe with the warnings of what may be less than the cell (each also a
+    GeometryWarning): a filter's gaps wider than the robot's thinnest body, a depth image's points
+    without the unknown space behind them."""
+    import warnings
+
+    from armfilter.errors import GeometryWarning
+
+    out = scene.describe()
+    out["warnings"] = out["warnings"] + gap_warnings(scene, robot)
+    for line in out["warnings"]:
+        warnings.warn(line, GeometryWarning, stacklevel=3)
+    return out
 
 
 QUERY_FLOOR = 0.005

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from armfilter.errors import ArmfilterError
+from armfilter.util.numbers import is_real
 
 POINT_RADIUS = 0.0025
 """Metres: the default radius of the ball each point stands for (VAMP's POINT_RADIUS; a depth
@@ -49,13 +50,17 @@ MAX_POINT_RADIUS = 0.5
 CLOUD_SUFFIXES = (".npy", ".ply", ".pcd")
 CLOUD_KINDS = ("points", "unknown")
 
+POINTS_ONLY = "the space behind these points is not in this cloud (armfilter.scenes.depth.depth_clouds adds it)"
+"""The note of a depth image's points made without its unknown space (PointCloud.from_depth_image):
+Scene.describe warns of every cloud that carries it."""
+
 
 class CloudError(ArmfilterError):
     """A point cloud, depth image or cloud file that cannot be used; names what is wrong."""
 
 
 def _radius(radius, where: str) -> float:
-    if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)):
+    if not is_real(radius):
         raise CloudError(f"{where}: radius must be a number (metres), got {radius!r}")
     r = float(radius)
     if not (0.0 < r <= MAX_POINT_RADIUS):
@@ -160,8 +165,7 @@ class PointCloud:
     def voxel_downsample(self, size: float) -> PointCloud:
         """One point per occupied cube of side `size` metres (the first of the cube's points in the
         cloud's order: a point of the cloud, not an average, so no point moves)."""
-        if isinstance(size, bool) or not isinstance(size, (int, float, np.integer, np.floating)) or not (
-                math.isfinite(size) and MIN_VOXEL <= size <= MAX_CLOUD_DISTANCE):
+        if not is_real(size) or not (math.isfinite(size) and MIN_VOXEL <= size <= MAX_CLOUD_DISTANCE):
             raise CloudError(f"voxel_downsample: size must be a length in [{MIN_VOXEL:g}, {MAX_CLOUD_DISTANCE:g}] m "
                              f"(MIN_VOXEL: finer gains nothing and overflows the cells), got {size!r}")
         from scipy.spatial import cKDTree
@@ -187,8 +191,7 @@ class PointCloud:
             c = real_array(centre, "crop", "centre")
         except CloudError:
             c = np.full(0, np.nan)
-        if (c.shape != (3,) or not np.isfinite(c).all() or isinstance(radius, bool)
-                or not isinstance(radius, (int, float, np.integer, np.floating)) or not (0 < radius < math.inf)):
+        if c.shape != (3,) or not np.isfinite(c).all() or not is_real(radius) or not 0 < radius < math.inf:
             raise CloudError(f"crop: centre must be 3 finite numbers and radius a positive number (metres), got "
                              f"{centre!r}, {radius!r}")
         keep = np.linalg.norm(self.points - c, axis=1) <= radius
@@ -303,21 +306,14 @@ class PointCloud:
         The points only: the space behind them is unknown, not free, and is not in this cloud
         (its notes say so); armfilter.scenes.depth.depth_clouds gives the points and the unknown
         space, as `armfilter plan --depth` plans by default."""
-        view = DepthView.from_image(depth, fx, fy, cx, cy, camera_pose, depth_scale, max_depth, name)
-        cloud = view.cloud(radius)
-        return PointCloud(cloud.points, radius, name, cloud.notes + (
-            "the space behind these points is not in this cloud (armfilter.scenes.depth.depth_clouds adds it)",))
+        cloud = DepthView.from_image(depth, fx, fy, cx, cy, camera_pose, depth_scale, max_depth, name).cloud(radius)
+        return replace(cloud, notes=cloud.notes + (POINTS_ONLY,))
 
 
 def _positive(label: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not (
-            math.isfinite(v) and v > 0):
-        raise CloudError(f"depth image: {label} must be a positive number, got {float(v) if _real(v) else v!r}")
+    if not is_real(v) or not (math.isfinite(v) and v > 0):
+        raise CloudError(f"depth image: {label} must be a positive number, got {float(v) if is_real(v) else v!r}")
     return float(v)
-
-
-def _real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
 
 
 @dataclass(frozen=True, eq=False)
@@ -352,8 +348,8 @@ class DepthView:
         fx, fy, scale, max_depth = (_positive(k, v) for k, v in (("fx", fx), ("fy", fy), ("depth_scale", depth_scale),
                                                                   ("max_depth", max_depth)))
         for label, v in (("cx", cx), ("cy", cy)):
-            if not _real(v) or not math.isfinite(v):
-                raise CloudError(f"depth image: {label} must be a finite number, got {float(v) if _real(v) else v!r}")
+            if not is_real(v) or not math.isfinite(v):
+                raise CloudError(f"depth image: {label} must be a finite number, got {float(v) if is_real(v) else v!r}")
         try:
             pose = np.eye(4) if camera_pose is None else real_array(camera_pose, "depth image", "camera_pose")
         except CloudError:

@@ -27,7 +27,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from armfilter.scenes.cloud import MAX_CLOUD_DISTANCE, POINT_RADIUS, CloudError, DepthView, PointCloud, _real
+from armfilter.scenes.cloud import MAX_CLOUD_DISTANCE, POINT_RADIUS, CloudError, DepthView, PointCloud
+from armfilter.util.numbers import is_real
 
 UNKNOWN_CELL = 0.02
 """Metres: the side of unknown space's cubes. Each becomes a ball of radius cell * sqrt(3) / 2
@@ -81,10 +82,12 @@ def _footprint_min(levels: list[np.ndarray], u0, u1, v0, v1) -> np.ndarray:
 _CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
 
 
-def _classify(view: DepthView, centres: np.ndarray, half: float, clip: bool) -> tuple[np.ndarray, np.ndarray]:
+def _classify(view: DepthView, windows: list[np.ndarray], centres: np.ndarray, half: float,
+              clip: bool) -> tuple[np.ndarray, np.ndarray]:
     """(in_view, free) per cube: whether any of it lies in the view (in front of the camera, within
     range, projecting into the image), and whether the view saw all of it free (with clip, only
-    the part inside the image is asked about: the rest is outside the view)."""
+    the part inside the image is asked about: the rest is outside the view). windows: the view's
+    free depths as _window_mins (made once per view, not per call)."""
     r, t = view.pose[:3, :3], view.pose[:3, 3]
     local = (centres - t) @ r  # camera frame
     corners = local[:, None, :] + (half * _CORNERS) @ r  # (N, 8, 3): a base-frame cube's corners
@@ -108,8 +111,7 @@ def _classify(view: DepthView, centres: np.ndarray, half: float, clip: bool) -> 
     free = np.zeros(len(centres), dtype=bool)
     at = np.flatnonzero(ask)
     if len(at):
-        levels = _window_mins(view.free_depths(np.inf if clip else 0.0))
-        seen = _footprint_min(levels, np.clip(u0[at], 0, w - 1), np.clip(u1[at], 0, w - 1),
+        seen = _footprint_min(windows, np.clip(u0[at], 0, w - 1), np.clip(u1[at], 0, w - 1),
                               np.clip(v0[at], 0, h - 1), np.clip(v1[at], 0, h - 1))
         free[at] = np.minimum(zmax[at], view.max_depth) < seen
     return in_view, free
@@ -187,9 +189,9 @@ def unknown_space(views, centre, reach: float, cell: float = UNKNOWN_CELL, outsi
         raise CloudError(f"unknown_space: views must be DepthView objects, got {views!r:.80}")
     if outside_view not in OUTSIDE_VIEW:
         raise CloudError(f"unknown_space: outside_view must be one of {OUTSIDE_VIEW}, got {outside_view!r}")
-    if not _real(cell) or not (0.002 <= cell <= 0.2):
+    if not is_real(cell) or not (0.002 <= cell <= 0.2):
         raise CloudError(f"unknown_space: cell must be a length in [0.002, 0.2] m, got {cell!r}")
-    if not _real(reach) or not (0 < reach <= MAX_CLOUD_DISTANCE):
+    if not is_real(reach) or not (0 < reach <= MAX_CLOUD_DISTANCE):
         raise CloudError(f"unknown_space: reach must be a length in (0, {MAX_CLOUD_DISTANCE:g}] m, got {reach!r}")
     centre = np.asarray(centre, dtype=np.float64)
     cell, half = float(cell), float(cell) / 2
@@ -200,6 +202,8 @@ def unknown_space(views, centre, reach: float, cell: float = UNKNOWN_CELL, outsi
     axis = (np.arange(-n, n) + 0.5) * cell
     ball = cell * math.sqrt(3) / 2
     unknown = np.zeros((2 * n,) * 3, dtype=bool)
+    clip = outside_view == "free"
+    windows = [_window_mins(view.free_depths(np.inf if clip else 0.0)) for view in views]
     yy, zz = np.meshgrid(axis, axis, indexing="ij")
     within = (yy ** 2 + zz ** 2).ravel()
     for ix, x in enumerate(axis):  # a slab at a time: memory stays (2n)^2 cubes
@@ -208,11 +212,11 @@ def unknown_space(views, centre, reach: float, cell: float = UNKNOWN_CELL, outsi
             continue
         slab = np.stack([np.full(len(near), x), yy.ravel()[near], zz.ravel()[near]], axis=1) + centre
         seen_free, in_some = np.zeros(len(slab), dtype=bool), np.zeros(len(slab), dtype=bool)
-        for view in views:
-            in_view, free = _classify(view, slab, half, clip=outside_view == "free")
+        for view, table in zip(views, windows):
+            in_view, free = _classify(view, table, slab, half, clip)
             in_some |= in_view
-            seen_free |= free & in_view if outside_view == "free" else free
-        unknown[ix][np.unravel_index(near, yy.shape)] = ~seen_free & (in_some if outside_view == "free" else True)
+            seen_free |= free & in_view if clip else free
+        unknown[ix][np.unravel_index(near, yy.shape)] = ~seen_free & (in_some if clip else True)
     count = int(unknown.sum())
     if not count:
         return ()

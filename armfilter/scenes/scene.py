@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from armfilter.errors import ArmfilterError
-from armfilter.scenes.cloud import POINT_RADIUS, CloudError, PointCloud
+from armfilter.scenes.cloud import POINT_RADIUS, POINTS_ONLY, CloudError, PointCloud
 from armfilter.scenes.geometry import boxes_overlap
 from armfilter.util.io import write_json
+from armfilter.util.numbers import is_real
 
 KINDS = {"box": 3, "sphere": 1, "cylinder": 2}
 """Obstacle kinds and the length of their `size`: box full extents (x, y, z), sphere (radius,),
@@ -44,7 +45,7 @@ def _numbers(raw) -> tuple[float, ...] | None:
     if isinstance(raw, (str, bytes, dict)) or not hasattr(raw, "__iter__"):
         return None
     items = list(raw)
-    if not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) for v in items):
+    if not all(is_real(v) for v in items):
         return None
     return tuple(float(v) for v in items)
 
@@ -145,7 +146,7 @@ class Scene:
         for ob in self.obstacles:
             kinds[ob.kind] = kinds.get(ob.kind, 0) + 1
         warnings = [f"cloud {c.name!r}: the space behind a depth image's points is not in the scene"
-                    for c in self.clouds if any("is not in this cloud" in n for n in c.notes)]
+                    for c in self.clouds if POINTS_ONLY in c.notes]
         return {"scene": self.name, "primitives": kinds, "meshes": 0,
                 "clouds": [c.describe() for c in self.clouds if c.kind == "points"],
                 "unknown_space": [c.describe() for c in self.clouds if c.kind == "unknown"],

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from armfilter.errors import ArmfilterError
+from armfilter.util.numbers import is_real
 
 
 class TrajectoryError(ArmfilterError):
@@ -61,8 +62,7 @@ class TrajectoryConfig:
             object.__setattr__(self, name, limits)
         for name in ("velocity_scale", "acceleration_scale"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (
-                    MIN_SCALE <= value <= 1):
+            if not is_real(value) or not MIN_SCALE <= value <= 1:
                 raise TrajectoryError(f"trajectory {name} must be in [{MIN_SCALE:g}, 1], got {value!r}")
             object.__setattr__(self, name, float(value))
 
@@ -145,8 +145,7 @@ def time_path(path, robot, config: TrajectoryConfig | None = None, dt: float = D
     config = config or TrajectoryConfig()
     if not isinstance(config, TrajectoryConfig):
         raise TrajectoryError(f"config must be an armfilter.trajectory.TrajectoryConfig, got {config!r}")
-    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)) or not (
-            MIN_DT <= dt <= MAX_DT):
+    if not is_real(dt) or not MIN_DT <= dt <= MAX_DT:
         raise TrajectoryError(f"dt must be a number of seconds in [{MIN_DT:g}, {MAX_DT:g}], got {dt!r}")
     dt = float(dt)
     path = np.asarray(path, dtype=np.float64)
