@@ -119,6 +119,10 @@ def test_a_depth_image_plans_around_what_the_camera_could_not_see(panda):
     against = result.certified_against
     assert [c["points"] for c in against["unknown_space"]] == [len(c) for c in clouds[1:]]
     assert against["clouds"][0]["points"] == len(clouds[0])
+    # the camera's background had no return: taken as outside the view, and the result warns of it
+    assert any("without a return" in w for w in against["warnings"])
+    strict = depth_clouds(view, reach=robot_reach(panda) + 0.1, outside_view="unknown")
+    assert not any("without a return" in w for w in Scene((), clouds=strict).describe()["warnings"])
 
 
 def inside_any(points, clouds) -> np.ndarray:

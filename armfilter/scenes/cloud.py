@@ -54,6 +54,11 @@ POINTS_ONLY = "the space behind these points is not in this cloud (armfilter.sce
 """The note of a depth image's points made without its unknown space (PointCloud.from_depth_image):
 Scene.describe warns of every cloud that carries it."""
 
+NO_RETURN_FREE = ("pixels without a return were taken as outside the view, so the space along them as free "
+                  "(outside_view='unknown' blocks it)")
+"""The note of a depth image's points whose view had pixels without a return while space outside
+the views is free (armfilter.scenes.depth.depth_clouds' default): Scene.describe warns of it."""
+
 
 class CloudError(ArmfilterError):
     """A point cloud, depth image or cloud file that cannot be used; names what is wrong."""

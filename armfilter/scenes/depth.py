@@ -27,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from armfilter.scenes.cloud import MAX_CLOUD_DISTANCE, POINT_RADIUS, CloudError, DepthView, PointCloud
+from armfilter.scenes.cloud import MAX_CLOUD_DISTANCE, NO_RETURN_FREE, POINT_RADIUS, CloudError, DepthView, PointCloud
 from armfilter.util.numbers import is_real
 
 UNKNOWN_CELL = 0.02
@@ -225,6 +225,13 @@ def unknown_space(views, centre, reach: float, cell: float = UNKNOWN_CELL, outsi
     return tuple(_levels(unknown, centre - n * cell, cell, name, note))
 
 
+def _no_return(view: DepthView) -> np.ndarray:
+    """(H, W) bool: the pixels that saw nothing (0 or not a number), not seen through."""
+    with np.errstate(invalid="ignore"):
+        none = ~np.isfinite(view.depth) | (view.depth <= 0)
+    return none if view.see_through is None else none & ~view.see_through
+
+
 def depth_clouds(views, radius: float = POINT_RADIUS, unknown: str = "obstacle", cell: float = UNKNOWN_CELL,
                  outside_view: str = "free", centre=(0.0, 0.0, 0.0), reach: float = 1.5) -> tuple[PointCloud, ...]:
     """The scene parts of depth views: one cloud of measured points per view and, with unknown
@@ -234,6 +241,9 @@ def depth_clouds(views, radius: float = POINT_RADIUS, unknown: str = "obstacle",
     if unknown not in ("obstacle", "free"):
         raise CloudError(f"depth_clouds: unknown must be 'obstacle' or 'free', got {unknown!r}")
     clouds = [v.cloud(radius) for v in views]
+    if unknown == "obstacle" and outside_view == "free":  # say so where a pixel saw nothing and counts as free
+        clouds = [replace(c, notes=c.notes + (NO_RETURN_FREE,)) if _no_return(v).any() else c
+                  for c, v in zip(clouds, views)]
     if unknown == "free":
         return tuple(replace(c, notes=c.notes + ("the space behind these points was taken as free (unknown='free')",))
                      for c in clouds)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from armfilter.errors import ArmfilterError
-from armfilter.scenes.cloud import POINT_RADIUS, POINTS_ONLY, CloudError, PointCloud
+from armfilter.scenes.cloud import NO_RETURN_FREE, POINT_RADIUS, POINTS_ONLY, CloudError, PointCloud
 from armfilter.scenes.geometry import boxes_overlap
 from armfilter.util.io import write_json
 from armfilter.util.numbers import is_real
@@ -147,6 +147,7 @@ class Scene:
             kinds[ob.kind] = kinds.get(ob.kind, 0) + 1
         warnings = [f"cloud {c.name!r}: the space behind a depth image's points is not in the scene"
                     for c in self.clouds if POINTS_ONLY in c.notes]
+        warnings += [f"cloud {c.name!r}: its {NO_RETURN_FREE}" for c in self.clouds if NO_RETURN_FREE in c.notes]
         return {"scene": self.name, "primitives": kinds, "meshes": 0,
                 "clouds": [c.describe() for c in self.clouds if c.kind == "points"],
                 "unknown_space": [c.describe() for c in self.clouds if c.kind == "unknown"],
