@@ -207,6 +207,7 @@ def generate(config: GenerationConfig, out: str | os.PathLike, workers: int = 1,
     manifest = _open_manifest(config, out)  # refuses a wrong robot or another dataset before anything is made
     out.mkdir(parents=True, exist_ok=True)
     todo = _verify(config, out, manifest)
+    write_json(out / MANIFEST, manifest)  # before the first shard: a run killed at once still resumes
     bar = Progress(config.envs * config.states, label="generate ") if progress else None
     if bar:
         bar.update((config.envs - len(todo)) * config.states, force=True)
